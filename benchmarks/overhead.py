@@ -1,0 +1,76 @@
+"""
+Overhead of the learned reward: SAC with Rank2RewardWrapper + DiscriminatorCallback vs. plain SAC on the
+environment's reward, side by side in one run (alternating, so drift of the machine hits both), and the speed
+of a full relabel of a 1M-transition replay buffer of state vectors.
+
+    python benchmarks/overhead.py --steps 4000 --repeats 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+
+from sb3_rank2reward import Discriminator, DiscriminatorCallback, LearnedReward, Rank2RewardWrapper, fit_ranker
+from sb3_rank2reward.buffers import relabel
+from sb3_rank2reward.experts import collect_pendulum_demos
+
+
+def steps_per_second(env: gym.Env, steps: int, callback=None) -> float:
+    model = SAC("MlpPolicy", env, seed=0)  # SB3 defaults: the learner most users run
+    start = time.perf_counter()
+    model.learn(steps, callback=callback)
+    return steps / (time.perf_counter() - start)
+
+
+def relabel_speed(reward_fn: LearnedReward, n_transitions: int, n_envs: int, repeats: int = 3) -> float:
+    space = gym.make("Pendulum-v1").observation_space
+    buffer = ReplayBuffer(n_transitions // n_envs, space, gym.make("Pendulum-v1").action_space, n_envs=n_envs)
+    rng = np.random.default_rng(0)
+    buffer.next_observations[:] = rng.uniform(space.low, space.high, buffer.next_observations.shape)
+    buffer.full = True
+    relabel(buffer, reward_fn)  # warm-up
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        relabel(buffer, reward_fn)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument("--steps", type=int, default=4000, help="SAC steps per measurement")
+    parser.add_argument("--repeats", type=int, default=2, help="alternating pairs of measurements")
+    parser.add_argument("--train-freq", type=int, default=2000, help="k: env steps between D updates (default)")
+    parser.add_argument("--relabel-size", type=int, default=1_000_000)
+    args = parser.parse_args()
+    print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}")
+
+    demos = collect_pendulum_demos(20, seed=1000)
+    ranker, _ = fit_ranker(demos["states"], n_steps=500, progress_bar=False)
+    plain, wrapped = [], []
+    for _ in range(args.repeats):
+        plain.append(steps_per_second(gym.make("Pendulum-v1"), args.steps))
+        disc = Discriminator.like(ranker)
+        callback = DiscriminatorCallback(demos["states"], train_freq=args.train_freq)
+        env = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc)
+        wrapped.append(steps_per_second(env, args.steps, callback))
+        print(f"  plain {plain[-1]:.1f} steps/s, wrapper + callback {wrapped[-1]:.1f} steps/s "
+              f"({callback.n_updates} D updates)")
+    ratio = np.mean(wrapped) / np.mean(plain)
+    print(f"SAC on Pendulum-v1, {args.steps} steps x {args.repeats}: plain {np.mean(plain):.1f} steps/s, "
+          f"with Rank2Reward {np.mean(wrapped):.1f} steps/s, ratio {ratio:.3f} (k = {args.train_freq})")
+
+    reward_fn = LearnedReward(ranker, Discriminator.like(ranker))
+    for n_envs in (1, 4):
+        seconds = relabel_speed(reward_fn, args.relabel_size, n_envs)
+        print(f"full relabel of {args.relabel_size:,} state transitions (n_envs={n_envs}): {seconds:.3f} s, "
+              f"{args.relabel_size / seconds / 1e6:.2f} M transitions/s")

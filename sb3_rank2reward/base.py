@@ -1,0 +1,114 @@
+"""What the ranker and the discriminator share: a scoring network over states, batched scoring, save and load."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from sb3_rank2reward.networks import NetworkConfig, ScoreNetwork
+from sb3_rank2reward.serialization import load_model_dir, save_model_dir
+from sb3_rank2reward.spaces import InputSpec
+
+SelfRewardModel = TypeVar("SelfRewardModel", bound="RewardModel")
+
+SCORE_CHUNK = 65_536  # states per forward pass when scoring large batches (bounds activation memory)
+
+
+class RewardModel(nn.Module):
+    """
+    A network that gives each state one logit, with a JSON + weights persistence format.
+
+    :param config: the network's architecture
+    """
+
+    kind: ClassVar[str] = "reward_model"
+
+    def __init__(self, config: NetworkConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.net = ScoreNetwork(config)
+
+    @property
+    def spec(self) -> InputSpec:
+        """What the model takes as input."""
+        return self.config.spec
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        """:return: one logit per state, shape ``(batch,)``, with gradients"""
+        return self.net(states)
+
+    def to_tensor(self, states: np.ndarray | torch.Tensor, what: str = "states", check: bool = True) -> torch.Tensor:
+        """
+        Turn a batch of states into a tensor for this model, checking shape, dtype and finiteness.
+
+        :param states: array of shape ``(batch, *spec.shape)``
+        :param what: how to name the array in error messages
+        :param check: validate the batch (skip only for data validated before)
+        """
+        if isinstance(states, torch.Tensor):
+            return states
+        states = np.asarray(states)
+        if check:
+            self.spec.check_batch(states, what=what)
+        if states.dtype == np.float64:
+            states = states.astype(np.float32)
+        return torch.from_numpy(np.ascontiguousarray(states))
+
+    @torch.inference_mode()
+    def score(self, states: np.ndarray | torch.Tensor, what: str = "states") -> torch.Tensor:
+        """
+        Logits of a batch of states, without gradients, in chunks of bounded size.
+
+        :param states: array of shape ``(batch, *spec.shape)``
+        :param what: how to name the array in error messages
+        :return: float32 tensor of shape ``(batch,)``
+        """
+        tensor = self.to_tensor(states, what=what)
+        was_training = self.training
+        self.eval()
+        try:
+            if len(tensor) <= SCORE_CHUNK:
+                return self(tensor)
+            return torch.cat([self(tensor[i : i + SCORE_CHUNK]) for i in range(0, len(tensor), SCORE_CHUNK)])
+        finally:
+            self.train(was_training)
+
+    def extra_config(self) -> dict[str, Any]:
+        """Settings beyond the architecture that a subclass saves (JSON-serialisable)."""
+        return {}
+
+    def save(self, path: str | os.PathLike, extra_json: dict[str, Any] | None = None) -> Path:
+        """
+        Save to a directory (``config.json`` + ``weights.pt``), atomically.
+
+        :param path: the directory; replaced if it exists
+        :param extra_json: more JSON files to write with it, e.g. ``{"metrics.json": metrics}``
+        """
+        config = {"network": self.config.to_json(), **self.extra_config()}
+        return save_model_dir(path, self.kind, config, self.state_dict(), extra_json)
+
+    @classmethod
+    def from_config(cls: type[SelfRewardModel], config: dict[str, Any]) -> SelfRewardModel:
+        """Build an untrained model from a saved config."""
+        return cls(NetworkConfig.from_json(config["network"]))
+
+    @classmethod
+    def load(cls: type[SelfRewardModel], path: str | os.PathLike) -> SelfRewardModel:
+        """
+        Load a model saved by :meth:`save`; never unpickles code.
+
+        :param path: the directory
+        """
+        config, state_dict = load_model_dir(path, cls.kind)
+        model = cls.from_config(config)
+        try:
+            model.load_state_dict(state_dict)
+        except RuntimeError as error:
+            raise ValueError(f"{path}: the weights do not fit the saved config: {error}") from error
+        model.eval()
+        return model

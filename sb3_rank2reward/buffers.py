@@ -1,0 +1,92 @@
+"""Replay-buffer helpers: where the reward inputs of stored transitions are, relabelling, sampling."""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.her import HerReplayBuffer
+
+from sb3_rank2reward.reward import LearnedReward, RewardTerms
+from sb3_rank2reward.spaces import InputSpec
+
+
+def check_relabel_support(buffer: ReplayBuffer) -> None:
+    """Refuse replay buffers whose stored rewards cannot be rewritten from stored next states."""
+    name = type(buffer).__name__
+    if isinstance(buffer, HerReplayBuffer):
+        raise ValueError(f"{name} recomputes rewards from goals when it samples; it cannot hold a learned reward "
+                         "that changes over time. Use a plain ReplayBuffer")
+    if getattr(buffer, "optimize_memory_usage", False):
+        raise ValueError("optimize_memory_usage=True stores next states by overwriting the next slot, so the final "
+                         "state of an episode is lost and rewards cannot be recomputed from it. "
+                         "Use optimize_memory_usage=False")
+    if not isinstance(buffer, (ReplayBuffer, DictReplayBuffer)):
+        raise ValueError(f"unsupported replay buffer {name}")
+
+
+def n_stored(buffer: ReplayBuffer) -> int:
+    """How many time slots of the buffer hold transitions (each slot holds ``n_envs`` of them)."""
+    return buffer.buffer_size if buffer.full else buffer.pos
+
+
+class RewardInputBuffer:
+    """
+    Reward inputs of transitions, slot for slot beside a replay buffer, for rewards not computed from the
+    observation (e.g. camera frames while the policy sees states).
+
+    :param buffer: the replay buffer to mirror
+    :param spec: the reward's input
+    """
+
+    def __init__(self, buffer: ReplayBuffer, spec: InputSpec) -> None:
+        dtype = np.uint8 if spec.kind == "image" else np.float32
+        self.states = np.zeros((buffer.buffer_size, buffer.n_envs, *spec.shape), dtype=dtype)
+        self.spec = spec
+
+    def add(self, pos: int, reward_inputs: list[np.ndarray]) -> None:
+        """Store the inputs of the transitions that the replay buffer is about to write at ``pos``."""
+        self.states[pos] = np.stack(reward_inputs)
+
+
+def stored_reward_inputs(buffer: ReplayBuffer, spec: InputSpec, side: RewardInputBuffer | None) -> np.ndarray:
+    """
+    The reward inputs of all stored transitions, shape ``(n_stored, n_envs, *spec.shape)`` (a view, no copy).
+
+    :param buffer: the replay buffer
+    :param spec: the reward's input (its Dict key, if any, picks the observation part)
+    :param side: where the inputs are kept when they are not the next observations
+    """
+    n = n_stored(buffer)
+    if side is not None:
+        return side.states[:n]
+    next_obs = buffer.next_observations
+    return (next_obs[spec.key] if spec.key is not None else next_obs)[:n]
+
+
+def relabel(
+    buffer: ReplayBuffer, reward_fn: LearnedReward, side: RewardInputBuffer | None = None
+) -> RewardTerms | None:
+    """
+    Rewrite every stored reward with the current reward function of the stored next state, in one batched pass.
+
+    :param buffer: the replay buffer (rewritten in place)
+    :param reward_fn: the current reward
+    :param side: the reward inputs, when they are not the next observations
+    :return: the new reward terms, flat, or ``None`` if the buffer is empty
+    """
+    spec = reward_fn.spec
+    states = stored_reward_inputs(buffer, spec, side)
+    if len(states) == 0:
+        return None
+    terms = reward_fn(states.reshape(-1, *spec.shape), what="replay buffer next states")
+    buffer.rewards[: len(states)] = terms.reward.reshape(len(states), buffer.n_envs)
+    return terms
+
+
+def sample_reward_inputs(
+    buffer: ReplayBuffer, spec: InputSpec, side: RewardInputBuffer | None, n: int, rng: np.random.Generator
+) -> np.ndarray:
+    """``n`` reward inputs drawn uniformly from all stored transitions, shape ``(n, *spec.shape)``."""
+    states = stored_reward_inputs(buffer, spec, side)
+    flat = states.reshape(-1, *spec.shape)
+    return flat[rng.integers(0, len(flat), size=n)]

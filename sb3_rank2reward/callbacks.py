@@ -1,0 +1,222 @@
+"""``DiscriminatorCallback``: retrains D during RL and keeps every reward the learner trains on fresh."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+
+from sb3_rank2reward.buffers import (
+    RewardInputBuffer,
+    check_relabel_support,
+    relabel,
+    sample_reward_inputs,
+)
+from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
+from sb3_rank2reward.discriminator import DiscriminatorTrainer
+from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper
+
+
+class RewardLink:
+    """
+    Where a training environment computes its learned reward, and how to reach it.
+
+    ``reward_fn`` is a main-process object; ``push_disc`` copies new discriminator weights to every other copy
+    (sub-environments of a ``SubprocVecEnv``, or wrappers given distinct discriminators).
+
+    :param env: the learner's vectorised environment
+    """
+
+    def __init__(self, env: VecEnv) -> None:
+        self.vec_wrapper = _find_vec_wrapper(env)
+        if self.vec_wrapper is not None:
+            if any(env.env_is_wrapped(Rank2RewardWrapper)):
+                raise ValueError("both Rank2RewardVecWrapper and Rank2RewardWrapper are applied: use one of them")
+            self.reward_fn: LearnedReward = self.vec_wrapper.reward_fn
+            self.copies: list[LearnedReward] = []
+            self.inputs_are_observations = True
+            return
+        if not all(env.env_is_wrapped(Rank2RewardWrapper)):
+            raise ValueError("the learner's environment computes no learned reward: wrap every sub-environment in "
+                             "Rank2RewardWrapper, or the VecEnv in Rank2RewardVecWrapper")
+        copies = env.get_attr("reward_fn")  # the objects themselves in-process, unpickled copies from subprocesses
+        self.reward_fn = copies[0]
+        for other in copies[1:]:
+            if (other.method, other.alpha) != (self.reward_fn.method, self.reward_fn.alpha):
+                raise ValueError("sub-environments use different reward methods or alphas: "
+                                 f"{(self.reward_fn.method, self.reward_fn.alpha)} vs {(other.method, other.alpha)}")
+        self.env = env
+        in_process = isinstance(env.unwrapped, DummyVecEnv)
+        self.stale = [i for i, r in enumerate(copies) if not in_process or r.disc is not self.reward_fn.disc]
+        self.inputs_are_observations = all(env.get_attr("reward_input_is_observation"))
+
+    def push_disc(self) -> None:
+        """Copy the main-process discriminator's weights into the copies that do not share it."""
+        if self.vec_wrapper is None and self.stale:
+            state = {k: v.clone() for k, v in self.reward_fn.disc.state_dict().items()}
+            self.env.env_method("load_discriminator_state", state, indices=self.stale)
+
+
+def _find_vec_wrapper(env: VecEnv) -> Rank2RewardVecWrapper | None:
+    while isinstance(env, VecEnvWrapper):
+        if isinstance(env, Rank2RewardVecWrapper):
+            return env
+        env = env.venv
+    return None
+
+
+class DiscriminatorCallback(BaseCallback):
+    """
+    Retrain the discriminator every ``train_freq`` environment steps and keep the rewards fresh.
+
+    - Off-policy learners (SAC, TD3, DDPG, TQC, DQN): after each update, every reward in the replay buffer is
+      recomputed from its stored next state, in ``on_rollout_end``, which SB3 calls right before ``train()``;
+      so every gradient step sees the current reward. Negatives are drawn uniformly from the whole buffer.
+    - On-policy learners (PPO, A2C): returns are computed before ``on_rollout_end``, so the update happens
+      there and the new D shapes the next rollout. Negatives come from the last ``policy_window`` states.
+
+    Logs ``r2r/disc_loss``, ``r2r/disc_acc_expert``, ``r2r/disc_acc_policy``, ``r2r/ranking_term``,
+    ``r2r/disc_term``, ``r2r/reward`` and ``r2r/relabel_seconds`` through the model's logger.
+
+    Example:
+        >>> model.learn(20_000, callback=DiscriminatorCallback(expert_states))  # doctest: +SKIP
+
+    :param expert: expert states (positives): trajectories as for ``fit_ranker``, or one array of frames
+    :param train_freq: environment steps (summed over sub-environments) between updates
+    :param gradient_steps: gradient steps per update
+    :param batch_size: expert and policy states per gradient step (each)
+    :param learning_starts: no update before this many environment steps
+    :param learning_rate: Adam learning rate of D
+    :param weight_decay: Adam weight decay of D
+    :param use_mixup: mixup of expert and policy states
+    :param policy_window: on-policy only: how many recent states to draw negatives from
+    :param seed: seeds the sampling of batches
+    :param verbose: 1 prints a line per update
+    """
+
+    def __init__(
+        self,
+        expert: Trajectories | np.ndarray,
+        train_freq: int = 2000,
+        gradient_steps: int = 20,
+        batch_size: int = 256,
+        learning_starts: int = 0,
+        learning_rate: float = 3e-4,
+        weight_decay: float = 0.0,
+        use_mixup: bool = False,
+        policy_window: int = 100_000,
+        seed: int = 0,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        assert train_freq > 0 and gradient_steps > 0 and batch_size > 0, "frequencies and sizes must be positive"
+        self.expert_source = expert
+        self.train_freq = train_freq
+        self.gradient_steps = gradient_steps
+        self.batch_size = batch_size
+        self.learning_starts = learning_starts
+        self.trainer_kwargs = dict(learning_rate=learning_rate, weight_decay=weight_decay, use_mixup=use_mixup,
+                                   seed=seed)
+        self.policy_window = policy_window
+        self.rng = np.random.default_rng(seed)
+        self.n_updates = 0
+        self.last_update_step = 0
+        self.link: RewardLink | None = None
+        self.trainer: DiscriminatorTrainer | None = None
+        self.side: RewardInputBuffer | None = None
+        self.recent: deque[np.ndarray] = deque(maxlen=policy_window)
+
+    @property
+    def reward_fn(self) -> LearnedReward:
+        """The learned reward the learner's environment computes (main-process copy)."""
+        assert self.link is not None, "the callback is not initialised yet: call model.learn(callback=...)"
+        return self.link.reward_fn
+
+    def _init_callback(self) -> None:
+        link = RewardLink(self.training_env)
+        if self.link is not None and self.trainer is not None and link.reward_fn.disc is self.reward_fn.disc:
+            return  # a further learn() call: keep the optimiser and the stored reward inputs
+        self.link = link
+        self.off_policy = isinstance(self.model, OffPolicyAlgorithm)
+        if self.off_policy:
+            check_relabel_support(self.model.replay_buffer)
+        reward_fn = link.reward_fn
+        if not reward_fn.uses_disc:
+            return  # ranking_only and env: D is not part of the reward, nothing to train or relabel
+        spec = reward_fn.spec
+        if isinstance(self.expert_source, np.ndarray) and self.expert_source.shape[1:] == spec.shape:
+            self.expert_states = self.expert_source
+            spec.check_batch(self.expert_states, what="expert states")
+        else:
+            trajs, expert_spec = as_trajectories(self.expert_source, key=spec.key, min_length=1, what="expert states")
+            if expert_spec.shape != spec.shape or expert_spec.kind != spec.kind:
+                raise ValueError(f"expert states have shape {expert_spec.shape}, the discriminator takes {spec.shape}")
+            self.expert_states = stack_frames(trajs)
+        self.trainer = DiscriminatorTrainer(reward_fn.disc, **self.trainer_kwargs)
+        if self.off_policy and not link.inputs_are_observations:
+            if self.model.replay_buffer.pos > 0 or self.model.replay_buffer.full:
+                raise ValueError("the replay buffer already holds transitions whose reward inputs were not recorded; "
+                                 "start with an empty buffer")
+            self.side = RewardInputBuffer(self.model.replay_buffer, spec)
+
+    def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        if self.link is not None and self.link.reward_fn.is_learned and RANKING_KEY in infos[0]:
+            self.logger.record_mean("r2r/ranking_term", float(np.mean([info[RANKING_KEY] for info in infos])))
+            self.logger.record_mean("r2r/disc_term", float(np.mean([info[DISC_KEY] for info in infos])))
+        if self.trainer is None:
+            return True
+        if self.side is not None:
+            self.side.add(self.model.replay_buffer.pos, [info[REWARD_INPUT_KEY] for info in infos])
+        elif not self.off_policy:
+            self.recent.extend(info[REWARD_INPUT_KEY] for info in infos)
+        return True
+
+    def _n_policy_states(self) -> int:
+        if self.off_policy:
+            buffer = self.model.replay_buffer
+            return (buffer.buffer_size if buffer.full else buffer.pos) * buffer.n_envs
+        return len(self.recent)
+
+    def _on_rollout_end(self) -> None:
+        if self.trainer is None:
+            return
+        due = self.num_timesteps - self.last_update_step >= self.train_freq
+        if due and self.num_timesteps >= self.learning_starts and self._n_policy_states() >= self.batch_size:
+            self.update_discriminator()
+
+    def _sample_policy_states(self) -> np.ndarray:
+        if self.off_policy:
+            return sample_reward_inputs(self.model.replay_buffer, self.reward_fn.spec, self.side, self.batch_size,
+                                        self.rng)
+        index = self.rng.integers(0, len(self.recent), size=self.batch_size)
+        return np.stack([self.recent[i] for i in index])
+
+    def update_discriminator(self) -> None:
+        """Take ``gradient_steps`` steps on D, push it to every copy, and relabel the replay buffer."""
+        assert self.trainer is not None, "no discriminator to train"
+        history = []
+        for _ in range(self.gradient_steps):
+            expert = self.expert_states[self.rng.integers(0, len(self.expert_states), size=self.batch_size)]
+            history.append(self.trainer.step(expert, self._sample_policy_states()))
+        self.link.push_disc()
+        self.n_updates += 1
+        self.last_update_step = self.num_timesteps
+        for name in history[0]:
+            self.logger.record(f"r2r/disc_{name}", float(np.mean([h[name] for h in history])))
+        self.logger.record("r2r/disc_updates", self.n_updates)
+        if self.off_policy:
+            start = time.perf_counter()
+            terms = relabel(self.model.replay_buffer, self.reward_fn, self.side)
+            self.logger.record("r2r/relabel_seconds", time.perf_counter() - start)
+            if terms is not None:
+                self.logger.record("r2r/reward", float(terms.reward.mean()))
+        if self.verbose:
+            last = history[-1]
+            print(f"[r2r] step {self.num_timesteps}: D update {self.n_updates}, loss {last['loss']:.3f}, "
+                  f"acc expert {last['acc_expert']:.2f} policy {last['acc_policy']:.2f}")

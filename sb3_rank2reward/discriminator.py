@@ -1,0 +1,132 @@
+"""The discriminator ``D(s)``: expert frames (label 1) against the states the policy visits (label 0)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from sb3_rank2reward.base import RewardModel
+from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
+from sb3_rank2reward.networks import NetworkConfig
+from sb3_rank2reward.ranker import Ranker, mixup
+from sb3_rank2reward.spaces import InputSpec
+
+
+class Discriminator(RewardModel):
+    """
+    ``D(s) = sigmoid(logit(s))``, the probability that ``s`` is an expert state.
+
+    Example:
+        >>> disc = Discriminator.like(ranker)  # doctest: +SKIP
+
+    :param config: the network's architecture
+    """
+
+    kind = "discriminator"
+
+    @classmethod
+    def like(cls, ranker: Ranker, hidden_sizes: tuple[int, ...] | None = None, seed: int = 0) -> Discriminator:
+        """
+        A fresh discriminator with the ranker's input (and its input standardisation, for vectors).
+
+        :param ranker: the ranker whose input spec to copy
+        :param hidden_sizes: hidden layers of the head; the ranker's by default
+        :param seed: seeds the initial weights
+        """
+        sizes = ranker.config.hidden_sizes if hidden_sizes is None else tuple(hidden_sizes)
+        disc = cls._seeded(NetworkConfig(ranker.spec, hidden_sizes=sizes), seed)
+        if ranker.spec.kind == "vector":
+            disc.net.encoder.load_state_dict(ranker.net.encoder.state_dict())
+        return disc
+
+    @classmethod
+    def from_expert(
+        cls,
+        trajectories: Trajectories | np.ndarray,
+        key: str | None = None,
+        hidden_sizes: tuple[int, ...] = (256, 256),
+        seed: int = 0,
+    ) -> Discriminator:
+        """
+        A fresh discriminator for the states of these expert trajectories (standardised by their statistics).
+
+        :param trajectories: expert trajectories, as for :func:`~sb3_rank2reward.ranker.fit_ranker`
+        :param key: the key of Dict observations to use
+        :param hidden_sizes: hidden layers of the head
+        :param seed: seeds the initial weights
+        """
+        trajs, spec = as_trajectories(trajectories, key=key, min_length=1)
+        disc = cls._seeded(NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes)), seed)
+        if spec.kind == "vector":
+            disc.net.encoder.set_statistics(stack_frames(trajs))
+        return disc
+
+    @classmethod
+    def _seeded(cls, config: NetworkConfig, seed: int) -> Discriminator:
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            return cls(config)
+
+    @torch.inference_mode()
+    def probability(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
+        """``D(s)`` for a batch of states."""
+        return torch.sigmoid(self.score(states)).numpy()
+
+
+class DiscriminatorTrainer:
+    """
+    Gradient steps of binary cross-entropy: expert states are positives, policy states negatives.
+
+    :param disc: the discriminator to train (in place)
+    :param learning_rate: Adam learning rate
+    :param weight_decay: Adam weight decay
+    :param use_mixup: mix examples in the head's input space with ``lam ~ Beta(1, 1)``
+    :param seed: seeds mixup
+    """
+
+    def __init__(
+        self,
+        disc: Discriminator,
+        learning_rate: float = 3e-4,
+        weight_decay: float = 0.0,
+        use_mixup: bool = False,
+        seed: int = 0,
+    ) -> None:
+        self.disc = disc
+        self.use_mixup = use_mixup
+        self.optimizer = torch.optim.Adam(disc.parameters(), lr=learning_rate, weight_decay=weight_decay)
+        self.generator = torch.Generator().manual_seed(seed)
+
+    @property
+    def spec(self) -> InputSpec:
+        return self.disc.spec
+
+    def step(self, expert_states: np.ndarray, policy_states: np.ndarray) -> dict[str, float]:
+        """
+        One gradient step on a batch of each.
+
+        :param expert_states: positives, shape ``(n, *spec.shape)``
+        :param policy_states: negatives, shape ``(m, *spec.shape)``
+        :return: ``loss``, ``acc_expert`` (share of expert states with D > 0.5), ``acc_policy`` (D < 0.5)
+        """
+        disc = self.disc
+        disc.train()
+        expert = disc.to_tensor(expert_states, what="expert states")
+        policy = disc.to_tensor(policy_states, what="policy states")
+        features = disc.net.head_input(torch.cat([expert, policy]))
+        targets = torch.cat([torch.ones(len(expert)), torch.zeros(len(policy))])
+        with torch.no_grad():
+            logits = disc.net.head(features).squeeze(-1)
+        if self.use_mixup:
+            (features,), targets = mixup([features], targets, self.generator)
+        loss = F.binary_cross_entropy_with_logits(disc.net.head(features).squeeze(-1), targets)
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        disc.eval()
+        return {
+            "loss": loss.item(),
+            "acc_expert": (logits[: len(expert)] > 0).float().mean().item(),
+            "acc_policy": (logits[len(expert) :] < 0).float().mean().item(),
+        }

@@ -1,0 +1,150 @@
+"""Networks that map a batch of states to one logit each: an encoder (MLP for vectors, CNN for images) and a head."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from sb3_rank2reward.spaces import InputSpec
+
+# Normalised state features are clipped like VecNormalize does, so that states far from the expert data
+# (policy states early in training) cannot blow up the logits.
+FEATURE_CLIP = 10.0
+MIN_STD = 1e-3
+
+
+@dataclass
+class NetworkConfig:
+    """
+    Architecture of a :class:`ScoreNetwork`; saved as JSON next to the weights.
+
+    :param spec: what the network takes as input
+    :param hidden_sizes: sizes of the hidden layers of the head
+    :param cnn_channels: output channels of the convolutional layers (images only)
+    :param cnn_features: size of the feature vector the CNN produces (images only)
+    """
+
+    spec: InputSpec
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    cnn_channels: tuple[int, ...] = (32, 64, 64)
+    cnn_features: int = 256
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "spec": self.spec.to_json(),
+            "hidden_sizes": list(self.hidden_sizes),
+            "cnn_channels": list(self.cnn_channels),
+            "cnn_features": self.cnn_features,
+            "extra": self.extra,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> NetworkConfig:
+        return cls(
+            spec=InputSpec.from_json(data["spec"]),
+            hidden_sizes=tuple(data["hidden_sizes"]),
+            cnn_channels=tuple(data["cnn_channels"]),
+            cnn_features=int(data["cnn_features"]),
+            extra=dict(data.get("extra", {})),
+        )
+
+
+def mlp(sizes: list[int]) -> nn.Sequential:
+    """Linear layers with ReLU between them (none after the last)."""
+    layers: list[nn.Module] = []
+    for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
+        layers.append(nn.Linear(n_in, n_out))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class ImageEncoder(nn.Module):
+    """
+    A small CNN for uint8 images (HWC or CHW), scaled to [0, 1] inside.
+
+    :param spec: an image spec
+    :param channels: output channels of the three convolutions
+    :param features: size of the output feature vector
+    """
+
+    def __init__(self, spec: InputSpec, channels: tuple[int, ...], features: int) -> None:
+        super().__init__()
+        self.channels_last = spec.layout == "hwc"
+        n_channels, height, width = spec.channels_first_shape
+        kernels, strides = (8, 4, 3), (4, 2, 1)
+        if min(height, width) < 36:  # small frames: a gentler first layer keeps a spatial map
+            kernels, strides = (3, 3, 3), (2, 1, 1)
+        convs: list[nn.Module] = []
+        n_in = n_channels
+        for n_out, kernel, stride in zip(channels, kernels, strides, strict=False):
+            convs += [nn.Conv2d(n_in, n_out, kernel, stride), nn.ReLU()]
+            n_in = n_out
+        self.convs = nn.Sequential(*convs, nn.Flatten())
+        with torch.no_grad():
+            n_flat = self.convs(torch.zeros(1, n_channels, height, width)).shape[1]
+        self.linear = nn.Sequential(nn.Linear(n_flat, features), nn.ReLU())
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        if self.channels_last:
+            images = images.permute(0, 3, 1, 2)
+        return self.linear(self.convs(images.float() / 255.0))
+
+
+class VectorEncoder(nn.Module):
+    """
+    Standardises state vectors with statistics of the expert data (buffers, saved with the weights).
+
+    :param spec: a vector spec
+    """
+
+    def __init__(self, spec: InputSpec) -> None:
+        super().__init__()
+        n_features = int(np.prod(spec.shape))
+        self.register_buffer("mean", torch.zeros(n_features))
+        self.register_buffer("std", torch.ones(n_features))
+        self.n_features = n_features
+
+    def set_statistics(self, states: np.ndarray) -> None:
+        """Fit the standardisation to a set of states, shape ``(n, *spec.shape)``."""
+        flat = torch.as_tensor(np.asarray(states, dtype=np.float32).reshape(len(states), -1))
+        self.mean.copy_(flat.mean(0))
+        self.std.copy_(flat.std(0, unbiased=False).clamp_min(MIN_STD))
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        flat = states.reshape(states.shape[0], -1).float()
+        return ((flat - self.mean) / self.std).clamp(-FEATURE_CLIP, FEATURE_CLIP)
+
+
+class ScoreNetwork(nn.Module):
+    """
+    Maps a batch of states to one logit per state: ``encoder -> MLP head -> scalar``.
+
+    :param config: the architecture
+    """
+
+    def __init__(self, config: NetworkConfig) -> None:
+        super().__init__()
+        self.config = config
+        spec = config.spec
+        if spec.kind == "image":
+            self.encoder: nn.Module = ImageEncoder(spec, config.cnn_channels, config.cnn_features)
+            n_features = config.cnn_features
+        else:
+            self.encoder = VectorEncoder(spec)
+            n_features = self.encoder.n_features
+        self.head = mlp([n_features, *config.hidden_sizes, 1])
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        """:return: logits of shape ``(batch,)``"""
+        return self.head(self.encoder(states)).squeeze(-1)
+
+    def head_input(self, states: torch.Tensor) -> torch.Tensor:
+        """The features the head sees, e.g. for mixup in feature space."""
+        return self.encoder(states)

@@ -1,0 +1,230 @@
+"""The ranker ``u(s)``: trained offline on expert trajectories to score later frames higher."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from sb3_rank2reward.base import RewardModel
+from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
+from sb3_rank2reward.metrics import value_order_correlation
+from sb3_rank2reward.networks import NetworkConfig
+
+RANKING_LOSSES = ("bce", "bt")
+
+
+class Ranker(RewardModel):
+    """
+    Progress estimator: ``u(s)`` is a logit and ``p_RF(s) = sigmoid(u(s))``.
+
+    With the ``"bt"`` loss the score is shifted so that start frames score 0 (``p_RF = 0.5``), because a
+    Bradley-Terry model only fixes differences of scores.
+
+    :param config: the network's architecture
+    :param loss: the loss it was (or will be) trained with, ``"bce"`` or ``"bt"``
+    """
+
+    kind = "ranker"
+
+    def __init__(self, config: NetworkConfig, loss: str = "bce") -> None:
+        super().__init__(config)
+        assert loss in RANKING_LOSSES, f"loss must be one of {RANKING_LOSSES}, not {loss!r}"
+        self.loss = loss
+        self.register_buffer("offset", torch.zeros(()))
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        return self.net(states) - self.offset
+
+    @torch.inference_mode()
+    def progress(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
+        """``p_RF(s) = sigmoid(u(s))`` for a batch of states."""
+        return torch.sigmoid(self.score(states)).numpy()
+
+    def extra_config(self) -> dict[str, Any]:
+        return {"loss": self.loss}
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> Ranker:
+        return cls(NetworkConfig.from_json(config["network"]), loss=config["loss"])
+
+
+class PairSampler:
+    """
+    Samples frame pairs ``(earlier, later)`` from the same trajectory, uniformly over trajectories and times.
+
+    :param trajectories: validated trajectories
+    :param rng: the random generator
+    """
+
+    def __init__(self, trajectories: list[np.ndarray], rng: np.random.Generator) -> None:
+        self.frames = stack_frames(trajectories)
+        self.lengths = np.array([len(t) for t in trajectories])
+        self.starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]])
+        self.rng = rng
+
+    def sample(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """:return: indices into ``frames`` of the earlier and the later frame of each pair"""
+        trajectory = self.rng.integers(0, len(self.lengths), size=batch_size)
+        length = self.lengths[trajectory]
+        first = self.rng.integers(0, length)
+        second = self.rng.integers(0, length - 1)
+        second = second + (second >= first)  # distinct from first, still uniform
+        start = self.starts[trajectory]
+        return start + np.minimum(first, second), start + np.maximum(first, second)
+
+
+def mixup(features: list[torch.Tensor], targets: torch.Tensor, generator: torch.Generator):
+    """
+    Mix each example with a random partner: ``lam * x + (1 - lam) * x[perm]``, ``lam ~ Beta(1, 1)``.
+
+    :param features: tensors of shape ``(batch, d)`` mixed with the same weights (e.g. both frames of a pair)
+    :param targets: soft targets of shape ``(batch,)``
+    :param generator: the random generator
+    """
+    batch = len(targets)
+    lam = torch.rand(batch, generator=generator)  # Beta(1, 1) is uniform
+    perm = torch.randperm(batch, generator=generator)
+    mixed = [lam[:, None] * f + (1 - lam[:, None]) * f[perm] for f in features]
+    return mixed, lam * targets + (1 - lam) * targets[perm]
+
+
+def ranking_loss(
+    ranker: Ranker, earlier: torch.Tensor, later: torch.Tensor, use_mixup: bool, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """
+    The training loss of one batch of pairs.
+
+    ``"bce"`` (the authors' code): each frame's logit gets its own cross-entropy, target 0 for the earlier and
+    1 for the later frame. ``"bt"`` (the paper): Bradley-Terry, ``P(later > earlier) = sigmoid(u_l - u_e)``.
+
+    :return: the loss and the fraction of pairs ranked in the right order
+    """
+    net = ranker.net
+    f_early, f_late = net.head_input(earlier), net.head_input(later)
+    with torch.no_grad():
+        correct = (net.head(f_late) > net.head(f_early)).float().mean()
+    if ranker.loss == "bce":
+        features = torch.cat([f_early, f_late])
+        targets = torch.cat([torch.zeros(len(f_early)), torch.ones(len(f_late))])
+        if use_mixup:
+            (features,), targets = mixup([features], targets, generator)
+        loss = F.binary_cross_entropy_with_logits(net.head(features).squeeze(-1), targets)
+    else:
+        # Present each pair in a random order so that both labels occur, which makes mixup meaningful.
+        swap = torch.rand(len(f_early), generator=generator) < 0.5
+        first = torch.where(swap[:, None], f_late, f_early)
+        second = torch.where(swap[:, None], f_early, f_late)
+        targets = (~swap).float()  # 1 where the second frame is the later one
+        if use_mixup:
+            (first, second), targets = mixup([first, second], targets, generator)
+        logits = (net.head(second) - net.head(first)).squeeze(-1)
+        loss = F.binary_cross_entropy_with_logits(logits, targets)
+    return loss, correct
+
+
+def fit_ranker(
+    trajectories: Trajectories | np.ndarray,
+    key: str | None = None,
+    loss: str = "bce",
+    use_mixup: bool = True,
+    n_steps: int = 5000,
+    batch_size: int = 96,
+    learning_rate: float = 1e-4,
+    weight_decay: float = 1e-4,
+    hidden_sizes: tuple[int, ...] = (256, 256),
+    val_trajectories: Trajectories | np.ndarray | None = None,
+    seed: int = 0,
+    progress_bar: bool = True,
+    log_every: int = 100,
+) -> tuple[Ranker, dict[str, Any]]:
+    """
+    Train a ranker on expert trajectories; defaults follow the authors' code (batch 96, Adam 1e-4, 5000 steps).
+
+    Example:
+        >>> ranker, metrics = fit_ranker(expert_states, n_steps=2000)  # doctest: +SKIP
+        >>> metrics["train_voc_mean"]  # doctest: +SKIP
+        0.97
+
+    :param trajectories: one array ``(T, *state_shape)`` per expert trajectory (or dicts, see ``key``)
+    :param key: the key to use when trajectories are dicts of arrays (Dict observations)
+    :param loss: ``"bce"`` (per-frame cross-entropy, calibrated to ``t / T``) or ``"bt"`` (Bradley-Terry)
+    :param use_mixup: mix examples (in the head's input space) with ``lam ~ Beta(1, 1)``
+    :param n_steps: gradient steps
+    :param batch_size: pairs per step
+    :param learning_rate: Adam learning rate
+    :param weight_decay: Adam weight decay
+    :param hidden_sizes: hidden layers of the head
+    :param val_trajectories: held-out trajectories for the validation metrics
+    :param seed: seeds initialisation and sampling; the same seed gives the same ranker
+    :param progress_bar: show a tqdm progress bar
+    :param log_every: record the loss every this many steps
+    :return: the trained, frozen ranker and a dict of training metrics
+    """
+    assert loss in RANKING_LOSSES, f"loss must be one of {RANKING_LOSSES}, not {loss!r}"
+    assert n_steps > 0 and batch_size > 0, "n_steps and batch_size must be positive"
+    trajs, spec = as_trajectories(trajectories, key=key)
+    val_trajs = None
+    if val_trajectories is not None:
+        val_trajs, val_spec = as_trajectories(val_trajectories, key=key, what="validation trajectories")
+        if val_spec != spec:
+            raise ValueError(f"validation trajectories have states {val_spec}, the training ones {spec}")
+    rng = np.random.default_rng(seed)
+    generator = torch.Generator().manual_seed(seed)
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        ranker = Ranker(NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes)), loss=loss)
+    if spec.kind == "vector":
+        ranker.net.encoder.set_statistics(stack_frames(trajs))
+    sampler = PairSampler(trajs, rng)
+    optimizer = torch.optim.Adam(ranker.parameters(), lr=learning_rate, weight_decay=weight_decay)
+    history: dict[str, list[float]] = {"step": [], "loss": [], "pair_accuracy": []}
+    ranker.train()
+    with tqdm(range(n_steps), desc="fit ranker", disable=not progress_bar) as steps:
+        for step in steps:
+            early_idx, late_idx = sampler.sample(batch_size)
+            earlier = ranker.to_tensor(sampler.frames[early_idx], check=False)
+            later = ranker.to_tensor(sampler.frames[late_idx], check=False)
+            loss_value, correct = ranking_loss(ranker, earlier, later, use_mixup, generator)
+            optimizer.zero_grad()
+            loss_value.backward()
+            optimizer.step()
+            if step % log_every == 0 or step == n_steps - 1:
+                history["step"].append(step)
+                history["loss"].append(loss_value.item())
+                history["pair_accuracy"].append(correct.item())
+                steps.set_postfix(loss=f"{loss_value.item():.4f}", acc=f"{correct.item():.3f}")
+    ranker.eval()
+    ranker.requires_grad_(False)
+    if loss == "bt":
+        ranker.offset.fill_(ranker.score(np.stack([t[0] for t in trajs])).mean())
+    metrics: dict[str, Any] = {"loss": loss, "n_steps": n_steps, "history": history}
+    metrics.update(evaluate_ranker(ranker, trajs, prefix="train_"))
+    if val_trajs is not None:
+        metrics.update(evaluate_ranker(ranker, val_trajs, prefix="val_"))
+    return ranker, metrics
+
+
+def evaluate_ranker(ranker: Ranker, trajectories: list[np.ndarray], prefix: str = "") -> dict[str, float]:
+    """
+    VOC (Spearman correlation of score and frame index) over trajectories, and ``p_RF`` at the ends.
+
+    :param ranker: the ranker
+    :param trajectories: validated trajectories
+    :param prefix: prepended to each metric's name
+    """
+    vocs, first, last = [], [], []
+    for trajectory in trajectories:
+        scores = ranker.score(trajectory).numpy()
+        vocs.append(value_order_correlation(scores))
+        first.append(1 / (1 + np.exp(-scores[0])))
+        last.append(1 / (1 + np.exp(-scores[-1])))
+    return {
+        f"{prefix}voc_mean": float(np.mean(vocs)),
+        f"{prefix}voc_std": float(np.std(vocs)),
+        f"{prefix}progress_first_frame": float(np.mean(first)),
+        f"{prefix}progress_last_frame": float(np.mean(last)),
+    }

@@ -1,0 +1,112 @@
+"""The learned reward of a transition, a pure batched function of its next state ``s'``."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from sb3_rank2reward.discriminator import Discriminator
+from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.spaces import InputSpec
+
+# p_RF and D are clipped to [EPS, 1 - EPS] as in the authors' code, so every term stays finite.
+EPS = 1e-5
+LOGIT_CLIP = math.log((1 - EPS) / EPS)  # about 11.51
+
+METHODS = ("rank2reward", "ranking_only", "gail", "airl", "env")
+
+
+@dataclass
+class RewardTerms:
+    """
+    The reward of a batch of states and its parts (float32 arrays of shape ``(batch,)``).
+
+    :param reward: the total reward
+    :param ranking: ``log p_RF(s')``, or zeros where the method has no ranking term
+    :param disc: the discriminator term (``logit D`` or ``D``), or zeros where the method has none
+    """
+
+    reward: np.ndarray
+    ranking: np.ndarray
+    disc: np.ndarray
+
+
+class LearnedReward:
+    """
+    ``r(s') = log p_RF(s') + alpha * logit D(s')`` and the baselines that reuse its parts, selected by name:
+
+    - ``"rank2reward"``: ``log sigmoid(u(s')) + alpha * logit D(s')`` (the paper's equation for r-hat);
+    - ``"ranking_only"``: ``log sigmoid(u(s'))``, the paper's ablation without the discriminator;
+    - ``"gail"``: ``D(s')``, the GAIL baseline as the paper's authors coded it;
+    - ``"airl"``: ``logit D(s') = log D - log(1 - D)``, the state-only AIRL baseline;
+    - ``"env"``: the environment's own reward (oracle); no network is evaluated.
+
+    ``p_RF`` and ``D`` are clipped to ``[1e-5, 1 - 1e-5]``. One forward pass per network scores a whole batch.
+
+    Example:
+        >>> reward = LearnedReward(ranker, disc, method="rank2reward", alpha=0.5)  # doctest: +SKIP
+        >>> terms = reward(next_states)  # doctest: +SKIP
+
+    :param ranker: the frozen ranker (needed by ``rank2reward`` and ``ranking_only``)
+    :param disc: the discriminator (needed by ``rank2reward``, ``gail`` and ``airl``)
+    :param method: one of :data:`METHODS`
+    :param alpha: weight of the discriminator term in ``rank2reward``
+    """
+
+    def __init__(
+        self,
+        ranker: Ranker | None,
+        disc: Discriminator | None,
+        method: str = "rank2reward",
+        alpha: float = 1.0,
+    ) -> None:
+        assert method in METHODS, f"method must be one of {METHODS}, not {method!r}"
+        self.method = method
+        self.alpha = float(alpha)
+        self.uses_ranker = method in ("rank2reward", "ranking_only")
+        self.uses_disc = method in ("rank2reward", "gail", "airl")
+        if self.uses_ranker and ranker is None:
+            raise ValueError(f"method {method!r} needs a ranker")
+        if self.uses_disc and disc is None:
+            raise ValueError(f"method {method!r} needs a discriminator")
+        self.ranker = ranker if self.uses_ranker else None
+        self.disc = disc if self.uses_disc else None
+        if self.ranker is not None and self.disc is not None and self.ranker.spec != self.disc.spec:
+            raise ValueError(f"ranker takes {self.ranker.spec} but the discriminator takes {self.disc.spec}")
+
+    @property
+    def spec(self) -> InputSpec | None:
+        """What the reward takes as input (``None`` for ``env``)."""
+        model = self.ranker if self.ranker is not None else self.disc
+        return None if model is None else model.spec
+
+    @property
+    def is_learned(self) -> bool:
+        """Whether the reward comes from networks (every method but ``env``)."""
+        return self.method != "env"
+
+    def __call__(self, next_states: np.ndarray, what: str = "states") -> RewardTerms:
+        """
+        Reward of a batch of next states.
+
+        :param next_states: array of shape ``(batch, *spec.shape)``
+        :param what: how to name the array in error messages
+        """
+        assert self.is_learned, "the 'env' method passes the environment's reward through; there is nothing to compute"
+        zeros = np.zeros(len(next_states), dtype=np.float32)
+        ranking, disc = zeros, zeros
+        states = next_states
+        if self.ranker is not None:
+            states = self.ranker.to_tensor(next_states, what=what)
+            ranking = F.logsigmoid(self.ranker.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)).numpy()
+        if self.disc is not None:
+            logit = self.disc.score(self.disc.to_tensor(states, what=what)).clamp(-LOGIT_CLIP, LOGIT_CLIP)
+            disc = (torch.sigmoid(logit) if self.method == "gail" else logit).numpy()
+        # for the baselines exactly one of the two terms is non-zero
+        weight = np.float32(self.alpha) if self.method == "rank2reward" else np.float32(1.0)
+        reward = ranking + weight * disc
+        return RewardTerms(reward=reward.astype(np.float32), ranking=ranking, disc=disc)

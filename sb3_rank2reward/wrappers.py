@@ -1,0 +1,161 @@
+"""Environment wrappers that replace the reward with the learned reward of the next state."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+
+from sb3_rank2reward.discriminator import Discriminator
+from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.reward import LearnedReward
+
+# info keys set on every step
+ENV_REWARD_KEY = "env_reward"  # the environment's own reward
+RANKING_KEY = "r2r_ranking"  # log p_RF(s')
+DISC_KEY = "r2r_disc"  # the discriminator term
+REWARD_INPUT_KEY = "r2r_reward_input"  # what the reward was computed from (read by DiscriminatorCallback)
+
+RewardInputFn = Callable[[gym.Env, Any], np.ndarray]
+
+
+def _make_reward(
+    ranker: Ranker | None, disc: Discriminator | None, method: str, alpha: float, reward: LearnedReward | None
+) -> LearnedReward:
+    if reward is not None:
+        assert ranker is None and disc is None, "pass either reward= or ranker/disc, not both"
+        return reward
+    return LearnedReward(ranker, disc, method=method, alpha=alpha)
+
+
+class Rank2RewardWrapper(gym.Wrapper):
+    """
+    Replace the reward of each step by the learned reward of the next state,
+    ``log p_RF(s') + alpha * logit D(s')`` by default (see :class:`~sb3_rank2reward.reward.LearnedReward`).
+
+    The reward's input is the observation (or its ``ranker.spec.key`` for Dict observations) unless
+    ``reward_input_fn`` computes it otherwise, e.g. camera frames for a policy that sees states.
+    ``info`` gets ``"env_reward"``, ``"r2r_ranking"``, ``"r2r_disc"`` and ``"r2r_reward_input"``.
+
+    Example:
+        >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc)  # doctest: +SKIP
+        >>> model = SAC("MlpPolicy", env).learn(10_000, callback=DiscriminatorCallback(expert))  # doctest: +SKIP
+
+    :param env: the environment
+    :param ranker: the frozen ranker
+    :param disc: the discriminator, retrained during RL by :class:`~sb3_rank2reward.callbacks.DiscriminatorCallback`
+    :param method: which reward (see :data:`~sb3_rank2reward.reward.METHODS`)
+    :param alpha: weight of the discriminator term
+    :param reward_input_fn: ``f(env, next_obs) -> reward input``; ``None`` uses the observation
+    :param reward_input_space: the space of ``reward_input_fn``'s output, checked against the networks
+    :param reward: a ready :class:`LearnedReward`, instead of ``ranker``, ``disc``, ``method`` and ``alpha``
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        ranker: Ranker | None = None,
+        disc: Discriminator | None = None,
+        method: str = "rank2reward",
+        alpha: float = 1.0,
+        reward_input_fn: RewardInputFn | None = None,
+        reward_input_space: gym.Space | None = None,
+        reward: LearnedReward | None = None,
+    ) -> None:
+        super().__init__(env)
+        self.reward_fn = _make_reward(ranker, disc, method, alpha, reward)
+        self.reward_input_fn = reward_input_fn
+        spec = self.reward_fn.spec
+        if spec is not None:
+            if reward_input_fn is None:
+                spec.check_space(env.observation_space)
+            elif reward_input_space is not None:
+                spec.check_space(reward_input_space, what="reward_input_space")
+
+    @property
+    def reward_input_is_observation(self) -> bool:
+        """Whether the reward is computed from the observation (so a replay buffer holds its inputs)."""
+        return self.reward_input_fn is None
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        info[ENV_REWARD_KEY] = float(env_reward)
+        if not self.reward_fn.is_learned:
+            return obs, env_reward, terminated, truncated, info
+        if self.reward_input_fn is None:
+            reward_input = self.reward_fn.spec.select(obs)
+        else:
+            reward_input = np.asarray(self.reward_input_fn(self.env, obs))
+        terms = self.reward_fn(reward_input[None], what="reward input")
+        info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking[0]), float(terms.disc[0])
+        info[REWARD_INPUT_KEY] = reward_input
+        return obs, float(terms.reward[0]), terminated, truncated, info
+
+    def load_discriminator_state(self, state_dict: dict) -> None:
+        """Copy new discriminator weights in (how the callback updates copies in subprocesses)."""
+        assert self.reward_fn.disc is not None, "this reward has no discriminator"
+        self.reward_fn.disc.load_state_dict(state_dict)
+
+
+class Rank2RewardVecWrapper(VecEnvWrapper):
+    """
+    The vectorised counterpart of :class:`Rank2RewardWrapper`: one batched reward for all sub-environments,
+    computed in the main process. The reward's input is the observation (or its Dict key); the true final
+    observation of an episode is taken from ``info["terminal_observation"]``.
+
+    Wrap it inside ``VecNormalize`` (``VecNormalize(Rank2RewardVecWrapper(venv, ...))``), so that it sees raw
+    observations.
+
+    :param venv: the vectorised environment
+    :param ranker: the frozen ranker
+    :param disc: the discriminator
+    :param method: which reward (see :data:`~sb3_rank2reward.reward.METHODS`)
+    :param alpha: weight of the discriminator term
+    :param reward: a ready :class:`LearnedReward`, instead of ``ranker``, ``disc``, ``method`` and ``alpha``
+    """
+
+    reward_input_is_observation = True
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        ranker: Ranker | None = None,
+        disc: Discriminator | None = None,
+        method: str = "rank2reward",
+        alpha: float = 1.0,
+        reward: LearnedReward | None = None,
+    ) -> None:
+        inner: VecEnv = venv
+        while isinstance(inner, VecEnvWrapper):
+            if isinstance(inner, VecNormalize):
+                raise ValueError("Rank2RewardVecWrapper must wrap the raw environment, inside VecNormalize: "
+                                 "VecNormalize(Rank2RewardVecWrapper(venv, ...)), so that it sees raw observations")
+            inner = inner.venv
+        super().__init__(venv)
+        self.reward_fn = _make_reward(ranker, disc, method, alpha, reward)
+        if self.reward_fn.spec is not None:
+            self.reward_fn.spec.check_space(venv.observation_space)
+
+    def reset(self) -> Any:
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, env_rewards, dones, infos = self.venv.step_wait()
+        for info, env_reward in zip(infos, env_rewards, strict=True):
+            info[ENV_REWARD_KEY] = float(env_reward)
+        if not self.reward_fn.is_learned:
+            return obs, env_rewards, dones, infos
+        spec = self.reward_fn.spec
+        next_states = np.array(spec.select(obs))  # a copy: terminal observations are put in below
+        for i in np.flatnonzero(dones):
+            if infos[i].get("terminal_observation") is not None:
+                next_states[i] = spec.select(infos[i]["terminal_observation"])
+        terms = self.reward_fn(next_states, what="observations")
+        for i, info in enumerate(infos):
+            info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking[i]), float(terms.disc[i])
+            info[REWARD_INPUT_KEY] = next_states[i]
+        return obs, terms.reward, dones, infos

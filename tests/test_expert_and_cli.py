@@ -1,0 +1,57 @@
+import json
+
+import numpy as np
+import pytest
+
+from sb3_rank2reward import Ranker
+from sb3_rank2reward.cli import load_trajectory_arrays, main
+from sb3_rank2reward.demo import reference_returns
+from sb3_rank2reward.experts import PendulumExpert, collect_pendulum_demos
+
+
+def test_pendulum_expert_swings_up_and_beats_random():
+    reference = reference_returns(5)
+    assert reference["expert"] > -250 > -800 > reference["random"]
+    demos = collect_pendulum_demos(3, seed=7)
+    for states in demos["states"]:
+        assert states.shape == (201, 3) and states.dtype == np.float32
+        assert states[-20:, 0].min() > 0.95, "the pendulum ends upright (cos theta near 1)"
+
+
+def test_pendulum_demos_with_frames():
+    pytest.importorskip("pygame")
+    demos = collect_pendulum_demos(1, seed=0, render=True, max_episode_steps=5)
+    frames = demos["frames"][0]
+    assert frames.shape[0] == 6 and frames.dtype == np.uint8 and frames.ndim == 4
+    assert frames.std() > 0, "frames are not blank"
+
+
+def test_cli_record_then_fit(tmp_path, capsys):
+    demos = tmp_path / "demos.npz"
+    assert main(["record-demos", "--episodes", "3", "--out", str(demos)]) == 0
+    assert len(load_trajectory_arrays(demos)) == 3
+    out = tmp_path / "ranker"
+    assert main(["fit-ranker", str(demos), "--out", str(out), "--steps", "20"]) == 0
+    assert Ranker.load(out).spec.shape == (3,)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert "train_voc_mean" in metrics and len(metrics["history"]["loss"]) > 0
+
+
+def test_cli_bad_inputs_name_the_file(tmp_path, capsys):
+    assert main(["fit-ranker", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "r")]) == 2
+    assert "missing.npz: no such file" in capsys.readouterr().err
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"garbage")
+    assert main(["fit-ranker", str(bad), "--out", str(tmp_path / "r")]) == 2
+    assert "bad.npz: cannot be read" in capsys.readouterr().err
+    one_frame = tmp_path / "short.npz"
+    np.savez(one_frame, a=np.zeros((1, 3), np.float32))
+    assert main(["fit-ranker", str(one_frame), "--out", str(tmp_path / "r")]) == 2
+    assert "has 1 frame" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists(), "no ranker directory is left behind"
+
+
+def test_natural_order_of_npy_folder(tmp_path):
+    for i in (10, 2, 1):
+        np.save(tmp_path / f"traj_{i}.npy", np.full((3, 2), i, np.float32))
+    assert [int(t[0, 0]) for t in load_trajectory_arrays(tmp_path)] == [1, 2, 10]

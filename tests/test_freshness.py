@@ -1,0 +1,213 @@
+"""DESIGN.md invariant 1 and 3: every reward a learner trains on is the current reward of its stored next state."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from sb3_contrib import TQC
+from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+from stable_baselines3.her import HerReplayBuffer
+
+from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardVecWrapper, Rank2RewardWrapper, fit_ranker
+from sb3_rank2reward.buffers import check_relabel_support, stored_reward_inputs
+
+TINY = dict(policy_kwargs=dict(net_arch=[16, 16]), batch_size=32, learning_starts=32, seed=0)
+
+
+def assert_fresh(model, callback: DiscriminatorCallback) -> int:
+    """Compare every stored reward with the current reward function of its stored next state."""
+    buffer = model.replay_buffer
+    reward_fn = callback.reward_fn
+    states = stored_reward_inputs(buffer, reward_fn.spec, callback.side)
+    expected = reward_fn(states.reshape(-1, *reward_fn.spec.shape)).reward.reshape(len(states), buffer.n_envs)
+    np.testing.assert_allclose(buffer.rewards[: len(states)], expected, atol=1e-5, rtol=0)
+    return len(states)
+
+
+def check_before_every_gradient_step(model, callback):
+    """Wrap ``model.train`` so that freshness is asserted right before each call."""
+    original, counter = model.train, {"train_calls": 0}
+
+    def train(*args, **kwargs):
+        assert_fresh(model, callback)
+        counter["train_calls"] += 1
+        return original(*args, **kwargs)
+
+    model.train = train
+    return counter
+
+
+def pendulum_env(ranker, disc, n_envs=1, vec_env_cls=DummyVecEnv, **wrapper_kwargs):
+    return make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0, vec_env_cls=vec_env_cls,
+                        wrapper_class=Rank2RewardWrapper,
+                        wrapper_kwargs=dict(ranker=ranker, disc=disc, **wrapper_kwargs))
+
+
+@pytest.mark.parametrize("n_envs", [1, 4])
+def test_sac_rewards_stay_fresh_after_wraparound(pendulum_ranker, pendulum_disc, pendulum_demos, n_envs):
+    env = pendulum_env(pendulum_ranker, pendulum_disc, n_envs=n_envs)
+    model = SAC("MlpPolicy", env, buffer_size=120 // n_envs * n_envs, **TINY)
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32)
+    counter = check_before_every_gradient_step(model, callback)
+    model.learn(400, callback=callback)
+    assert model.replay_buffer.full, "the test must cover a buffer that has wrapped around"
+    assert callback.n_updates >= 5
+    assert counter["train_calls"] > 50
+    assert assert_fresh(model, callback) == model.replay_buffer.buffer_size
+
+
+@pytest.mark.parametrize("algo", [TD3, DDPG, TQC])
+def test_other_off_policy_learners(pendulum_ranker, pendulum_disc, pendulum_demos, algo):
+    model = algo("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=100, **TINY)
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=30, gradient_steps=2, batch_size=32)
+    counter = check_before_every_gradient_step(model, callback)
+    model.learn(200, callback=callback)
+    assert callback.n_updates >= 3 and counter["train_calls"] > 50
+    assert_fresh(model, callback)
+
+
+def test_subprocess_envs_receive_new_discriminator(pendulum_ranker, pendulum_disc, pendulum_demos):
+    env = pendulum_env(pendulum_ranker, pendulum_disc, n_envs=2, vec_env_cls=SubprocVecEnv)
+    try:
+        model = SAC("MlpPolicy", env, buffer_size=100, **TINY)
+        callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=30, gradient_steps=2, batch_size=32)
+        check_before_every_gradient_step(model, callback)
+        model.learn(240, callback=callback)
+        assert callback.n_updates >= 3
+        assert_fresh(model, callback)
+        # the copies in the subprocesses score a state exactly as the main process does
+        state = pendulum_demos["states"][0][:1]
+        remote = env.env_method("get_wrapper_attr", "reward_fn")
+        for copy in remote:
+            assert copy.disc is not callback.reward_fn.disc
+            np.testing.assert_array_equal(copy(state).reward, callback.reward_fn(state).reward)
+    finally:
+        env.close()
+
+
+def test_vec_wrapper_and_vecnormalize(pendulum_ranker, pendulum_disc, pendulum_demos):
+    venv = VecNormalize(Rank2RewardVecWrapper(make_vec_env("Pendulum-v1", n_envs=4, seed=0),
+                                              pendulum_ranker, pendulum_disc))
+    model = SAC("MlpPolicy", venv, buffer_size=100, **TINY)
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32)
+    check_before_every_gradient_step(model, callback)
+    model.learn(880, callback=callback)
+    assert model.replay_buffer.full and callback.n_updates >= 5
+    assert_fresh(model, callback)
+
+
+def test_gym_wrapper_under_vecnormalize(pendulum_ranker, pendulum_disc, pendulum_demos):
+    venv = VecNormalize(pendulum_env(pendulum_ranker, pendulum_disc, n_envs=2))
+    model = SAC("MlpPolicy", venv, buffer_size=150, **TINY)
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32)
+    check_before_every_gradient_step(model, callback)
+    model.learn(440, callback=callback)
+    assert_fresh(model, callback)
+
+
+def test_retraining_d_changes_the_reward_the_learner_trains_on(pendulum_ranker, pendulum_disc, pendulum_demos):
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=1000, **TINY)
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=10**9, batch_size=32)
+    model.learn(100, callback=callback)
+    assert callback.n_updates == 0
+    before = model.replay_buffer.rewards[:100].copy()
+    callback.update_discriminator()
+    after = model.replay_buffer.rewards[:100]
+    assert np.abs(after - before).max() > 1e-3, "retraining D must change the stored rewards"
+    assert_fresh(model, callback)
+    # and what a gradient step samples is the new reward
+    batch = model.replay_buffer.sample(64)
+    expected = callback.reward_fn(batch.next_observations.numpy()).reward
+    np.testing.assert_allclose(batch.rewards.numpy().ravel(), expected, atol=1e-5)
+
+
+def angle_image(obs: np.ndarray) -> np.ndarray:
+    """A cheap 12x12 'camera frame' of the pendulum: a bright pixel at the tip."""
+    image = np.zeros((12, 12, 3), np.uint8)
+    x, y = round(5.5 + 5 * float(obs[1])), round(5.5 - 5 * float(obs[0]))
+    image[y, x] = 255
+    return image
+
+
+def test_reward_from_frames_while_policy_sees_states(pendulum_demos):
+    frames = [np.stack([angle_image(s) for s in states]) for states in pendulum_demos["states"]]
+    ranker, _ = fit_ranker(frames, n_steps=30, hidden_sizes=(16,), progress_bar=False)
+    disc = Discriminator.like(ranker)
+    env = pendulum_env(ranker, disc, n_envs=2, reward_input_fn=lambda env, obs: angle_image(obs),
+                       reward_input_space=gym.spaces.Box(0, 255, (12, 12, 3), np.uint8))
+    model = SAC("MlpPolicy", env, buffer_size=100, **TINY)
+    callback = DiscriminatorCallback(frames, train_freq=40, gradient_steps=2, batch_size=32)
+    check_before_every_gradient_step(model, callback)
+    model.learn(300, callback=callback)
+    assert callback.side is not None and model.replay_buffer.full
+    # the side buffer holds the frames of the stored next states, slot for slot
+    next_obs = model.replay_buffer.next_observations
+    np.testing.assert_array_equal(callback.side.states[7, 1], angle_image(next_obs[7, 1]))
+    assert_fresh(model, callback)
+
+
+@pytest.mark.parametrize("algo", [PPO, A2C])
+def test_on_policy_updates_between_rollouts(pendulum_ranker, pendulum_disc, pendulum_demos, algo):
+    class RolloutChecker(BaseCallback):
+        """Before D is updated, the rollout's rewards equal the reward of the D that made them."""
+
+        def _on_rollout_start(self):
+            self.states, self.rewards = [], []
+
+        def _on_step(self):
+            self.states += [info["r2r_reward_input"] for info in self.locals["infos"]]
+            self.rewards += list(self.locals["rewards"])
+            return True
+
+        def _on_rollout_end(self):
+            expected = disc_callback.reward_fn(np.stack(self.states)).reward
+            np.testing.assert_allclose(np.array(self.rewards), expected, atol=1e-5)
+            self.checked = getattr(self, "checked", 0) + 1
+
+    n_steps = 64 if algo is PPO else 16
+    model = algo("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc, n_envs=2), n_steps=n_steps, seed=0,
+                 policy_kwargs=dict(net_arch=[16]), **(dict(batch_size=64) if algo is PPO else {}))
+    disc_callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=2 * n_steps, gradient_steps=2,
+                                          batch_size=32)
+    checker = RolloutChecker()
+    model.learn(2 * n_steps * 6, callback=CallbackList([checker, disc_callback]))
+    assert checker.checked == 6
+    assert disc_callback.n_updates == 6
+
+
+def test_configurations_that_cannot_be_kept_fresh_are_refused(pendulum_ranker, pendulum_disc, pendulum_demos):
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=100,
+                optimize_memory_usage=True, replay_buffer_kwargs=dict(handle_timeout_termination=False), **TINY)
+    with pytest.raises(ValueError, match="optimize_memory_usage=True"):
+        model.learn(10, callback=DiscriminatorCallback(pendulum_demos["states"]))
+    with pytest.raises(ValueError, match="HerReplayBuffer recomputes rewards"):
+        check_relabel_support(HerReplayBuffer.__new__(HerReplayBuffer))
+    check_relabel_support(ReplayBuffer(10, gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, (1,))))
+    plain = SAC("MlpPolicy", make_vec_env("Pendulum-v1"), **TINY)
+    with pytest.raises(ValueError, match="computes no learned reward"):
+        plain.learn(10, callback=DiscriminatorCallback(pendulum_demos["states"]))
+
+
+def test_ranking_only_trains_no_discriminator(pendulum_ranker, pendulum_demos):
+    env = pendulum_env(pendulum_ranker, None, method="ranking_only")
+    model = SAC("MlpPolicy", env, buffer_size=100, **TINY)
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=20)
+    model.learn(100, callback=callback)
+    assert callback.n_updates == 0
+    assert_fresh(model, callback)
+
+
+def test_metrics_reach_the_sb3_logger(tmp_path, pendulum_ranker, pendulum_disc, pendulum_demos):
+    from stable_baselines3.common.logger import configure
+
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=200, **TINY)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=50, gradient_steps=2, batch_size=32)
+    model.learn(400, callback=callback, log_interval=1)  # Pendulum episodes are 200 steps: two dumps
+    header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
+    for key in ("r2r/disc_loss", "r2r/disc_acc_expert", "r2r/disc_acc_policy", "r2r/ranking_term", "r2r/disc_term",
+                "r2r/reward", "r2r/relabel_seconds"):
+        assert key in header

@@ -1,0 +1,105 @@
+import numpy as np
+import pytest
+import torch
+
+from sb3_rank2reward import Ranker, fit_ranker
+from sb3_rank2reward.metrics import spearman, value_order_correlation
+from tests.conftest import ramp_images, ramp_trajectories
+
+
+@pytest.mark.parametrize("loss", ["bce", "bt"])
+@pytest.mark.parametrize("use_mixup", [True, False])
+def test_ranker_learns_progress(loss, use_mixup):
+    ranker, metrics = fit_ranker(ramp_trajectories(), loss=loss, use_mixup=use_mixup, n_steps=400,
+                                 learning_rate=1e-3, progress_bar=False, val_trajectories=ramp_trajectories(seed=1))
+    assert metrics["train_voc_mean"] > 0.9
+    assert metrics["val_voc_mean"] > 0.9
+    assert metrics["val_progress_last_frame"] > metrics["val_progress_first_frame"] + 0.2
+    assert metrics["history"]["loss"][-1] < metrics["history"]["loss"][0]
+    assert not any(p.requires_grad for p in ranker.parameters()), "a fitted ranker is frozen"
+
+
+def test_bce_is_calibrated_to_time_fraction():
+    ranker, _ = fit_ranker(ramp_trajectories(n=16), loss="bce", n_steps=1500, learning_rate=1e-3, progress_bar=False)
+    traj = ramp_trajectories(seed=5)[0]
+    progress = ranker.progress(traj)
+    target = np.arange(len(traj)) / (len(traj) - 1)
+    assert np.abs(progress - target).mean() < 0.15
+
+
+def test_bt_is_anchored_at_start_frames():
+    trajs = ramp_trajectories(n=16)
+    ranker, _ = fit_ranker(trajs, loss="bt", n_steps=500, learning_rate=1e-3, progress_bar=False)
+    starts = ranker.score(np.stack([t[0] for t in trajs])).numpy()
+    assert abs(starts.mean()) < 1e-4
+    assert ranker.score(np.stack([t[-1] for t in trajs])).numpy().mean() > 1.0
+
+
+def test_same_seed_same_ranker_different_seed_different_ranker():
+    def fit(seed):
+        return fit_ranker(ramp_trajectories(), n_steps=50, seed=seed, progress_bar=False)[0]
+
+    a, b, c = fit(3), fit(3), fit(4)
+    states = ramp_trajectories(seed=9)[0]
+    assert torch.equal(a.score(states), b.score(states))
+    assert not torch.equal(a.score(states), c.score(states))
+
+
+@pytest.mark.parametrize("channels_last", [True, False])
+def test_image_ranker(channels_last):
+    trajs = ramp_images(channels_last=channels_last)
+    ranker, metrics = fit_ranker(trajs, n_steps=150, learning_rate=1e-3, hidden_sizes=(32,), progress_bar=False)
+    assert ranker.spec.kind == "image" and ranker.spec.layout == ("hwc" if channels_last else "chw")
+    assert metrics["train_voc_mean"] > 0.9
+
+
+def test_dict_observation_key():
+    trajs = [{"state": t, "other": np.zeros((len(t), 2), np.float32)} for t in ramp_trajectories()]
+    ranker, metrics = fit_ranker(trajs, key="state", n_steps=300, learning_rate=1e-3, progress_bar=False)
+    assert ranker.spec.key == "state"
+    assert metrics["train_voc_mean"] > 0.9
+    with pytest.raises(ValueError, match="say which one to use with key="):
+        fit_ranker(trajs, n_steps=1, progress_bar=False)
+    with pytest.raises(ValueError, match="no key 'missing'"):
+        fit_ranker(trajs, key="missing", n_steps=1, progress_bar=False)
+
+
+def test_bad_expert_sets_are_refused():
+    with pytest.raises(ValueError, match="empty"):
+        fit_ranker([], n_steps=1, progress_bar=False)
+    with pytest.raises(ValueError, match=r"\[1\] has 1 frame"):
+        fit_ranker([np.zeros((5, 3), np.float32), np.zeros((1, 3), np.float32)], n_steps=1, progress_bar=False)
+    nan = ramp_trajectories()
+    nan[2][4, 1] = np.nan
+    with pytest.raises(ValueError, match=r"expert trajectories\[2\] contain NaN.*index 4"):
+        fit_ranker(nan, n_steps=1, progress_bar=False)
+    with pytest.raises(ValueError, match="shape"):
+        fit_ranker([np.zeros((5, 3), np.float32), np.zeros((5, 4), np.float32)], n_steps=1, progress_bar=False)
+    with pytest.raises(ValueError, match="dtype bool"):
+        fit_ranker([np.zeros((5, 3), bool)], n_steps=1, progress_bar=False)
+    with pytest.raises(ValueError, match="neither HWC nor CHW"):
+        fit_ranker([np.zeros((5, 8, 8, 7), np.uint8)], n_steps=1, progress_bar=False)
+
+
+def test_scoring_wrong_input_is_refused(pendulum_ranker):
+    with pytest.raises(ValueError, match=r"shape \(4,\) per state, the network expects \(3,\)"):
+        pendulum_ranker.score(np.zeros((2, 4), np.float32))
+    with pytest.raises(ValueError, match="NaN"):
+        pendulum_ranker.score(np.array([[0.0, np.nan, 1.0]], np.float32))
+    image_ranker = fit_ranker(ramp_images(), n_steps=1, hidden_sizes=(8,), progress_bar=False)[0]
+    with pytest.raises(ValueError, match="must be uint8 images, got dtype float32"):
+        image_ranker.score(np.zeros((1, 16, 16, 3), np.float32))
+
+
+def test_batched_scores_match_single_scores(pendulum_ranker, pendulum_demos):
+    states = pendulum_demos["states"][0]
+    batched = pendulum_ranker.score(states).numpy()
+    single = np.array([pendulum_ranker.score(s[None]).item() for s in states])
+    np.testing.assert_allclose(batched, single, atol=1e-5)
+
+
+def test_rank_metrics():
+    assert value_order_correlation(np.arange(10.0)) == pytest.approx(1.0)
+    assert value_order_correlation(-np.arange(10.0)) == pytest.approx(-1.0)
+    assert spearman(np.array([1, 2, 2, 3]), np.array([1, 2, 3, 4])) == pytest.approx(0.9486832980505138)
+    assert isinstance(Ranker, type)

@@ -1,0 +1,71 @@
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from sb3_rank2reward import Discriminator, LearnedReward
+from sb3_rank2reward.reward import LOGIT_CLIP
+
+
+@pytest.fixture()
+def states(pendulum_demos):
+    return pendulum_demos["states"][1]
+
+
+def expected_parts(ranker, disc, states):
+    u = ranker.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)
+    d = disc.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)
+    return F.logsigmoid(u).numpy(), d.numpy(), torch.sigmoid(d).numpy()
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.5, 2.0])
+def test_rank2reward_formula(pendulum_ranker, pendulum_disc, states, alpha):
+    log_p, logit_d, _ = expected_parts(pendulum_ranker, pendulum_disc, states)
+    terms = LearnedReward(pendulum_ranker, pendulum_disc, alpha=alpha)(states)
+    np.testing.assert_allclose(terms.reward, log_p + alpha * logit_d, atol=1e-6)
+    np.testing.assert_allclose(terms.ranking, log_p, atol=1e-6)
+    np.testing.assert_allclose(terms.disc, logit_d, atol=1e-6)
+    assert terms.reward.dtype == np.float32 and terms.reward.shape == (len(states),)
+
+
+def test_baselines(pendulum_ranker, pendulum_disc, states):
+    log_p, logit_d, d = expected_parts(pendulum_ranker, pendulum_disc, states)
+    np.testing.assert_allclose(LearnedReward(pendulum_ranker, None, "ranking_only")(states).reward, log_p, atol=1e-6)
+    np.testing.assert_allclose(LearnedReward(None, pendulum_disc, "gail")(states).reward, d, atol=1e-6)
+    np.testing.assert_allclose(LearnedReward(None, pendulum_disc, "airl")(states).reward, logit_d, atol=1e-6)
+    assert not LearnedReward(None, None, "env").is_learned
+
+
+def test_missing_networks_and_unknown_method(pendulum_ranker, pendulum_disc):
+    with pytest.raises(ValueError, match="needs a ranker"):
+        LearnedReward(None, pendulum_disc, "rank2reward")
+    with pytest.raises(ValueError, match="needs a discriminator"):
+        LearnedReward(pendulum_ranker, None, "airl")
+    with pytest.raises(AssertionError, match="method must be one of"):
+        LearnedReward(pendulum_ranker, pendulum_disc, "vail")
+    other = Discriminator.from_expert([np.zeros((4, 5), np.float32)])
+    with pytest.raises(ValueError, match="discriminator takes"):
+        LearnedReward(pendulum_ranker, other)
+
+
+def test_terms_are_clipped(pendulum_ranker, pendulum_disc):
+    with torch.no_grad():
+        pendulum_disc.net.head[-1].bias.fill_(1e4)
+        pendulum_ranker_offset = pendulum_ranker.offset.clone()
+        pendulum_ranker.offset.fill_(1e4)
+    try:
+        terms = LearnedReward(pendulum_ranker, pendulum_disc)(np.zeros((3, 3), np.float32))
+    finally:
+        pendulum_ranker.offset.copy_(pendulum_ranker_offset)
+    np.testing.assert_allclose(terms.disc, LOGIT_CLIP, rtol=1e-6)
+    np.testing.assert_allclose(terms.ranking, np.log(1e-5), rtol=1e-4)
+    assert np.isfinite(terms.reward).all()
+
+
+def test_one_forward_pass_per_network(pendulum_ranker, pendulum_disc, states, monkeypatch):
+    calls = []
+    for model in (pendulum_ranker, pendulum_disc):
+        original = model.net.forward
+        monkeypatch.setattr(model.net, "forward", lambda x, f=original: calls.append(len(x)) or f(x))
+    LearnedReward(pendulum_ranker, pendulum_disc)(states)
+    assert calls == [len(states), len(states)]
