@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+import torch
 
 from sb3_rank2reward import Discriminator, fit_ranker
 from sb3_rank2reward.experts import collect_pendulum_demos
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # one thread per worker process: two workers with two threads each on two cores run many times slower
+    torch.set_num_threads(1)
 
 
 def ramp_trajectories(n: int = 8, length: int = 30, dim: int = 3, seed: int = 0) -> list[np.ndarray]:

@@ -14,7 +14,9 @@ from stable_baselines3.her import HerReplayBuffer
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardVecWrapper, Rank2RewardWrapper, fit_ranker
 from sb3_rank2reward.buffers import check_relabel_support, stored_reward_inputs
 
-TINY = dict(policy_kwargs=dict(net_arch=[16, 16]), batch_size=32, learning_starts=32, seed=0)
+def tiny() -> dict:
+    """Small, fast learner settings (a fresh dict each time: SB3 writes into policy_kwargs)."""
+    return dict(policy_kwargs=dict(net_arch=[16, 16]), batch_size=32, learning_starts=32, seed=0)
 
 
 def assert_fresh(model, callback: DiscriminatorCallback) -> int:
@@ -49,7 +51,7 @@ def pendulum_env(ranker, disc, n_envs=1, vec_env_cls=DummyVecEnv, **wrapper_kwar
 @pytest.mark.parametrize("n_envs", [1, 4])
 def test_sac_rewards_stay_fresh_after_wraparound(pendulum_ranker, pendulum_disc, pendulum_demos, n_envs):
     env = pendulum_env(pendulum_ranker, pendulum_disc, n_envs=n_envs)
-    model = SAC("MlpPolicy", env, buffer_size=120 // n_envs * n_envs, **TINY)
+    model = SAC("MlpPolicy", env, buffer_size=120 // n_envs * n_envs, **tiny())
     callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32)
     counter = check_before_every_gradient_step(model, callback)
     model.learn(400, callback=callback)
@@ -61,7 +63,7 @@ def test_sac_rewards_stay_fresh_after_wraparound(pendulum_ranker, pendulum_disc,
 
 @pytest.mark.parametrize("algo", [TD3, DDPG, TQC])
 def test_other_off_policy_learners(pendulum_ranker, pendulum_disc, pendulum_demos, algo):
-    model = algo("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=100, **TINY)
+    model = algo("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=100, **tiny())
     callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=30, gradient_steps=2, batch_size=32)
     counter = check_before_every_gradient_step(model, callback)
     model.learn(200, callback=callback)
@@ -72,7 +74,7 @@ def test_other_off_policy_learners(pendulum_ranker, pendulum_disc, pendulum_demo
 def test_subprocess_envs_receive_new_discriminator(pendulum_ranker, pendulum_disc, pendulum_demos):
     env = pendulum_env(pendulum_ranker, pendulum_disc, n_envs=2, vec_env_cls=SubprocVecEnv)
     try:
-        model = SAC("MlpPolicy", env, buffer_size=100, **TINY)
+        model = SAC("MlpPolicy", env, buffer_size=100, **tiny())
         callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=30, gradient_steps=2, batch_size=32)
         check_before_every_gradient_step(model, callback)
         model.learn(240, callback=callback)
@@ -91,7 +93,7 @@ def test_subprocess_envs_receive_new_discriminator(pendulum_ranker, pendulum_dis
 def test_vec_wrapper_and_vecnormalize(pendulum_ranker, pendulum_disc, pendulum_demos):
     venv = VecNormalize(Rank2RewardVecWrapper(make_vec_env("Pendulum-v1", n_envs=4, seed=0),
                                               pendulum_ranker, pendulum_disc))
-    model = SAC("MlpPolicy", venv, buffer_size=100, **TINY)
+    model = SAC("MlpPolicy", venv, buffer_size=100, **tiny())
     callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32)
     check_before_every_gradient_step(model, callback)
     model.learn(880, callback=callback)
@@ -101,7 +103,7 @@ def test_vec_wrapper_and_vecnormalize(pendulum_ranker, pendulum_disc, pendulum_d
 
 def test_gym_wrapper_under_vecnormalize(pendulum_ranker, pendulum_disc, pendulum_demos):
     venv = VecNormalize(pendulum_env(pendulum_ranker, pendulum_disc, n_envs=2))
-    model = SAC("MlpPolicy", venv, buffer_size=150, **TINY)
+    model = SAC("MlpPolicy", venv, buffer_size=150, **tiny())
     callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32)
     check_before_every_gradient_step(model, callback)
     model.learn(440, callback=callback)
@@ -109,7 +111,7 @@ def test_gym_wrapper_under_vecnormalize(pendulum_ranker, pendulum_disc, pendulum
 
 
 def test_retraining_d_changes_the_reward_the_learner_trains_on(pendulum_ranker, pendulum_disc, pendulum_demos):
-    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=1000, **TINY)
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=1000, **tiny())
     callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=10**9, batch_size=32)
     model.learn(100, callback=callback)
     assert callback.n_updates == 0
@@ -138,7 +140,7 @@ def test_reward_from_frames_while_policy_sees_states(pendulum_demos):
     disc = Discriminator.like(ranker)
     env = pendulum_env(ranker, disc, n_envs=2, reward_input_fn=lambda env, obs: angle_image(obs),
                        reward_input_space=gym.spaces.Box(0, 255, (12, 12, 3), np.uint8))
-    model = SAC("MlpPolicy", env, buffer_size=100, **TINY)
+    model = SAC("MlpPolicy", env, buffer_size=100, **tiny())
     callback = DiscriminatorCallback(frames, train_freq=40, gradient_steps=2, batch_size=32)
     check_before_every_gradient_step(model, callback)
     model.learn(300, callback=callback)
@@ -180,20 +182,20 @@ def test_on_policy_updates_between_rollouts(pendulum_ranker, pendulum_disc, pend
 
 def test_configurations_that_cannot_be_kept_fresh_are_refused(pendulum_ranker, pendulum_disc, pendulum_demos):
     model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=100,
-                optimize_memory_usage=True, replay_buffer_kwargs=dict(handle_timeout_termination=False), **TINY)
+                optimize_memory_usage=True, replay_buffer_kwargs=dict(handle_timeout_termination=False), **tiny())
     with pytest.raises(ValueError, match="optimize_memory_usage=True"):
         model.learn(10, callback=DiscriminatorCallback(pendulum_demos["states"]))
     with pytest.raises(ValueError, match="HerReplayBuffer recomputes rewards"):
         check_relabel_support(HerReplayBuffer.__new__(HerReplayBuffer))
     check_relabel_support(ReplayBuffer(10, gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, (1,))))
-    plain = SAC("MlpPolicy", make_vec_env("Pendulum-v1"), **TINY)
+    plain = SAC("MlpPolicy", make_vec_env("Pendulum-v1"), **tiny())
     with pytest.raises(ValueError, match="computes no learned reward"):
         plain.learn(10, callback=DiscriminatorCallback(pendulum_demos["states"]))
 
 
 def test_ranking_only_trains_no_discriminator(pendulum_ranker, pendulum_demos):
     env = pendulum_env(pendulum_ranker, None, method="ranking_only")
-    model = SAC("MlpPolicy", env, buffer_size=100, **TINY)
+    model = SAC("MlpPolicy", env, buffer_size=100, **tiny())
     callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=20)
     model.learn(100, callback=callback)
     assert callback.n_updates == 0
@@ -203,7 +205,7 @@ def test_ranking_only_trains_no_discriminator(pendulum_ranker, pendulum_demos):
 def test_metrics_reach_the_sb3_logger(tmp_path, pendulum_ranker, pendulum_disc, pendulum_demos):
     from stable_baselines3.common.logger import configure
 
-    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=200, **TINY)
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=200, **tiny())
     model.set_logger(configure(str(tmp_path), ["csv"]))
     callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=50, gradient_steps=2, batch_size=32)
     model.learn(400, callback=callback, log_interval=1)  # Pendulum episodes are 200 steps: two dumps

@@ -1,0 +1,62 @@
+"""Frame preprocessing shared by training and the reward wrapper: subsampling, crop, resize."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FramePreprocessing:
+    """
+    How raw frames become ranker inputs; saved with the ranker so that the reward wrapper does the same.
+
+    :param every: keep every n-th frame of a video (1 keeps all)
+    :param fps: instead of ``every``, resample to this many frames per second (videos with timestamps only)
+    :param crop: ``(x, y, width, height)`` of the region to keep, in source pixels, applied before resizing
+    :param size: ``(width, height)`` to resize to, or ``None`` to keep the (cropped) size
+    :param flip: turn frames upside down and mirror them (both axes), e.g. for Meta-World's corner cameras
+    """
+
+    every: int = 1
+    fps: float | None = None
+    crop: tuple[int, int, int, int] | None = None
+    size: tuple[int, int] | None = None
+    flip: bool = False
+
+    def __post_init__(self) -> None:
+        assert self.every >= 1, f"every must be >= 1, got {self.every}"
+        assert self.fps is None or self.fps > 0, f"fps must be positive, got {self.fps}"
+        assert self.crop is None or (len(self.crop) == 4 and min(self.crop[2:]) > 0), f"bad crop {self.crop}"
+        assert self.size is None or (len(self.size) == 2 and min(self.size) > 0), f"bad size {self.size}"
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray:
+        """Crop, resize and flip one ``(H, W, 3)`` uint8 frame."""
+        if self.crop is not None:
+            x, y, w, h = self.crop
+            if y + h > frame.shape[0] or x + w > frame.shape[1]:
+                raise ValueError(f"crop {self.crop} does not fit a frame of {frame.shape[1]}x{frame.shape[0]} pixels")
+            frame = frame[y : y + h, x : x + w]
+        if self.size is not None and (frame.shape[1], frame.shape[0]) != tuple(self.size):
+            frame = cv2.resize(frame, tuple(self.size), interpolation=cv2.INTER_AREA)
+        if self.flip:
+            frame = frame[::-1, ::-1]
+        return np.ascontiguousarray(frame)
+
+    def batch(self, frames: np.ndarray) -> np.ndarray:
+        """Apply to a batch ``(N, H, W, 3)``."""
+        return np.stack([self(f) for f in frames]) if len(frames) else frames
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any] | None) -> FramePreprocessing:
+        data = dict(data or {})
+        for key in ("crop", "size"):
+            if data.get(key) is not None:
+                data[key] = tuple(data[key])
+        return cls(**data)

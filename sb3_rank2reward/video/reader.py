@@ -1,0 +1,210 @@
+"""Reading trajectories from video files and folders of image frames, streamed and checked."""
+
+from __future__ import annotations
+
+import re
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import av
+import imageio.v3 as iio
+import numpy as np
+
+from sb3_rank2reward.video.preprocess import FramePreprocessing
+
+VIDEO_SUFFIXES = frozenset({".mp4", ".webm", ".mkv", ".avi", ".mov", ".gif"})
+IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg"})
+
+
+class VideoError(ValueError):
+    """A trajectory that cannot be used; the message names the file and the reason."""
+
+
+def natural_key(name: str) -> list:
+    """Sort key under which ``frame_2`` comes before ``frame_10``."""
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
+
+
+@dataclass(frozen=True)
+class TrajectorySource:
+    """
+    One trajectory on disk: a video file, or a folder of image frames.
+
+    :param path: the file or folder
+    :param kind: ``"video"`` or ``"frames"``
+    """
+
+    path: Path
+    kind: str
+
+    @property
+    def name(self) -> str:
+        return str(self.path)
+
+
+def discover(root: str | Path) -> tuple[list[TrajectorySource], list[VideoError]]:
+    """
+    Find the trajectories under ``root``: each video file is one, each folder holding image files is one.
+
+    Folders are searched recursively, in natural order. Hidden files and ``.json``/``.txt``/``.md`` notes are
+    passed over; any other file is reported as not being a video.
+
+    :param root: a folder, or a single video file
+    :return: the trajectories found, and the problems met (files that are neither videos nor frames)
+    """
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"{root}: no such file or folder")
+    if root.is_file():
+        if root.suffix.lower() not in VIDEO_SUFFIXES:
+            raise VideoError(f"{root}: not a video file (expected one of {sorted(VIDEO_SUFFIXES)})")
+        return [TrajectorySource(root, "video")], []
+    sources: list[TrajectorySource] = []
+    problems: list[VideoError] = []
+    _walk(root, sources, problems)
+    return sources, problems
+
+
+def _walk(folder: Path, sources: list[TrajectorySource], problems: list[VideoError]) -> None:
+    entries = sorted((p for p in folder.iterdir() if not p.name.startswith(".")), key=lambda p: natural_key(p.name))
+    images = [p for p in entries if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES]
+    if images:
+        sources.append(TrajectorySource(folder, "frames"))
+    for entry in entries:
+        if entry.is_dir():
+            _walk(entry, sources, problems)
+        elif entry.suffix.lower() in VIDEO_SUFFIXES:
+            sources.append(TrajectorySource(entry, "video"))
+        elif entry.suffix.lower() not in IMAGE_SUFFIXES and entry.suffix.lower() not in {".json", ".txt", ".md"}:
+            problems.append(VideoError(f"{entry}: not a video or image file (suffix {entry.suffix or 'none'!r})"))
+
+
+def iter_video_frames(path: Path, every: int = 1, fps: float | None = None) -> Iterator[np.ndarray]:
+    """
+    Decode a video with PyAV, one RGB ``(H, W, 3)`` uint8 frame at a time, keeping every n-th frame or
+    resampling to ``fps``; raises :class:`VideoError` on corrupt and truncated files.
+
+    :param path: the video file
+    :param every: keep every n-th frame
+    :param fps: keep the frames closest to a clock of this rate instead (needs timestamps)
+    """
+    try:
+        container = av.open(str(path))
+    except (av.error.FFmpegError, OSError) as error:
+        raise VideoError(f"{path}: cannot be opened as a video ({error})") from error
+    with container:
+        if not container.streams.video:
+            raise VideoError(f"{path}: holds no video stream")
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        expected = stream.frames  # from the container's index; 0 where the format does not say
+        decoded, next_time = 0, 0.0
+        try:
+            for frame in container.decode(stream):
+                index = decoded
+                decoded += 1
+                if fps is not None and frame.time is not None:
+                    if frame.time + 1e-6 < next_time:
+                        continue
+                    next_time += 1.0 / fps
+                elif index % every:
+                    continue
+                yield frame.to_ndarray(format="rgb24")
+        except av.error.FFmpegError as error:
+            raise VideoError(f"{path}: corrupt after {decoded} frames ({error})") from error
+        # A truncated file whose index sits at the front decodes without an error, just with fewer frames.
+        if expected > 0 and decoded < expected:
+            raise VideoError(f"{path}: truncated, decoded {decoded} of the {expected} frames its index lists")
+
+
+def iter_image_frames(folder: Path, every: int = 1) -> Iterator[np.ndarray]:
+    """Read a folder of png/jpg frames in natural order as RGB ``(H, W, 3)`` uint8 frames."""
+    files = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")),
+                   key=lambda p: natural_key(p.name))
+    shape = None
+    for i, file in enumerate(files[::every]):
+        try:
+            image = np.asarray(iio.imread(file))
+        except Exception as error:  # imageio raises several types for unreadable images
+            raise VideoError(f"{file}: cannot be read as an image ({error})") from error
+        if image.ndim == 2:
+            image = np.repeat(image[:, :, None], 3, axis=2)
+        image = image[:, :, :3].astype(np.uint8, copy=False)
+        if shape is None:
+            shape = image.shape
+        elif image.shape != shape:
+            first = files[0].name
+            raise VideoError(f"{file}: frame is {image.shape[1]}x{image.shape[0]}, but {first} is "
+                             f"{shape[1]}x{shape[0]}; frames of one trajectory must have one size")
+        yield image
+        del i
+
+
+def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing = FramePreprocessing()) -> np.ndarray:
+    """
+    All frames of one trajectory, preprocessed, as ``(T, H, W, 3)`` uint8, checked for the usual defects.
+
+    :param source: the video or frame folder
+    :param preprocessing: subsampling, crop, resize, flip
+    :raises VideoError: corrupt, truncated, empty, one-frame or blank trajectories
+    """
+    if source.kind == "video":
+        raw = iter_video_frames(source.path, preprocessing.every, preprocessing.fps)
+    else:
+        raw = iter_image_frames(source.path, preprocessing.every)
+    try:
+        frames = [preprocessing(frame) for frame in raw]
+    except VideoError:
+        raise
+    except ValueError as error:
+        raise VideoError(f"{source.path}: {error}") from error
+    if not frames:
+        raise VideoError(f"{source.path}: no frames")
+    if len(frames) < 2:
+        raise VideoError(f"{source.path}: only one frame (after subsampling); a trajectory needs two to rank")
+    blank = [i for i, frame in enumerate(frames) if not frame.any()]
+    if blank:
+        raise VideoError(f"{source.path}: frame {blank[0]} is blank (all black) - a truncated or damaged file "
+                         f"({len(blank)} blank frames in all)")
+    return np.stack(frames)
+
+
+def read_trajectories(
+    root: str | Path,
+    preprocessing: FramePreprocessing = FramePreprocessing(),
+    skip_bad: bool = False,
+) -> tuple[list[np.ndarray], list[TrajectorySource], list[VideoError]]:
+    """
+    Read every trajectory under ``root`` (see :func:`discover`).
+
+    :param root: folder of videos and frame folders
+    :param preprocessing: applied to every frame
+    :param skip_bad: warn and pass over bad files instead of raising on the first one
+    :return: the frame arrays, their sources, and the problems passed over (empty unless ``skip_bad``)
+    """
+    sources, problems = discover(root)
+    if problems and not skip_bad:
+        raise problems[0]
+    frames, kept = [], []
+    for source in sources:
+        try:
+            frames.append(read_trajectory(source, preprocessing))
+            kept.append(source)
+        except VideoError as error:
+            if not skip_bad:
+                raise
+            problems.append(error)
+    for problem in problems:
+        warnings.warn(f"skipped: {problem}", stacklevel=2)
+    if not frames:
+        raise VideoError(f"{root}: no readable videos or frame folders found" +
+                         (f" ({len(problems)} bad files skipped)" if problems else ""))
+    shapes = {f.shape[1:] for f in frames}
+    if len(shapes) > 1:
+        first = frames[0].shape[1:]
+        odd = next(s for s, f in zip(kept, frames, strict=True) if f.shape[1:] != first)
+        raise VideoError(f"{odd.path}: frames of {frames[kept.index(odd)].shape[2]}x{frames[kept.index(odd)].shape[1]}"
+                         f" pixels, but {kept[0].path} has {first[1]}x{first[0]}; pass a size to resize all")
+    return frames, kept, problems
