@@ -24,13 +24,16 @@ class RewardModel(nn.Module):
     A network that gives each state one logit, with a JSON + weights persistence format.
 
     :param config: the network's architecture
+    :param frame_preprocessing: for models of camera frames, how raw frames become inputs (JSON of
+        :class:`~sb3_rank2reward.video.FramePreprocessing`), so that the reward wrapper does the same
     """
 
     kind: ClassVar[str] = "reward_model"
 
-    def __init__(self, config: NetworkConfig) -> None:
+    def __init__(self, config: NetworkConfig, frame_preprocessing: dict[str, Any] | None = None) -> None:
         super().__init__()
         self.config = config
+        self.frame_preprocessing = frame_preprocessing
         self.net = ScoreNetwork(config)
 
     @property
@@ -79,23 +82,23 @@ class RewardModel(nn.Module):
             self.train(was_training)
 
     def extra_config(self) -> dict[str, Any]:
-        """Settings beyond the architecture that a subclass saves (JSON-serialisable)."""
-        return {}
+        """Settings beyond the architecture that are saved (JSON-serialisable)."""
+        return {"frame_preprocessing": self.frame_preprocessing}
 
-    def save(self, path: str | os.PathLike, extra_json: dict[str, Any] | None = None) -> Path:
+    def save(self, path: str | os.PathLike, extra_files: dict[str, Any] | None = None) -> Path:
         """
         Save to a directory (``config.json`` + ``weights.pt``), atomically.
 
         :param path: the directory; replaced if it exists
-        :param extra_json: more JSON files to write with it, e.g. ``{"metrics.json": metrics}``
+        :param extra_files: more files to write with it, ``{name: bytes or JSON data}``, e.g. metrics or plots
         """
         config = {"network": self.config.to_json(), **self.extra_config()}
-        return save_model_dir(path, self.kind, config, self.state_dict(), extra_json)
+        return save_model_dir(path, self.kind, config, self.state_dict(), extra_files)
 
     @classmethod
     def from_config(cls: type[SelfRewardModel], config: dict[str, Any]) -> SelfRewardModel:
         """Build an untrained model from a saved config."""
-        return cls(NetworkConfig.from_json(config["network"]))
+        return cls(NetworkConfig.from_json(config["network"]), frame_preprocessing=config.get("frame_preprocessing"))
 
     @classmethod
     def load(cls: type[SelfRewardModel], path: str | os.PathLike) -> SelfRewardModel:

@@ -1,26 +1,30 @@
-"""The ``sb3-r2r`` command line: ``demo``, ``record-demos`` and ``fit-ranker``."""
+"""The ``sb3-r2r`` command line: ``demo``, ``record-demos``, ``fit-ranker`` and ``eval-ranker``."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from sb3_rank2reward.video.reader import VideoError, natural_key
+
+ARRAY_SUFFIXES = (".npz", ".npy")
+
 
 def load_trajectory_arrays(path: Path) -> list[np.ndarray]:
     """
-    Trajectories stored as arrays: an ``.npz`` file (one array per trajectory, in key order, or one stacked
-    array ``(N, T, ...)``), or a folder of ``.npy`` files (one per trajectory, natural order of names).
+    Trajectories stored as arrays: an ``.npz`` file (one array per trajectory, in natural key order, or one
+    stacked array ``(N, T, ...)``), an ``.npy`` file, or a folder of ``.npy`` files (one per trajectory).
 
     :param path: the file or folder
     """
     if path.is_dir():
-        files = sorted(path.glob("*.npy"), key=lambda p: _natural_key(p.name))
+        files = sorted(path.glob("*.npy"), key=lambda p: natural_key(p.name))
         if not files:
             raise ValueError(f"{path}: no .npy files in this folder")
         return [_load_npy(file) for file in files]
@@ -29,12 +33,9 @@ def load_trajectory_arrays(path: Path) -> list[np.ndarray]:
     if path.suffix == ".npy":
         array = _load_npy(path)
         return list(array) if array.ndim >= 3 else [array]
-    if path.suffix != ".npz":
-        raise ValueError(f"{path}: expected an .npz file or a folder of .npy files")
     try:
         with np.load(path, allow_pickle=False) as archive:
-            keys = sorted(archive.files, key=_natural_key)
-            arrays = [archive[k] for k in keys]
+            arrays = [archive[k] for k in sorted(archive.files, key=natural_key)]
     except (OSError, ValueError) as error:
         raise ValueError(f"{path}: cannot be read as an .npz archive ({error})") from error
     if len(arrays) == 1 and arrays[0].ndim >= 3:
@@ -49,8 +50,38 @@ def _load_npy(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: cannot be read as an .npy array ({error})") from error
 
 
-def _natural_key(name: str) -> list:
-    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
+def _is_array_input(path: Path) -> bool:
+    return path.suffix in ARRAY_SUFFIXES or (path.is_dir() and any(path.glob("*.npy")))
+
+
+def _preprocessing(args: argparse.Namespace):
+    from sb3_rank2reward.video import FramePreprocessing
+
+    return FramePreprocessing(every=args.every, fps=args.fps, crop=tuple(args.crop) if args.crop else None,
+                              size=(args.size, args.size) if args.size else None, flip=args.flip)
+
+
+def _read_videos(path: Path, preprocessing, skip_bad: bool) -> tuple[list[np.ndarray], list[str]]:
+    from sb3_rank2reward.video import read_trajectories
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad)
+    for warning in caught:
+        print(f"warning: {warning.message}", file=sys.stderr)
+    if problems:
+        print(f"skipped {len(problems)} bad file(s) of {len(problems) + len(frames)}", file=sys.stderr)
+    return frames, [str(s.path) for s in sources]
+
+
+def _split(n: int, fraction: float, seed: int, names: list[str]) -> tuple[list[int], list[int]]:
+    if fraction <= 0:
+        return list(range(n)), []
+    if n < 2:
+        raise ValueError(f"{names[0]}: only one trajectory; a validation split needs two (or --val-fraction 0)")
+    order = np.random.default_rng(seed).permutation(n)
+    n_val = min(max(1, round(fraction * n)), n - 1)
+    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -74,38 +105,113 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_record_demos(args: argparse.Namespace) -> int:
-    from sb3_rank2reward.experts import collect_pendulum_demos
+    from sb3_rank2reward.video import write_video
 
-    if args.env != "pendulum":
-        raise ValueError(f"--env {args.env!r}: only 'pendulum' is available")
-    demos = collect_pendulum_demos(args.episodes, seed=args.seed)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.npz")
-    np.savez_compressed(tmp, **{f"trajectory_{i}": s for i, s in enumerate(demos["states"])})
-    tmp.replace(out)
-    print(f"wrote {len(demos['states'])} expert trajectories to {out} "
-          f"(mean return {np.mean(demos['returns']):.1f})")
+    if args.env == "pendulum":
+        from sb3_rank2reward.experts import collect_pendulum_demos
+
+        demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
+        from sb3_rank2reward.video import FramePreprocessing
+
+        resize = FramePreprocessing(size=(args.size, args.size))
+        episodes = [{"frames": resize.batch(f), "states": s} for f, s in zip(demos["frames"], demos["states"],
+                                                                             strict=True)]
+    else:
+        from sb3_rank2reward.experts.metaworld import record_metaworld_demos
+
+        episodes = record_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
+                                          size=args.size, max_steps=args.max_steps)
+    n_test = round(args.test_fraction * len(episodes))
+    for i, episode in enumerate(episodes):
+        split = "test" if i >= len(episodes) - n_test else "train"
+        write_video(out / split / f"{args.env}_{i:04d}.mp4", episode["frames"], fps=args.video_fps)
+        if args.save_states:
+            np.save(out / split / f"{args.env}_{i:04d}.states.npy", episode["states"])
+    print(f"wrote {len(episodes) - n_test} train and {n_test} test videos of {args.env} to {out}")
     return 0
 
 
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
+    from sb3_rank2reward.evaluation import plot_reward_curves, reward_curves
     from sb3_rank2reward.ranker import fit_ranker
 
-    trajectories = load_trajectory_arrays(Path(args.input))
-    ranker, metrics = fit_ranker(trajectories, loss=args.loss, use_mixup=not args.no_mixup, n_steps=args.steps,
-                                 batch_size=args.batch_size, learning_rate=args.lr, seed=args.seed)
-    ranker.save(args.out, extra_json={"metrics.json": metrics})
-    summary = {k: v for k, v in metrics.items() if k != "history"}
+    path, out = Path(args.input), Path(args.out)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    preprocessing = None
+    if _is_array_input(path):
+        trajectories = load_trajectory_arrays(path)
+        names = [f"{path}[{i}]" for i in range(len(trajectories))]
+    else:
+        preprocessing = _preprocessing(args)
+        trajectories, names = _read_videos(path, preprocessing, args.skip_bad)
+    train_idx, val_idx = _split(len(trajectories), args.val_fraction, args.seed, names)
+    checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
+    if checkpoint.exists() and not args.resume:
+        print(f"note: discarding the checkpoint of an earlier run, {checkpoint} (use --resume to continue it)")
+        checkpoint.unlink()
+    ranker, metrics = fit_ranker(
+        [trajectories[i] for i in train_idx], loss=args.loss, use_mixup=not args.no_mixup, n_steps=args.steps,
+        batch_size=args.batch_size, learning_rate=args.lr, seed=args.seed,
+        val_trajectories=[trajectories[i] for i in val_idx] or None,
+        frame_preprocessing=None if preprocessing is None else preprocessing.to_json(),
+        checkpoint_path=checkpoint, checkpoint_every=args.checkpoint_every)
+    metrics["train_videos"] = [names[i] for i in train_idx]
+    metrics["val_videos"] = [names[i] for i in val_idx]
+    files: dict = {"metrics.json": metrics}
+    if val_idx and ranker.spec.kind == "image":
+        curves = reward_curves(ranker, [trajectories[i] for i in val_idx], [names[i] for i in val_idx])
+        files["val_curves.png"] = plot_reward_curves(curves, title="held-out videos")
+    ranker.save(out, extra_files=files)
+    summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos")}
     print(json.dumps(summary, indent=2))
-    print(f"wrote {args.out}")
+    print(f"wrote {out}")
     return 0
+
+
+def cmd_eval_ranker(args: argparse.Namespace) -> int:
+    from sb3_rank2reward.evaluation import plot_reward_curves, reward_curves
+    from sb3_rank2reward.ranker import Ranker
+    from sb3_rank2reward.serialization import write_directory_atomically
+    from sb3_rank2reward.video import FramePreprocessing
+
+    ranker = Ranker.load(args.ranker)
+    path = Path(args.videos)
+    if _is_array_input(path):
+        trajectories = load_trajectory_arrays(path)
+        names = [f"{path}[{i}]" for i in range(len(trajectories))]
+    else:
+        preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
+        trajectories, names = _read_videos(path, preprocessing, args.skip_bad)
+    result = reward_curves(ranker, trajectories, names)
+    out = Path(args.out) if args.out else Path(args.ranker) / "eval"
+
+    def fill(folder: Path) -> None:
+        (folder / "summary.json").write_text(json.dumps(result, indent=2))
+        (folder / "curves.png").write_bytes(plot_reward_curves(result, title=path.name))
+
+    write_directory_atomically(out, fill)
+    summary = result["summary"]
+    print(f"{summary['n_videos']} videos: VOC {summary['voc_mean']:.3f} ± {summary['voc_std']:.3f}, "
+          f"Pearson(p_RF, t/T) {summary['pearson_t_mean']:.3f}, increasing steps {summary['increasing_mean']:.2f}")
+    print(f"wrote {out}/summary.json and {out}/curves.png")
+    return 0
+
+
+def _add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("frame preprocessing (videos only; saved with the ranker)")
+    group.add_argument("--every", type=int, default=1, help="keep every n-th frame")
+    group.add_argument("--fps", type=float, default=None, help="resample videos to this frame rate instead")
+    group.add_argument("--size", type=int, default=None, help="resize frames to SIZE x SIZE pixels")
+    group.add_argument("--crop", type=int, nargs=4, metavar=("X", "Y", "W", "H"), help="crop before resizing")
+    group.add_argument("--flip", action="store_true", help="flip frames on both axes")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-r2r", description="Rank2Reward: shaped rewards from passive video "
                                      "for Stable-Baselines3.")
-    commands = parser.add_subparsers(dest="command", required=True)
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     demo = commands.add_parser("demo", help="the built-in default job: Pendulum demos -> ranker -> SAC, "
                                "compared with a random policy and the expert")
@@ -118,23 +224,41 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--eval-episodes", type=int, default=10)
     demo.set_defaults(run=cmd_demo)
 
-    record = commands.add_parser("record-demos", help="record scripted expert trajectories")
-    record.add_argument("--env", default="pendulum", help="which expert (pendulum)")
-    record.add_argument("--episodes", type=int, default=20)
+    record = commands.add_parser("record-demos", help="record scripted expert videos (Meta-World v3 or pendulum)")
+    record.add_argument("--env", default="pendulum", help="a Meta-World v3 task (reach-v3, ...) or 'pendulum'")
+    record.add_argument("--episodes", type=int, default=20, help="successful episodes to record")
+    record.add_argument("--out", required=True, help="folder; videos go to OUT/train and OUT/test")
+    record.add_argument("--test-fraction", type=float, default=0.2, help="share of episodes for OUT/test")
+    record.add_argument("--camera", default="corner2", help="Meta-World camera name")
+    record.add_argument("--size", type=int, default=84, help="frame size in pixels")
+    record.add_argument("--max-steps", type=int, default=200, help="Meta-World: longest episode")
     record.add_argument("--seed", type=int, default=1000)
-    record.add_argument("--out", required=True, help="output .npz file, one array per trajectory")
+    record.add_argument("--video-fps", type=float, default=20.0)
+    record.add_argument("--save-states", action="store_true", help="also save each episode's states (.npy)")
     record.set_defaults(run=cmd_record_demos)
 
-    fit = commands.add_parser("fit-ranker", help="train a ranker on expert trajectories")
-    fit.add_argument("input", help=".npz file or folder of .npy files, one array (T, ...) per trajectory")
+    fit = commands.add_parser("fit-ranker", help="train a ranker on expert videos (or arrays)")
+    fit.add_argument("input", help="folder of videos / frame folders (nested), or .npz / .npy arrays")
     fit.add_argument("--out", required=True, help="ranker directory to write (config.json, weights.pt, metrics.json)")
     fit.add_argument("--loss", choices=["bce", "bt"], default="bce")
     fit.add_argument("--steps", type=int, default=5000)
     fit.add_argument("--batch-size", type=int, default=96)
     fit.add_argument("--lr", type=float, default=1e-4)
     fit.add_argument("--no-mixup", action="store_true")
+    fit.add_argument("--val-fraction", type=float, default=0.1, help="share of trajectories held out")
+    fit.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
+    fit.add_argument("--checkpoint-every", type=int, default=500)
+    fit.add_argument("--skip-bad", action="store_true", help="warn about bad files and go on without them")
     fit.add_argument("--seed", type=int, default=0)
+    _add_preprocessing_options(fit)
     fit.set_defaults(run=cmd_fit_ranker)
+
+    evaluate = commands.add_parser("eval-ranker", help="reward of each frame of held-out videos, VOC and curves")
+    evaluate.add_argument("ranker", help="ranker directory")
+    evaluate.add_argument("videos", help="folder of videos (preprocessed with the ranker's settings) or arrays")
+    evaluate.add_argument("--out", help="output folder (default RANKER/eval)")
+    evaluate.add_argument("--skip-bad", action="store_true")
+    evaluate.set_defaults(run=cmd_eval_ranker)
     return parser
 
 
@@ -142,7 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError) as error:
+    except (ValueError, FileNotFoundError, VideoError) as error:
         print(f"sb3-r2r {args.command}: error: {error}", file=sys.stderr)
         return 2
 

@@ -35,7 +35,9 @@ class Discriminator(RewardModel):
         :param seed: seeds the initial weights
         """
         sizes = ranker.config.hidden_sizes if hidden_sizes is None else tuple(hidden_sizes)
-        disc = cls._seeded(NetworkConfig(ranker.spec, hidden_sizes=sizes), seed)
+        config = NetworkConfig(ranker.spec, hidden_sizes=sizes, random_shift=ranker.config.random_shift)
+        disc = cls._seeded(config, seed)
+        disc.frame_preprocessing = ranker.frame_preprocessing
         if ranker.spec.kind == "vector":
             disc.net.encoder.load_state_dict(ranker.net.encoder.state_dict())
         return disc

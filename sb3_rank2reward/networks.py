@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from sb3_rank2reward.spaces import InputSpec
@@ -27,12 +28,15 @@ class NetworkConfig:
     :param hidden_sizes: sizes of the hidden layers of the head
     :param cnn_channels: output channels of the convolutional layers (images only)
     :param cnn_features: size of the feature vector the CNN produces (images only)
+    :param random_shift: images only: in training mode, shift each image by up to this many pixels
+        (replicate-pad, then random crop, as in DrQ); 0 turns it off
     """
 
     spec: InputSpec
     hidden_sizes: tuple[int, ...] = (256, 256)
     cnn_channels: tuple[int, ...] = (32, 64, 64)
     cnn_features: int = 256
+    random_shift: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -41,6 +45,7 @@ class NetworkConfig:
             "hidden_sizes": list(self.hidden_sizes),
             "cnn_channels": list(self.cnn_channels),
             "cnn_features": self.cnn_features,
+            "random_shift": self.random_shift,
             "extra": self.extra,
         }
 
@@ -51,6 +56,7 @@ class NetworkConfig:
             hidden_sizes=tuple(data["hidden_sizes"]),
             cnn_channels=tuple(data["cnn_channels"]),
             cnn_features=int(data["cnn_features"]),
+            random_shift=int(data.get("random_shift", 0)),
             extra=dict(data.get("extra", {})),
         )
 
@@ -65,6 +71,22 @@ def mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
+    """
+    Shift each image of a batch ``(N, C, H, W)`` by a random offset of up to ``pad`` pixels (replicate padding).
+
+    :param images: float images
+    :param pad: the largest shift
+    """
+    n, c, h, w = images.shape
+    padded = F.pad(images, (pad, pad, pad, pad), mode="replicate")
+    dy = torch.randint(0, 2 * pad + 1, (n,))
+    dx = torch.randint(0, 2 * pad + 1, (n,))
+    rows = (dy[:, None] + torch.arange(h))[:, None, :, None]
+    cols = (dx[:, None] + torch.arange(w))[:, None, None, :]
+    return padded[torch.arange(n)[:, None, None, None], torch.arange(c)[None, :, None, None], rows, cols]
+
+
 class ImageEncoder(nn.Module):
     """
     A small CNN for uint8 images (HWC or CHW), scaled to [0, 1] inside.
@@ -72,10 +94,12 @@ class ImageEncoder(nn.Module):
     :param spec: an image spec
     :param channels: output channels of the three convolutions
     :param features: size of the output feature vector
+    :param shift: random-shift augmentation in training mode (pixels; 0 for none)
     """
 
-    def __init__(self, spec: InputSpec, channels: tuple[int, ...], features: int) -> None:
+    def __init__(self, spec: InputSpec, channels: tuple[int, ...], features: int, shift: int = 0) -> None:
         super().__init__()
+        self.shift = shift
         self.channels_last = spec.layout == "hwc"
         n_channels, height, width = spec.channels_first_shape
         kernels, strides = (8, 4, 3), (4, 2, 1)
@@ -94,7 +118,10 @@ class ImageEncoder(nn.Module):
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         if self.channels_last:
             images = images.permute(0, 3, 1, 2)
-        return self.linear(self.convs(images.float() / 255.0))
+        images = images.float() / 255.0
+        if self.training and self.shift > 0:
+            images = random_shift(images, self.shift)
+        return self.linear(self.convs(images))
 
 
 class VectorEncoder(nn.Module):
@@ -134,7 +161,7 @@ class ScoreNetwork(nn.Module):
         self.config = config
         spec = config.spec
         if spec.kind == "image":
-            self.encoder: nn.Module = ImageEncoder(spec, config.cnn_channels, config.cnn_features)
+            self.encoder: nn.Module = ImageEncoder(spec, config.cnn_channels, config.cnn_features, config.random_shift)
             n_features = config.cnn_features
         else:
             self.encoder = VectorEncoder(spec)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,12 +28,15 @@ class Ranker(RewardModel):
 
     :param config: the network's architecture
     :param loss: the loss it was (or will be) trained with, ``"bce"`` or ``"bt"``
+    :param frame_preprocessing: see :class:`~sb3_rank2reward.base.RewardModel`
     """
 
     kind = "ranker"
 
-    def __init__(self, config: NetworkConfig, loss: str = "bce") -> None:
-        super().__init__(config)
+    def __init__(
+        self, config: NetworkConfig, loss: str = "bce", frame_preprocessing: dict[str, Any] | None = None
+    ) -> None:
+        super().__init__(config, frame_preprocessing)
         assert loss in RANKING_LOSSES, f"loss must be one of {RANKING_LOSSES}, not {loss!r}"
         self.loss = loss
         self.register_buffer("offset", torch.zeros(()))
@@ -45,11 +50,12 @@ class Ranker(RewardModel):
         return torch.sigmoid(self.score(states)).numpy()
 
     def extra_config(self) -> dict[str, Any]:
-        return {"loss": self.loss}
+        return {**super().extra_config(), "loss": self.loss}
 
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> Ranker:
-        return cls(NetworkConfig.from_json(config["network"]), loss=config["loss"])
+        return cls(NetworkConfig.from_json(config["network"]), loss=config["loss"],
+                   frame_preprocessing=config.get("frame_preprocessing"))
 
 
 class PairSampler:
@@ -136,7 +142,11 @@ def fit_ranker(
     learning_rate: float = 1e-4,
     weight_decay: float = 1e-4,
     hidden_sizes: tuple[int, ...] = (256, 256),
+    random_shift: int | None = None,
     val_trajectories: Trajectories | np.ndarray | None = None,
+    frame_preprocessing: dict[str, Any] | None = None,
+    checkpoint_path: str | os.PathLike | None = None,
+    checkpoint_every: int = 500,
     seed: int = 0,
     progress_bar: bool = True,
     log_every: int = 100,
@@ -158,7 +168,13 @@ def fit_ranker(
     :param learning_rate: Adam learning rate
     :param weight_decay: Adam weight decay
     :param hidden_sizes: hidden layers of the head
+    :param random_shift: images only: random-shift augmentation in pixels (default 4 for images)
     :param val_trajectories: held-out trajectories for the validation metrics
+    :param frame_preprocessing: how raw frames were turned into these states (saved with the ranker, so that
+        the reward wrapper can do the same); see :class:`~sb3_rank2reward.video.FramePreprocessing`
+    :param checkpoint_path: a file to save training state to every ``checkpoint_every`` steps; if it exists,
+        training resumes from it (and gives the same ranker as an uninterrupted run); removed at the end
+    :param checkpoint_every: steps between checkpoints
     :param seed: seeds initialisation and sampling; the same seed gives the same ranker
     :param progress_bar: show a tqdm progress bar
     :param log_every: record the loss every this many steps
@@ -172,18 +188,29 @@ def fit_ranker(
         val_trajs, val_spec = as_trajectories(val_trajectories, key=key, what="validation trajectories")
         if val_spec != spec:
             raise ValueError(f"validation trajectories have states {val_spec}, the training ones {spec}")
-    rng = np.random.default_rng(seed)
-    generator = torch.Generator().manual_seed(seed)
+    if random_shift is None:
+        random_shift = 4 if spec.kind == "image" else 0
+    settings = {"loss": loss, "use_mixup": use_mixup, "n_steps": n_steps, "batch_size": batch_size,
+                "learning_rate": learning_rate, "weight_decay": weight_decay, "hidden_sizes": list(hidden_sizes),
+                "random_shift": random_shift, "seed": seed, "n_trajectories": len(trajs),
+                "n_frames": int(sum(len(t) for t in trajs)), "shape": list(spec.shape)}
+    config = NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes), random_shift=random_shift)
     with torch.random.fork_rng():
         torch.manual_seed(seed)
-        ranker = Ranker(NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes)), loss=loss)
-    if spec.kind == "vector":
-        ranker.net.encoder.set_statistics(stack_frames(trajs))
-    sampler = PairSampler(trajs, rng)
-    optimizer = torch.optim.Adam(ranker.parameters(), lr=learning_rate, weight_decay=weight_decay)
-    history: dict[str, list[float]] = {"step": [], "loss": [], "pair_accuracy": []}
-    ranker.train()
-    with tqdm(range(n_steps), desc="fit ranker", disable=not progress_bar) as steps:
+        ranker = Ranker(config, loss=loss, frame_preprocessing=frame_preprocessing)
+        if spec.kind == "vector":
+            ranker.net.encoder.set_statistics(stack_frames(trajs))
+        sampler = PairSampler(trajs, np.random.default_rng(seed))
+        generator = torch.Generator().manual_seed(seed)
+        optimizer = torch.optim.Adam(ranker.parameters(), lr=learning_rate, weight_decay=weight_decay)
+        history: dict[str, list[float]] = {"step": [], "loss": [], "pair_accuracy": []}
+        first_step = 0
+        if checkpoint_path is not None and Path(checkpoint_path).exists():
+            first_step, history = _load_checkpoint(Path(checkpoint_path), settings, ranker, optimizer, sampler,
+                                                   generator)
+        ranker.train()
+        steps = tqdm(range(first_step, n_steps), desc="fit ranker", disable=not progress_bar, initial=first_step,
+                     total=n_steps)
         for step in steps:
             early_idx, late_idx = sampler.sample(batch_size)
             earlier = ranker.to_tensor(sampler.frames[early_idx], check=False)
@@ -197,15 +224,51 @@ def fit_ranker(
                 history["loss"].append(loss_value.item())
                 history["pair_accuracy"].append(correct.item())
                 steps.set_postfix(loss=f"{loss_value.item():.4f}", acc=f"{correct.item():.3f}")
+            done = step + 1
+            if checkpoint_path is not None and done % checkpoint_every == 0 and done < n_steps:
+                _save_checkpoint(Path(checkpoint_path), settings, done, history, ranker, optimizer, sampler,
+                                 generator)
+        steps.close()
     ranker.eval()
     ranker.requires_grad_(False)
     if loss == "bt":
         ranker.offset.fill_(ranker.score(np.stack([t[0] for t in trajs])).mean())
-    metrics: dict[str, Any] = {"loss": loss, "n_steps": n_steps, "history": history}
+    metrics: dict[str, Any] = {**settings, "history": history}
     metrics.update(evaluate_ranker(ranker, trajs, prefix="train_"))
     if val_trajs is not None:
         metrics.update(evaluate_ranker(ranker, val_trajs, prefix="val_"))
+    if checkpoint_path is not None:
+        Path(checkpoint_path).unlink(missing_ok=True)
     return ranker, metrics
+
+
+def _save_checkpoint(path: Path, settings: dict, step: int, history: dict, ranker: Ranker, optimizer, sampler,
+                     generator: torch.Generator) -> None:
+    state = {"settings": settings, "step": step, "history": history, "model": ranker.state_dict(),
+             "optimizer": optimizer.state_dict(), "numpy_rng": sampler.rng.bit_generator.state,
+             "torch_rng": torch.get_rng_state(), "mixup_rng": generator.get_state()}
+    tmp = path.with_name(f".{path.name}.tmp")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(state, tmp)
+    os.replace(tmp, path)  # a crash while saving leaves the previous checkpoint intact
+
+
+def _load_checkpoint(path: Path, settings: dict, ranker: Ranker, optimizer, sampler,
+                     generator: torch.Generator) -> tuple[int, dict]:
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as error:  # torch raises several types for corrupt files
+        raise ValueError(f"{path}: cannot resume from this checkpoint ({error})") from error
+    if state["settings"] != settings:
+        changed = sorted(k for k in settings if state["settings"].get(k) != settings[k])
+        raise ValueError(f"{path} was written by a run with other settings or data ({', '.join(changed)}); "
+                         "delete it to start afresh")
+    ranker.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    sampler.rng.bit_generator.state = state["numpy_rng"]
+    torch.set_rng_state(state["torch_rng"])
+    generator.set_state(state["mixup_rng"])
+    return int(state["step"]), state["history"]
 
 
 def evaluate_ranker(ranker: Ranker, trajectories: list[np.ndarray], prefix: str = "") -> dict[str, float]:

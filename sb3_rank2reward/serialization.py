@@ -51,7 +51,7 @@ def save_model_dir(
     kind: str,
     config: dict[str, Any],
     state_dict: dict,
-    extra_json: dict[str, Any] | None = None,
+    extra_files: dict[str, Any] | None = None,
 ) -> Path:
     """
     Save a network as ``config.json`` + ``weights.pt`` (a plain state dict of tensors).
@@ -60,15 +60,18 @@ def save_model_dir(
     :param kind: what the network is (``"ranker"``, ``"discriminator"``), checked on load
     :param config: JSON-serialisable description from which the network can be rebuilt
     :param state_dict: the network's tensors
-    :param extra_json: more files to write in the same atomic step, ``{file name: JSON-serialisable data}``
+    :param extra_files: more files to write in the same atomic step, ``{file name: bytes or JSON-serialisable data}``
     """
 
     def fill(folder: Path) -> None:
         meta = {"kind": kind, "format_version": FORMAT_VERSION, "config": config}
         (folder / CONFIG_FILE).write_text(json.dumps(meta, indent=2))
         torch.save({k: v.detach().cpu() for k, v in state_dict.items()}, folder / WEIGHTS_FILE)
-        for name, data in (extra_json or {}).items():
-            (folder / name).write_text(json.dumps(data, indent=2))
+        for name, data in (extra_files or {}).items():
+            if isinstance(data, bytes):
+                (folder / name).write_bytes(data)
+            else:
+                (folder / name).write_text(json.dumps(data, indent=2))
 
     return write_directory_atomically(path, fill)
 

@@ -6,7 +6,7 @@ import pytest
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.cli import load_trajectory_arrays, main
 from sb3_rank2reward.demo import reference_returns
-from sb3_rank2reward.experts import PendulumExpert, collect_pendulum_demos
+from sb3_rank2reward.experts import collect_pendulum_demos
 
 
 def test_pendulum_expert_swings_up_and_beats_random():

@@ -14,6 +14,7 @@ from stable_baselines3.her import HerReplayBuffer
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardVecWrapper, Rank2RewardWrapper, fit_ranker
 from sb3_rank2reward.buffers import check_relabel_support, stored_reward_inputs
 
+
 def tiny() -> dict:
     """Small, fast learner settings (a fresh dict each time: SB3 writes into policy_kwargs)."""
     return dict(policy_kwargs=dict(net_arch=[16, 16]), batch_size=32, learning_starts=32, seed=0)

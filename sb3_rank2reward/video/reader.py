@@ -142,7 +142,7 @@ def iter_image_frames(folder: Path, every: int = 1) -> Iterator[np.ndarray]:
         del i
 
 
-def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing = FramePreprocessing()) -> np.ndarray:
+def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing | None = None) -> np.ndarray:
     """
     All frames of one trajectory, preprocessed, as ``(T, H, W, 3)`` uint8, checked for the usual defects.
 
@@ -150,6 +150,7 @@ def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing 
     :param preprocessing: subsampling, crop, resize, flip
     :raises VideoError: corrupt, truncated, empty, one-frame or blank trajectories
     """
+    preprocessing = preprocessing or FramePreprocessing()
     if source.kind == "video":
         raw = iter_video_frames(source.path, preprocessing.every, preprocessing.fps)
     else:
@@ -173,7 +174,7 @@ def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing 
 
 def read_trajectories(
     root: str | Path,
-    preprocessing: FramePreprocessing = FramePreprocessing(),
+    preprocessing: FramePreprocessing | None = None,
     skip_bad: bool = False,
 ) -> tuple[list[np.ndarray], list[TrajectorySource], list[VideoError]]:
     """
@@ -184,6 +185,7 @@ def read_trajectories(
     :param skip_bad: warn and pass over bad files instead of raising on the first one
     :return: the frame arrays, their sources, and the problems passed over (empty unless ``skip_bad``)
     """
+    preprocessing = preprocessing or FramePreprocessing()
     sources, problems = discover(root)
     if problems and not skip_bad:
         raise problems[0]

@@ -1,0 +1,77 @@
+"""Reward quality without RL: how well a ranker's reward follows progress through held-out videos."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from sb3_rank2reward.metrics import pearson, value_order_correlation
+from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.reward import LearnedReward
+
+
+def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Sequence[str]) -> dict[str, Any]:
+    """
+    Per trajectory, the reward of each frame (``log p_RF``) and how well it follows progress.
+
+    Metrics per trajectory: ``voc`` (Spearman correlation with the frame index), ``pearson_t`` (Pearson
+    correlation of ``p_RF`` with ``t / T``) and ``increasing`` (share of steps where the reward goes up);
+    the summary gives their mean and standard deviation over trajectories.
+
+    :param ranker: the ranker
+    :param trajectories: frame arrays, preprocessed as the ranker expects
+    :param names: a name per trajectory (its file)
+    """
+    assert len(trajectories) == len(names) > 0, "one name per trajectory, at least one trajectory"
+    reward_fn = LearnedReward(ranker, None, method="ranking_only")
+    per_video = []
+    for name, frames in zip(names, trajectories, strict=True):
+        log_p = reward_fn(frames, what=f"frames of {name}").reward
+        p = np.exp(log_p)
+        t = np.arange(len(frames)) / max(len(frames) - 1, 1)
+        per_video.append({
+            "name": str(name),
+            "n_frames": len(frames),
+            "voc": value_order_correlation(log_p),
+            "pearson_t": pearson(p, t),
+            "increasing": float(np.mean(np.diff(log_p) > 0)),
+            "reward": log_p.tolist(),
+        })
+    summary: dict[str, Any] = {"n_videos": len(per_video)}
+    for key in ("voc", "pearson_t", "increasing"):
+        values = np.array([v[key] for v in per_video])
+        summary[f"{key}_mean"], summary[f"{key}_std"] = float(values.mean()), float(values.std())
+    return {"summary": summary, "videos": per_video}
+
+
+def plot_reward_curves(result: dict[str, Any], title: str = "", max_curves: int = 12) -> bytes:
+    """
+    A PNG of reward curves (reward against normalised time), one line per video.
+
+    :param result: what :func:`reward_curves` returns
+    :param title: the figure's title
+    :param max_curves: draw at most this many videos
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6, 4), dpi=100)
+    for video in result["videos"][:max_curves]:
+        reward = np.array(video["reward"])
+        axis.plot(np.linspace(0, 1, len(reward)), reward, alpha=0.8, label=f"VOC {video['voc']:.2f}")
+    summary = result["summary"]
+    axis.set_xlabel("t / T")
+    axis.set_ylabel("log p_RF (reward)")
+    axis.set_title(f"{title}  VOC {summary['voc_mean']:.2f} ± {summary['voc_std']:.2f}".strip())
+    if len(result["videos"]) <= 6:
+        axis.legend(fontsize=7)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    plt.close(figure)
+    return buffer.getvalue()

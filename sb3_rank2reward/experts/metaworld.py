@@ -1,0 +1,117 @@
+"""Meta-World v3 tasks with fast, correctly oriented rendering, and their scripted experts as demo recorders."""
+
+from __future__ import annotations
+
+import gc
+import os
+
+import gymnasium as gym
+import numpy as np
+
+DEFAULT_CAMERA = "corner2"
+
+
+def needs_flip(camera: str) -> bool:
+    """Meta-World's corner cameras render upside down and mirrored (both axes flipped)."""
+    return camera.startswith("corner")
+
+
+def make_metaworld_env(
+    task: str, seed: int = 0, camera: str = DEFAULT_CAMERA, size: int = 84, max_episode_steps: int | None = None
+) -> gym.Env:
+    """
+    A single Meta-World task (``"reach-v3"``...) rendering ``size`` x ``size`` RGB frames from ``camera``.
+
+    Shadows and multisampling are turned off before the first render: about 10 ms a frame instead of 60-77 ms.
+    Frames from ``env.render()`` are raw (corner cameras upside down); see :func:`needs_flip`.
+
+    :param task: the task name
+    :param seed: seeds the task variations
+    :param camera: the camera name
+    :param size: frame width and height
+    :param max_episode_steps: episode length (Meta-World's default is 500)
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import metaworld  # noqa: F401  (registers the Meta-World environments)
+
+    kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+    env = gym.make("Meta-World/MT1", env_name=task, seed=seed, render_mode="rgb_array", width=size, height=size,
+                   camera_name=camera, **kwargs)
+    quality = env.unwrapped.model.vis.quality
+    quality.shadowsize = 0
+    quality.offsamples = 0
+    return env
+
+
+def expert_policy(task: str):
+    """The scripted expert of a Meta-World task."""
+    from metaworld.policies import ENV_POLICY_MAP
+
+    if task not in ENV_POLICY_MAP:
+        raise ValueError(f"no scripted expert for {task!r}; tasks with one: {sorted(ENV_POLICY_MAP)}")
+    return ENV_POLICY_MAP[task]()
+
+
+def record_metaworld_demos(
+    task: str,
+    n_episodes: int,
+    seed: int = 0,
+    camera: str = DEFAULT_CAMERA,
+    size: int = 84,
+    max_steps: int = 200,
+    steps_after_success: int = 10,
+    max_attempts: int | None = None,
+) -> list[dict]:
+    """
+    Record successful scripted-expert episodes: frames (correctly oriented) and states.
+
+    An episode ends ``steps_after_success`` steps after the first success, or fails at ``max_steps`` and is
+    dropped.
+
+    :param task: the Meta-World task
+    :param n_episodes: successful episodes wanted
+    :param seed: seeds the task variations
+    :param camera: the camera
+    :param size: frame size
+    :param max_steps: the most steps an episode may take
+    :param steps_after_success: steps recorded after the first success
+    :param max_attempts: give up after this many episodes (default ``3 * n_episodes``)
+    :return: one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)`` and
+        ``success_step``
+    """
+    policy = expert_policy(task)
+    env = make_metaworld_env(task, seed=seed, camera=camera, size=size, max_episode_steps=max_steps + 1)
+    flip = needs_flip(camera)
+    episodes: list[dict] = []
+    try:
+        for _ in range(max_attempts or 3 * n_episodes):
+            if len(episodes) == n_episodes:
+                break
+            obs, _ = env.reset()
+            frames, states, success_step = [env.render()], [obs], None
+            for step in range(max_steps):
+                obs, _, terminated, truncated, info = env.step(policy.get_action(obs))
+                frames.append(env.render())
+                states.append(obs)
+                if success_step is None and info["success"]:
+                    success_step = step + 1
+                if success_step is not None and step + 1 >= success_step + steps_after_success:
+                    break
+                if terminated or truncated:
+                    break
+            if success_step is None:
+                continue
+            frames = np.stack(frames)
+            if flip:
+                frames = frames[:, ::-1, ::-1]
+            if not frames.reshape(len(frames), -1).any(axis=1).all():
+                raise RuntimeError(f"{task}: the renderer returned blank frames (see DESIGN.md: close old envs)")
+            episodes.append({"frames": np.ascontiguousarray(frames), "states": np.stack(states).astype(np.float32),
+                             "success_step": success_step})
+    finally:
+        env.close()
+        del env
+        gc.collect()  # an old rendering context collected later would blank the next env's frames
+    if len(episodes) < n_episodes:
+        raise RuntimeError(f"{task}: only {len(episodes)} of {n_episodes} expert episodes succeeded")
+    return episodes

@@ -1,0 +1,25 @@
+"""Video input: finding and decoding trajectories, preprocessing frames, camera frames for the reward."""
+
+from sb3_rank2reward.video.camera import CameraFrames
+from sb3_rank2reward.video.preprocess import FramePreprocessing
+from sb3_rank2reward.video.reader import (
+    TrajectorySource,
+    VideoError,
+    discover,
+    natural_key,
+    read_trajectories,
+    read_trajectory,
+)
+from sb3_rank2reward.video.writer import write_video
+
+__all__ = [
+    "CameraFrames",
+    "FramePreprocessing",
+    "TrajectorySource",
+    "VideoError",
+    "discover",
+    "natural_key",
+    "read_trajectories",
+    "read_trajectory",
+    "write_video",
+]
