@@ -34,6 +34,7 @@ class RewardModel(nn.Module):
         super().__init__()
         self.config = config
         self.frame_preprocessing = frame_preprocessing
+        self.input_encoder: Any = None  # a FrozenEncoder that turns frames into this model's input, if any
         self.net = ScoreNetwork(config)
 
     @property
@@ -83,7 +84,8 @@ class RewardModel(nn.Module):
 
     def extra_config(self) -> dict[str, Any]:
         """Settings beyond the architecture that are saved (JSON-serialisable)."""
-        return {"frame_preprocessing": self.frame_preprocessing}
+        encoder = None if self.input_encoder is None else self.input_encoder.config.to_json()
+        return {"frame_preprocessing": self.frame_preprocessing, "input_encoder": encoder}
 
     def save(self, path: str | os.PathLike, extra_files: dict[str, Any] | None = None) -> Path:
         """
@@ -93,7 +95,12 @@ class RewardModel(nn.Module):
         :param extra_files: more files to write with it, ``{name: bytes or JSON data}``, e.g. metrics or plots
         """
         config = {"network": self.config.to_json(), **self.extra_config()}
-        return save_model_dir(path, self.kind, config, self.state_dict(), extra_files)
+        files = dict(extra_files or {})
+        if self.input_encoder is not None:
+            from sb3_rank2reward.video.encoders import ENCODER_FILE
+
+            files[ENCODER_FILE] = self.input_encoder.weights
+        return save_model_dir(path, self.kind, config, self.state_dict(), files)
 
     @classmethod
     def from_config(cls: type[SelfRewardModel], config: dict[str, Any]) -> SelfRewardModel:
@@ -113,5 +120,13 @@ class RewardModel(nn.Module):
             model.load_state_dict(state_dict)
         except RuntimeError as error:
             raise ValueError(f"{path}: the weights do not fit the saved config: {error}") from error
+        if config.get("input_encoder"):
+            from sb3_rank2reward.video.encoders import ENCODER_FILE, EncoderConfig, FrozenEncoder
+
+            file = Path(path) / ENCODER_FILE
+            if not file.is_file():
+                raise FileNotFoundError(f"{file} is missing: {path} was saved with a frozen input encoder")
+            model.input_encoder = FrozenEncoder.from_bytes(EncoderConfig.from_json(config["input_encoder"]),
+                                                           file.read_bytes(), str(file))
         model.eval()
         return model

@@ -40,7 +40,7 @@ class RewardInputBuffer:
 
     def __init__(self, buffer: ReplayBuffer, spec: InputSpec) -> None:
         dtype = np.uint8 if spec.kind == "image" else np.float32
-        self.states = np.zeros((buffer.buffer_size, buffer.n_envs, *spec.shape), dtype=dtype)
+        self.states = np.zeros((buffer.buffer_size, buffer.n_envs, *spec.input_shape), dtype=dtype)
         self.spec = spec
 
     def add(self, pos: int, reward_inputs: list[np.ndarray]) -> None:
@@ -50,7 +50,7 @@ class RewardInputBuffer:
 
 def stored_reward_inputs(buffer: ReplayBuffer, spec: InputSpec, side: RewardInputBuffer | None) -> np.ndarray:
     """
-    The reward inputs of all stored transitions, shape ``(n_stored, n_envs, *spec.shape)`` (a view, no copy).
+    The reward inputs of all stored transitions, shape ``(n_stored, n_envs, *spec.input_shape)`` (a view, no copy).
 
     :param buffer: the replay buffer
     :param spec: the reward's input (its Dict key, if any, picks the observation part)
@@ -78,7 +78,7 @@ def relabel(
     states = stored_reward_inputs(buffer, spec, side)
     if len(states) == 0:
         return None
-    terms = reward_fn(states.reshape(-1, *spec.shape), what="replay buffer next states")
+    terms = reward_fn(states.reshape(-1, *spec.input_shape), what="replay buffer next states")
     buffer.rewards[: len(states)] = terms.reward.reshape(len(states), buffer.n_envs)
     return terms
 
@@ -86,7 +86,7 @@ def relabel(
 def sample_reward_inputs(
     buffer: ReplayBuffer, spec: InputSpec, side: RewardInputBuffer | None, n: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """``n`` reward inputs drawn uniformly from all stored transitions, shape ``(n, *spec.shape)``."""
+    """``n`` reward inputs drawn uniformly from all stored transitions, shape ``(n, *spec.input_shape)``."""
     states = stored_reward_inputs(buffer, spec, side)
-    flat = states.reshape(-1, *spec.shape)
+    flat = states.reshape(-1, *spec.input_shape)
     return flat[rng.integers(0, len(flat), size=n)]

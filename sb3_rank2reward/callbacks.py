@@ -16,8 +16,8 @@ from sb3_rank2reward.buffers import (
     relabel,
     sample_reward_inputs,
 )
-from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
-from sb3_rank2reward.discriminator import DiscriminatorTrainer
+from sb3_rank2reward.data import Trajectories
+from sb3_rank2reward.discriminator import DiscriminatorTrainer, ExpertSampler
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper
 
@@ -149,14 +149,7 @@ class DiscriminatorCallback(BaseCallback):
         if not reward_fn.uses_disc:
             return  # ranking_only and env: D is not part of the reward, nothing to train or relabel
         spec = reward_fn.spec
-        if isinstance(self.expert_source, np.ndarray) and self.expert_source.shape[1:] == spec.shape:
-            self.expert_states = self.expert_source
-            spec.check_batch(self.expert_states, what="expert states")
-        else:
-            trajs, expert_spec = as_trajectories(self.expert_source, key=spec.key, min_length=1, what="expert states")
-            if expert_spec.shape != spec.shape or expert_spec.kind != spec.kind:
-                raise ValueError(f"expert states have shape {expert_spec.shape}, the discriminator takes {spec.shape}")
-            self.expert_states = stack_frames(trajs)
+        self.expert = ExpertSampler(self.expert_source, spec)
         self.trainer = DiscriminatorTrainer(reward_fn.disc, **self.trainer_kwargs)
         if self.off_policy and not link.inputs_are_observations:
             if self.model.replay_buffer.pos > 0 or self.model.replay_buffer.full:
@@ -202,8 +195,12 @@ class DiscriminatorCallback(BaseCallback):
         assert self.trainer is not None, "no discriminator to train"
         history = []
         for _ in range(self.gradient_steps):
-            expert = self.expert_states[self.rng.integers(0, len(self.expert_states), size=self.batch_size)]
-            history.append(self.trainer.step(expert, self._sample_policy_states()))
+            expert = self.expert.positives(self.batch_size, self.rng)
+            policy = self._sample_policy_states()
+            if self.reward_fn.spec.goal:  # as the authors: half the negatives are counterfactual goals
+                half = self.batch_size // 2
+                policy = np.concatenate([policy[:half], self.expert.counterfactuals(self.batch_size - half, self.rng)])
+            history.append(self.trainer.step(expert, policy))
         self.link.push_disc()
         self.n_updates += 1
         self.last_update_step = self.num_timesteps

@@ -61,12 +61,15 @@ def _preprocessing(args: argparse.Namespace):
                               size=(args.size, args.size) if args.size else None, flip=args.flip)
 
 
-def _read_videos(path: Path, preprocessing, skip_bad: bool) -> tuple[list[np.ndarray], list[str]]:
-    from sb3_rank2reward.video import read_trajectories
+def _read_videos(path: Path, preprocessing, skip_bad: bool, encoder=None, cache_dir: str | None = None
+                 ) -> tuple[list[np.ndarray], list[str]]:
+    from sb3_rank2reward.video import FeatureCache, read_trajectories
 
+    cache = FeatureCache(cache_dir) if cache_dir and encoder is not None else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad)
+        frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=encoder,
+                                                      cache=cache)
     for warning in caught:
         print(f"warning: {warning.message}", file=sys.stderr)
     if problems:
@@ -139,13 +142,18 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     path, out = Path(args.input), Path(args.out)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
-    preprocessing = None
+    preprocessing, encoder = None, None
     if _is_array_input(path):
         trajectories = load_trajectory_arrays(path)
         names = [f"{path}[{i}]" for i in range(len(trajectories))]
     else:
         preprocessing = _preprocessing(args)
-        trajectories, names = _read_videos(path, preprocessing, args.skip_bad)
+        if args.encoder:
+            from sb3_rank2reward.video import FrozenEncoder
+
+            encoder = FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean,
+                                              std=args.encoder_std, architecture=json.loads(args.encoder_arch))
+        trajectories, names = _read_videos(path, preprocessing, args.skip_bad, encoder, args.cache)
     train_idx, val_idx = _split(len(trajectories), args.val_fraction, args.seed, names)
     checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
     if checkpoint.exists() and not args.resume:
@@ -154,13 +162,14 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     ranker, metrics = fit_ranker(
         [trajectories[i] for i in train_idx], loss=args.loss, use_mixup=not args.no_mixup, n_steps=args.steps,
         batch_size=args.batch_size, learning_rate=args.lr, seed=args.seed,
-        val_trajectories=[trajectories[i] for i in val_idx] or None,
+        val_trajectories=[trajectories[i] for i in val_idx] or None, goal=args.goal,
         frame_preprocessing=None if preprocessing is None else preprocessing.to_json(),
         checkpoint_path=checkpoint, checkpoint_every=args.checkpoint_every)
+    ranker.input_encoder = encoder
     metrics["train_videos"] = [names[i] for i in train_idx]
     metrics["val_videos"] = [names[i] for i in val_idx]
     files: dict = {"metrics.json": metrics}
-    if val_idx and ranker.spec.kind == "image":
+    if val_idx and preprocessing is not None:
         curves = reward_curves(ranker, [trajectories[i] for i in val_idx], [names[i] for i in val_idx])
         files["val_curves.png"] = plot_reward_curves(curves, title="held-out videos")
     ranker.save(out, extra_files=files)
@@ -183,7 +192,7 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
         names = [f"{path}[{i}]" for i in range(len(trajectories))]
     else:
         preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
-        trajectories, names = _read_videos(path, preprocessing, args.skip_bad)
+        trajectories, names = _read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache)
     result = reward_curves(ranker, trajectories, names)
     out = Path(args.out) if args.out else Path(args.ranker) / "eval"
 
@@ -194,7 +203,8 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
     write_directory_atomically(out, fill)
     summary = result["summary"]
     print(f"{summary['n_videos']} videos: VOC {summary['voc_mean']:.3f} ± {summary['voc_std']:.3f}, "
-          f"Pearson(p_RF, t/T) {summary['pearson_t_mean']:.3f}, increasing steps {summary['increasing_mean']:.2f}")
+          f"Pearson(p_RF, t/T) {summary['pearson_t_mean']:.3f}, increasing steps {summary['increasing_mean']:.2f}"
+          + (f", goal AUC {summary['goal_auc']:.3f}" if "goal_auc" in summary else ""))
     print(f"wrote {out}/summary.json and {out}/curves.png")
     return 0
 
@@ -249,8 +259,18 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
     fit.add_argument("--checkpoint-every", type=int, default=500)
     fit.add_argument("--skip-bad", action="store_true", help="warn about bad files and go on without them")
+    fit.add_argument("--goal", choices=["last-frame"], default=None,
+                     help="condition the ranker on each video's last frame (the paper's Ego4D setting)")
     fit.add_argument("--seed", type=int, default=0)
     _add_preprocessing_options(fit)
+    enc = fit.add_argument_group("frozen pretrained encoder (default: a small CNN trained with the ranker)")
+    enc.add_argument("--encoder", help="local file: a TorchScript module, or a state dict (see --encoder-kind)")
+    enc.add_argument("--encoder-kind", choices=["torchscript", "export", "small_cnn"], default="torchscript")
+    enc.add_argument("--encoder-mean", type=float, nargs=3, default=[0.0, 0.0, 0.0],
+                     help="per-channel mean of its input, pixels scaled to [0, 1]")
+    enc.add_argument("--encoder-std", type=float, nargs=3, default=[1.0, 1.0, 1.0])
+    enc.add_argument("--encoder-arch", default="{}", help='small_cnn only, JSON: {"shape": [H, W, 3], ...}')
+    enc.add_argument("--cache", help="folder to cache encoder features in, so repeated training skips encoding")
     fit.set_defaults(run=cmd_fit_ranker)
 
     evaluate = commands.add_parser("eval-ranker", help="reward of each frame of held-out videos, VOC and curves")
@@ -258,6 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("videos", help="folder of videos (preprocessed with the ranker's settings) or arrays")
     evaluate.add_argument("--out", help="output folder (default RANKER/eval)")
     evaluate.add_argument("--skip-bad", action="store_true")
+    evaluate.add_argument("--cache", help="folder for cached encoder features (rankers with --encoder)")
     evaluate.set_defaults(run=cmd_eval_ranker)
     return parser
 

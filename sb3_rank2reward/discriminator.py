@@ -38,6 +38,7 @@ class Discriminator(RewardModel):
         config = NetworkConfig(ranker.spec, hidden_sizes=sizes, random_shift=ranker.config.random_shift)
         disc = cls._seeded(config, seed)
         disc.frame_preprocessing = ranker.frame_preprocessing
+        disc.input_encoder = ranker.input_encoder  # one encoder pass per frame serves both networks
         if ranker.spec.kind == "vector":
             disc.net.encoder.load_state_dict(ranker.net.encoder.state_dict())
         return disc
@@ -74,6 +75,51 @@ class Discriminator(RewardModel):
     def probability(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
         """``D(s)`` for a batch of states."""
         return torch.sigmoid(self.score(states)).numpy()
+
+
+class ExpertSampler:
+    """
+    Positives for the discriminator, and for goal-conditioned ones counterfactual negatives: expert frames paired
+    with the goal (last frame) of another trajectory.
+
+    :param expert: expert trajectories (or, without goals, one array of frames)
+    :param spec: the discriminator's input
+    """
+
+    def __init__(self, expert: Trajectories | np.ndarray, spec: InputSpec) -> None:
+        if isinstance(expert, np.ndarray) and expert.shape[1:] == spec.shape and not spec.goal:
+            spec.check_batch(expert, what="expert states")
+            trajs = [expert]
+        else:
+            trajs, expert_spec = as_trajectories(expert, key=spec.key, min_length=1, what="expert states")
+            if expert_spec.shape != spec.shape or expert_spec.kind != spec.kind:
+                raise ValueError(f"expert states have shape {expert_spec.shape}, the discriminator takes {spec.shape}")
+        if spec.goal and len(trajs) < 2:
+            raise ValueError("a goal-conditioned discriminator needs at least two expert trajectories "
+                             "(counterfactual goals come from other trajectories)")
+        self.spec = spec
+        self.frames = stack_frames(trajs)
+        lengths = np.array([len(t) for t in trajs])
+        self.trajectory_of = np.repeat(np.arange(len(trajs)), lengths)
+        self.goal_index = np.cumsum(lengths) - 1  # the last frame of each trajectory
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def positives(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` expert inputs (with their own trajectory's goal when goal-conditioned)."""
+        index = rng.integers(0, len(self.frames), size=n)
+        if not self.spec.goal:
+            return self.frames[index]
+        return np.stack([self.frames[index], self.frames[self.goal_index[self.trajectory_of[index]]]], axis=1)
+
+    def counterfactuals(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` expert frames paired with the goal of another, random trajectory."""
+        assert self.spec.goal, "counterfactual goals exist only for goal-conditioned discriminators"
+        index = rng.integers(0, len(self.frames), size=n)
+        n_trajs = len(self.goal_index)
+        other = (self.trajectory_of[index] + rng.integers(1, n_trajs, size=n)) % n_trajs
+        return np.stack([self.frames[index], self.frames[self.goal_index[other]]], axis=1)
 
 
 class DiscriminatorTrainer:

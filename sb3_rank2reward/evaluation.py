@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_rank2reward.metrics import pearson, value_order_correlation
-from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.metrics import pearson, roc_auc, value_order_correlation
+from sb3_rank2reward.ranker import Ranker, with_goal
 from sb3_rank2reward.reward import LearnedReward
 
 
@@ -19,7 +19,9 @@ def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Seq
 
     Metrics per trajectory: ``voc`` (Spearman correlation with the frame index), ``pearson_t`` (Pearson
     correlation of ``p_RF`` with ``t / T``) and ``increasing`` (share of steps where the reward goes up);
-    the summary gives their mean and standard deviation over trajectories.
+    the summary gives their mean and standard deviation over trajectories. For goal-conditioned rankers each
+    video is given its own last frame as goal, and ``goal_auc`` is the AUC of rewards with the true goal against
+    rewards with the goal of another video (counterfactual).
 
     :param ranker: the ranker
     :param trajectories: frame arrays, preprocessed as the ranker expects
@@ -27,9 +29,15 @@ def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Seq
     """
     assert len(trajectories) == len(names) > 0, "one name per trajectory, at least one trajectory"
     reward_fn = LearnedReward(ranker, None, method="ranking_only")
-    per_video = []
-    for name, frames in zip(names, trajectories, strict=True):
-        log_p = reward_fn(frames, what=f"frames of {name}").reward
+    goal = ranker.spec.goal
+    per_video, true_goal, other_goal = [], [], []
+    for i, (name, frames) in enumerate(zip(names, trajectories, strict=True)):
+        inputs = with_goal(frames) if goal else frames
+        log_p = reward_fn(inputs, what=f"frames of {name}").reward
+        if goal and len(trajectories) > 1:
+            other = trajectories[(i + 1) % len(trajectories)][-1]
+            true_goal.append(log_p)
+            other_goal.append(reward_fn(with_goal(frames, other)).reward)
         p = np.exp(log_p)
         t = np.arange(len(frames)) / max(len(frames) - 1, 1)
         per_video.append({
@@ -44,6 +52,8 @@ def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Seq
     for key in ("voc", "pearson_t", "increasing"):
         values = np.array([v[key] for v in per_video])
         summary[f"{key}_mean"], summary[f"{key}_std"] = float(values.mean()), float(values.std())
+    if true_goal:
+        summary["goal_auc"] = roc_auc(np.concatenate(true_goal), np.concatenate(other_goal))
     return {"summary": summary, "videos": per_video}
 
 

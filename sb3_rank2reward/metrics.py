@@ -32,3 +32,11 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
 def value_order_correlation(scores: np.ndarray) -> float:
     """VOC: Spearman correlation between a trajectory's per-frame scores and the frame index."""
     return spearman(np.asarray(scores), np.arange(len(scores)))
+
+
+def roc_auc(positives: np.ndarray, negatives: np.ndarray) -> float:
+    """Area under the ROC curve: the probability that a random positive scores above a random negative."""
+    positives, negatives = np.asarray(positives, np.float64), np.asarray(negatives, np.float64)
+    ranks = _ranks(np.concatenate([positives, negatives])) + 1
+    n_pos, n_neg = len(positives), len(negatives)
+    return float((ranks[:n_pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))

@@ -166,12 +166,17 @@ class ScoreNetwork(nn.Module):
         else:
             self.encoder = VectorEncoder(spec)
             n_features = self.encoder.n_features
-        self.head = mlp([n_features, *config.hidden_sizes, 1])
+        self.goal = spec.goal
+        # goal-conditioned: one shared encoder for state and goal, their features concatenated
+        self.head = mlp([n_features * (2 if spec.goal else 1), *config.hidden_sizes, 1])
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         """:return: logits of shape ``(batch,)``"""
-        return self.head(self.encoder(states)).squeeze(-1)
+        return self.head(self.head_input(states)).squeeze(-1)
 
     def head_input(self, states: torch.Tensor) -> torch.Tensor:
         """The features the head sees, e.g. for mixup in feature space."""
-        return self.encoder(states)
+        if not self.goal:
+            return self.encoder(states)
+        features = self.encoder(states.flatten(0, 1))  # (batch * 2, d): states and goals in one pass
+        return features.reshape(states.shape[0], -1)

@@ -72,15 +72,28 @@ class PairSampler:
         self.starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]])
         self.rng = rng
 
-    def sample(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
-        """:return: indices into ``frames`` of the earlier and the later frame of each pair"""
+    def sample(self, batch_size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:return: indices into ``frames`` of the earlier and the later frame of each pair, and of the last
+        frame of its trajectory (its goal)"""
         trajectory = self.rng.integers(0, len(self.lengths), size=batch_size)
         length = self.lengths[trajectory]
         first = self.rng.integers(0, length)
         second = self.rng.integers(0, length - 1)
         second = second + (second >= first)  # distinct from first, still uniform
         start = self.starts[trajectory]
-        return start + np.minimum(first, second), start + np.maximum(first, second)
+        return start + np.minimum(first, second), start + np.maximum(first, second), start + length - 1
+
+    def inputs(self, index: np.ndarray, goal_index: np.ndarray | None) -> np.ndarray:
+        """Frames at ``index``, stacked with the goal frames at ``goal_index`` when goal-conditioned."""
+        if goal_index is None:
+            return self.frames[index]
+        return np.stack([self.frames[index], self.frames[goal_index]], axis=1)
+
+
+def with_goal(trajectory: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+    """Pair every frame of a trajectory with a goal (default: its own last frame), shape ``(T, 2, ...)``."""
+    goal = trajectory[-1] if goal is None else goal
+    return np.stack([trajectory, np.broadcast_to(goal, trajectory.shape)], axis=1)
 
 
 def mixup(features: list[torch.Tensor], targets: torch.Tensor, generator: torch.Generator):
@@ -143,6 +156,7 @@ def fit_ranker(
     weight_decay: float = 1e-4,
     hidden_sizes: tuple[int, ...] = (256, 256),
     random_shift: int | None = None,
+    goal: str | None = None,
     val_trajectories: Trajectories | np.ndarray | None = None,
     frame_preprocessing: dict[str, Any] | None = None,
     checkpoint_path: str | os.PathLike | None = None,
@@ -169,6 +183,8 @@ def fit_ranker(
     :param weight_decay: Adam weight decay
     :param hidden_sizes: hidden layers of the head
     :param random_shift: images only: random-shift augmentation in pixels (default 4 for images)
+    :param goal: ``"last-frame"`` conditions the ranker on each trajectory's last frame (inputs become
+        ``(2, *state_shape)``: state and goal stacked, see :func:`with_goal`); ``None`` for no goal
     :param val_trajectories: held-out trajectories for the validation metrics
     :param frame_preprocessing: how raw frames were turned into these states (saved with the ranker, so that
         the reward wrapper can do the same); see :class:`~sb3_rank2reward.video.FramePreprocessing`
@@ -182,17 +198,20 @@ def fit_ranker(
     """
     assert loss in RANKING_LOSSES, f"loss must be one of {RANKING_LOSSES}, not {loss!r}"
     assert n_steps > 0 and batch_size > 0, "n_steps and batch_size must be positive"
+    assert goal in (None, "last-frame"), f"goal must be None or 'last-frame', not {goal!r}"
     trajs, spec = as_trajectories(trajectories, key=key)
+    if goal is not None:
+        spec = spec.with_goal()
     val_trajs = None
     if val_trajectories is not None:
         val_trajs, val_spec = as_trajectories(val_trajectories, key=key, what="validation trajectories")
-        if val_spec != spec:
+        if val_spec.shape != spec.shape or val_spec.kind != spec.kind:
             raise ValueError(f"validation trajectories have states {val_spec}, the training ones {spec}")
     if random_shift is None:
         random_shift = 4 if spec.kind == "image" else 0
     settings = {"loss": loss, "use_mixup": use_mixup, "n_steps": n_steps, "batch_size": batch_size,
                 "learning_rate": learning_rate, "weight_decay": weight_decay, "hidden_sizes": list(hidden_sizes),
-                "random_shift": random_shift, "seed": seed, "n_trajectories": len(trajs),
+                "random_shift": random_shift, "goal": goal, "seed": seed, "n_trajectories": len(trajs),
                 "n_frames": int(sum(len(t) for t in trajs)), "shape": list(spec.shape)}
     config = NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes), random_shift=random_shift)
     with torch.random.fork_rng():
@@ -212,9 +231,10 @@ def fit_ranker(
         steps = tqdm(range(first_step, n_steps), desc="fit ranker", disable=not progress_bar, initial=first_step,
                      total=n_steps)
         for step in steps:
-            early_idx, late_idx = sampler.sample(batch_size)
-            earlier = ranker.to_tensor(sampler.frames[early_idx], check=False)
-            later = ranker.to_tensor(sampler.frames[late_idx], check=False)
+            early_idx, late_idx, goal_idx = sampler.sample(batch_size)
+            goal_idx = goal_idx if spec.goal else None
+            earlier = ranker.to_tensor(sampler.inputs(early_idx, goal_idx), check=False)
+            later = ranker.to_tensor(sampler.inputs(late_idx, goal_idx), check=False)
             loss_value, correct = ranking_loss(ranker, earlier, later, use_mixup, generator)
             optimizer.zero_grad()
             loss_value.backward()
@@ -232,7 +252,8 @@ def fit_ranker(
     ranker.eval()
     ranker.requires_grad_(False)
     if loss == "bt":
-        ranker.offset.fill_(ranker.score(np.stack([t[0] for t in trajs])).mean())
+        starts = np.stack([with_goal(t)[0] if spec.goal else t[0] for t in trajs])
+        ranker.offset.fill_(ranker.score(starts).mean())
     metrics: dict[str, Any] = {**settings, "history": history}
     metrics.update(evaluate_ranker(ranker, trajs, prefix="train_"))
     if val_trajs is not None:
@@ -281,7 +302,7 @@ def evaluate_ranker(ranker: Ranker, trajectories: list[np.ndarray], prefix: str 
     """
     vocs, first, last = [], [], []
     for trajectory in trajectories:
-        scores = ranker.score(trajectory).numpy()
+        scores = ranker.score(with_goal(trajectory) if ranker.spec.goal else trajectory).numpy()
         vocs.append(value_order_correlation(scores))
         first.append(1 / (1 + np.exp(-scores[0])))
         last.append(1 / (1 + np.exp(-scores[-1])))

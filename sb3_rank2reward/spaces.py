@@ -20,18 +20,29 @@ class InputSpec:
     :param kind: ``"vector"`` (float features) or ``"image"`` (uint8 pixels)
     :param layout: for images, ``"hwc"`` or ``"chw"``; ``None`` for vectors
     :param key: the key of a Dict observation the states come from, or ``None``
+    :param goal: goal-conditioned: each input is a state and a goal stacked, ``(2, *shape)``
     """
 
     shape: tuple[int, ...]
     kind: str
     layout: str | None = None
     key: str | None = None
+    goal: bool = False
 
     def __post_init__(self) -> None:
         assert self.kind in ("vector", "image"), f"kind must be 'vector' or 'image', not {self.kind!r}"
         if self.kind == "image":
             assert self.layout in ("hwc", "chw"), f"an image needs layout 'hwc' or 'chw', not {self.layout!r}"
             assert len(self.shape) == 3, f"an image state has 3 dimensions, got shape {self.shape}"
+
+    @property
+    def input_shape(self) -> tuple[int, ...]:
+        """Shape of one network input: ``shape``, or ``(2, *shape)`` (state, goal) when goal-conditioned."""
+        return (2, *self.shape) if self.goal else self.shape
+
+    def with_goal(self) -> InputSpec:
+        """The goal-conditioned version of this spec."""
+        return InputSpec(self.shape, self.kind, self.layout, self.key, goal=True)
 
     @property
     def channels_first_shape(self) -> tuple[int, int, int]:
@@ -45,7 +56,8 @@ class InputSpec:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> InputSpec:
-        return cls(shape=tuple(data["shape"]), kind=data["kind"], layout=data.get("layout"), key=data.get("key"))
+        return cls(shape=tuple(data["shape"]), kind=data["kind"], layout=data.get("layout"), key=data.get("key"),
+                   goal=bool(data.get("goal", False)))
 
     @classmethod
     def from_example(cls, state: np.ndarray, key: str | None = None) -> InputSpec:
@@ -67,11 +79,12 @@ class InputSpec:
         """
         Raise ``ValueError`` unless ``states`` is a batch of valid states for this spec.
 
-        :param states: array of shape ``(batch, *shape)``
+        :param states: array of shape ``(batch, *input_shape)``
         :param what: how to name the array in the error message
         """
-        if states.shape[1:] != self.shape:
-            raise ValueError(f"{what} have shape {states.shape[1:]} per state, the network expects {self.shape}")
+        if states.shape[1:] != self.input_shape:
+            raise ValueError(f"{what} have shape {states.shape[1:]} per state, the network expects "
+                             f"{self.input_shape}" + (" (state and goal stacked)" if self.goal else ""))
         if self.kind == "image":
             if states.dtype != np.uint8:
                 raise ValueError(f"{what} must be uint8 images, got dtype {states.dtype}")

@@ -53,6 +53,8 @@ class Rank2RewardWrapper(gym.Wrapper):
     :param reward_input_fn: ``f(env, next_obs) -> reward input``; ``None`` uses the observation
     :param reward_input_space: the space of ``reward_input_fn``'s output, checked against the networks
     :param reward: a ready :class:`LearnedReward`, instead of ``ranker``, ``disc``, ``method`` and ``alpha``
+    :param goal: for goal-conditioned networks: the goal, in the form of one reward input (a preprocessed frame,
+        or its features); change it with :meth:`set_goal`
     """
 
     def __init__(
@@ -65,11 +67,17 @@ class Rank2RewardWrapper(gym.Wrapper):
         reward_input_fn: RewardInputFn | None = None,
         reward_input_space: gym.Space | None = None,
         reward: LearnedReward | None = None,
+        goal: np.ndarray | None = None,
     ) -> None:
         super().__init__(env)
         self.reward_fn = _make_reward(ranker, disc, method, alpha, reward)
         self.reward_input_fn = reward_input_fn
+        self.goal: np.ndarray | None = None
         spec = self.reward_fn.spec
+        if spec is not None and spec.goal:
+            if goal is None:
+                raise ValueError("the networks are goal-conditioned: pass goal= (one reward input, e.g. a frame)")
+            self.set_goal(goal)
         if spec is not None:
             if reward_input_fn is None:
                 spec.check_space(env.observation_space)
@@ -78,8 +86,16 @@ class Rank2RewardWrapper(gym.Wrapper):
 
     @property
     def reward_input_is_observation(self) -> bool:
-        """Whether the reward is computed from the observation (so a replay buffer holds its inputs)."""
-        return self.reward_input_fn is None
+        """Whether the reward is computed from the observation alone (so a replay buffer holds its inputs)."""
+        return self.reward_input_fn is None and self.goal is None
+
+    def set_goal(self, goal: np.ndarray) -> None:
+        """Set the goal that goal-conditioned networks are given from the next step on."""
+        goal = np.asarray(goal)
+        spec = self.reward_fn.spec
+        assert spec is not None and spec.goal, "the networks are not goal-conditioned"
+        spec.check_batch(np.stack([goal, goal])[None], what="goal")
+        self.goal = goal
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, env_reward, terminated, truncated, info = self.env.step(action)
@@ -90,6 +106,8 @@ class Rank2RewardWrapper(gym.Wrapper):
             reward_input = self.reward_fn.spec.select(obs)
         else:
             reward_input = np.asarray(self.reward_input_fn(self.env, obs))
+        if self.goal is not None:
+            reward_input = np.stack([reward_input, self.goal])
         terms = self.reward_fn(reward_input[None], what="reward input")
         info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking[0]), float(terms.disc[0])
         info[REWARD_INPUT_KEY] = reward_input
@@ -138,6 +156,8 @@ class Rank2RewardVecWrapper(VecEnvWrapper):
         super().__init__(venv)
         self.reward_fn = _make_reward(ranker, disc, method, alpha, reward)
         if self.reward_fn.spec is not None:
+            if self.reward_fn.spec.goal:
+                raise ValueError("goal-conditioned networks need a goal per episode: use Rank2RewardWrapper(goal=...)")
             self.reward_fn.spec.check_space(venv.observation_space)
 
     def reset(self) -> Any:

@@ -25,7 +25,7 @@ def assert_fresh(model, callback: DiscriminatorCallback) -> int:
     buffer = model.replay_buffer
     reward_fn = callback.reward_fn
     states = stored_reward_inputs(buffer, reward_fn.spec, callback.side)
-    expected = reward_fn(states.reshape(-1, *reward_fn.spec.shape)).reward.reshape(len(states), buffer.n_envs)
+    expected = reward_fn(states.reshape(-1, *reward_fn.spec.input_shape)).reward.reshape(len(states), buffer.n_envs)
     np.testing.assert_allclose(buffer.rewards[: len(states)], expected, atol=1e-5, rtol=0)
     return len(states)
 

@@ -1,6 +1,7 @@
 """Video input: finding and decoding trajectories, preprocessing frames, camera frames for the reward."""
 
 from sb3_rank2reward.video.camera import CameraFrames
+from sb3_rank2reward.video.encoders import EncoderConfig, FeatureCache, FrozenEncoder
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 from sb3_rank2reward.video.reader import (
     TrajectorySource,
@@ -14,7 +15,10 @@ from sb3_rank2reward.video.writer import write_video
 
 __all__ = [
     "CameraFrames",
+    "EncoderConfig",
+    "FeatureCache",
     "FramePreprocessing",
+    "FrozenEncoder",
     "TrajectorySource",
     "VideoError",
     "discover",

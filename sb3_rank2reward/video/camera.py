@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_rank2reward.base import RewardModel
+from sb3_rank2reward.video.encoders import FrozenEncoder
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 
 
@@ -21,25 +22,33 @@ class CameraFrames:
         >>> env = Rank2RewardWrapper(env, ranker, disc, reward_input_fn=camera,
         ...                          reward_input_space=camera.space(ranker))  # doctest: +SKIP
 
+    With a frozen ``encoder``, the reward input is the frame's feature vector: the encoder runs once per frame
+    and the replay buffer's relabelling only runs the small heads.
+
     :param preprocessing: crop, resize and flip of the raw frames (subsampling does not apply to live frames)
+    :param encoder: the frozen encoder the model's input comes from, if any
     """
 
-    def __init__(self, preprocessing: FramePreprocessing) -> None:
+    def __init__(self, preprocessing: FramePreprocessing, encoder: FrozenEncoder | None = None) -> None:
         self.preprocessing = preprocessing
+        self.encoder = encoder
 
     @classmethod
     def for_model(cls, model: RewardModel) -> CameraFrames:
-        """The camera input of a model trained on video (its saved ``frame_preprocessing``)."""
-        return cls(FramePreprocessing.from_json(model.frame_preprocessing))
+        """The camera input of a model trained on video (its saved preprocessing and encoder)."""
+        return cls(FramePreprocessing.from_json(model.frame_preprocessing), model.input_encoder)
 
     @staticmethod
     def space(model: RewardModel) -> gym.spaces.Box:
-        """The space of the frames the model takes."""
-        return gym.spaces.Box(0, 255, model.spec.shape, np.uint8)
+        """The space of the inputs the model takes (frames, or features of a frozen encoder)."""
+        if model.spec.kind == "image":
+            return gym.spaces.Box(0, 255, model.spec.shape, np.uint8)
+        return gym.spaces.Box(-np.inf, np.inf, model.spec.shape, np.float32)
 
     def __call__(self, env: gym.Env, obs: Any) -> np.ndarray:
         frame = env.render()
         if not isinstance(frame, np.ndarray) or frame.ndim != 3 or frame.dtype != np.uint8:
             raise ValueError("the environment must render RGB frames (render_mode='rgb_array'); "
                              f"render() returned {type(frame).__name__} {getattr(frame, 'shape', '')}")
-        return self.preprocessing(frame)
+        frame = self.preprocessing(frame)
+        return frame if self.encoder is None else self.encoder(frame[None])[0]

@@ -12,10 +12,12 @@ import av
 import imageio.v3 as iio
 import numpy as np
 
+from sb3_rank2reward.video.encoders import FeatureCache, FrozenEncoder
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 
 VIDEO_SUFFIXES = frozenset({".mp4", ".webm", ".mkv", ".avi", ".mov", ".gif"})
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg"})
+PASSED_OVER_SUFFIXES = frozenset({".json", ".txt", ".md", ".npy", ".npz", ".csv"})  # notes and side data
 
 
 class VideoError(ValueError):
@@ -48,7 +50,8 @@ def discover(root: str | Path) -> tuple[list[TrajectorySource], list[VideoError]
     """
     Find the trajectories under ``root``: each video file is one, each folder holding image files is one.
 
-    Folders are searched recursively, in natural order. Hidden files and ``.json``/``.txt``/``.md`` notes are
+    Folders are searched recursively, in natural order. Hidden files, notes and side data (json, txt, md, npy,
+    npz, csv) are
     passed over; any other file is reported as not being a video.
 
     :param root: a folder, or a single video file
@@ -77,7 +80,7 @@ def _walk(folder: Path, sources: list[TrajectorySource], problems: list[VideoErr
             _walk(entry, sources, problems)
         elif entry.suffix.lower() in VIDEO_SUFFIXES:
             sources.append(TrajectorySource(entry, "video"))
-        elif entry.suffix.lower() not in IMAGE_SUFFIXES and entry.suffix.lower() not in {".json", ".txt", ".md"}:
+        elif entry.suffix.lower() not in IMAGE_SUFFIXES and entry.suffix.lower() not in PASSED_OVER_SUFFIXES:
             problems.append(VideoError(f"{entry}: not a video or image file (suffix {entry.suffix or 'none'!r})"))
 
 
@@ -176,23 +179,41 @@ def read_trajectories(
     root: str | Path,
     preprocessing: FramePreprocessing | None = None,
     skip_bad: bool = False,
+    encoder: FrozenEncoder | None = None,
+    cache: FeatureCache | None = None,
 ) -> tuple[list[np.ndarray], list[TrajectorySource], list[VideoError]]:
     """
-    Read every trajectory under ``root`` (see :func:`discover`).
+    Read every trajectory under ``root`` (see :func:`discover`), one at a time.
+
+    With an ``encoder``, each trajectory is encoded as soon as it is decoded and only its features are kept, so
+    a corpus larger than memory can be used; with a ``cache`` too, features already computed are not decoded
+    or encoded again.
 
     :param root: folder of videos and frame folders
     :param preprocessing: applied to every frame
     :param skip_bad: warn and pass over bad files instead of raising on the first one
-    :return: the frame arrays, their sources, and the problems passed over (empty unless ``skip_bad``)
+    :param encoder: a frozen encoder turning frames into feature vectors
+    :param cache: where encoder features are kept between runs
+    :return: the frame (or feature) arrays, their sources, and the problems passed over
     """
     preprocessing = preprocessing or FramePreprocessing()
     sources, problems = discover(root)
     if problems and not skip_bad:
         raise problems[0]
     frames, kept = [], []
+    settings = preprocessing.to_json()
     for source in sources:
         try:
-            frames.append(read_trajectory(source, preprocessing))
+            cached = None if cache is None or encoder is None else cache.get(source.path, settings, encoder)
+            if cached is not None:
+                frames.append(cached)
+            elif encoder is not None:
+                features = encoder(read_trajectory(source, preprocessing))
+                if cache is not None:
+                    cache.put(source.path, settings, encoder, features)
+                frames.append(features)
+            else:
+                frames.append(read_trajectory(source, preprocessing))
             kept.append(source)
         except VideoError as error:
             if not skip_bad:
@@ -206,7 +227,7 @@ def read_trajectories(
     shapes = {f.shape[1:] for f in frames}
     if len(shapes) > 1:
         first = frames[0].shape[1:]
-        odd = next(s for s, f in zip(kept, frames, strict=True) if f.shape[1:] != first)
-        raise VideoError(f"{odd.path}: frames of {frames[kept.index(odd)].shape[2]}x{frames[kept.index(odd)].shape[1]}"
-                         f" pixels, but {kept[0].path} has {first[1]}x{first[0]}; pass a size to resize all")
+        odd = next(i for i, f in enumerate(frames) if f.shape[1:] != first)
+        raise VideoError(f"{kept[odd].path}: frames of shape {frames[odd].shape[1:]}, but {kept[0].path} has "
+                         f"{first}; pass a size to resize all")
     return frames, kept, problems

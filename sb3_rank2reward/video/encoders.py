@@ -1,0 +1,182 @@
+"""Frozen pretrained image encoders loaded from a local file, and an on-disk cache of their features."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from sb3_rank2reward.networks import ImageEncoder
+from sb3_rank2reward.spaces import InputSpec
+
+ENCODER_FILE = "encoder.pt"
+ENCODE_CHUNK = 256  # frames per forward pass
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """
+    How to rebuild and feed a frozen encoder.
+
+    :param kind: ``"torchscript"`` (a ``torch.jit`` module file), ``"export"`` (a ``torch.export`` program,
+        ``.pt2``) or ``"small_cnn"`` (a state dict of this package's :class:`~sb3_rank2reward.networks.ImageEncoder`)
+    :param mean: per-channel mean subtracted from pixels scaled to [0, 1]
+    :param std: per-channel standard deviation they are divided by
+    :param architecture: for ``small_cnn``: ``shape`` (H, W, C), ``channels``, ``features``
+    :param sha256: checksum of the weights file, checked on load
+    """
+
+    kind: str
+    mean: tuple[float, ...] = (0.0, 0.0, 0.0)
+    std: tuple[float, ...] = (1.0, 1.0, 1.0)
+    architecture: dict[str, Any] = field(default_factory=dict)
+    sha256: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> EncoderConfig:
+        return cls(kind=data["kind"], mean=tuple(data["mean"]), std=tuple(data["std"]),
+                   architecture=dict(data.get("architecture", {})), sha256=data.get("sha256", ""))
+
+
+class FrozenEncoder:
+    """
+    A pretrained image encoder that is never trained: always in eval mode, no gradients.
+
+    Example:
+        >>> encoder = FrozenEncoder.from_file("r3m_like.ts", kind="torchscript",
+        ...                                   mean=(0.485, 0.456, 0.406), std=(0.229, 0.224, 0.225))  # doctest: +SKIP
+        >>> features = encoder(frames)  # (N, H, W, 3) uint8 -> (N, D) float32  # doctest: +SKIP
+
+    :param module: the network, taking ``(N, 3, H, W)`` float images
+    :param config: how it was built and how its input is normalised
+    :param weights: the bytes of its weights file (kept to save it with the ranker)
+    """
+
+    def __init__(self, module: nn.Module, config: EncoderConfig, weights: bytes) -> None:
+        self.module = module.eval()
+        for parameter in self.module.parameters():  # (ScriptModules have no requires_grad_)
+            parameter.requires_grad = False
+        self.config = config
+        self.weights = weights
+        self.mean = torch.tensor(config.mean, dtype=torch.float32).view(1, -1, 1, 1)
+        self.std = torch.tensor(config.std, dtype=torch.float32).view(1, -1, 1, 1)
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike, kind: str = "torchscript", mean=(0.0, 0.0, 0.0), std=(1.0, 1.0, 1.0),
+                  architecture: dict[str, Any] | None = None) -> FrozenEncoder:
+        """
+        Load an encoder from a local file.
+
+        :param path: a TorchScript file (``kind="torchscript"``) or a state dict (``kind="small_cnn"``)
+        :param kind: see :class:`EncoderConfig`
+        :param mean: input normalisation, per channel, of pixels in [0, 1]
+        :param std: input normalisation, per channel
+        :param architecture: for ``small_cnn``: ``shape`` (H, W, C), ``channels``, ``features``
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: encoder file not found")
+        weights = path.read_bytes()
+        config = EncoderConfig(kind, tuple(mean), tuple(std), dict(architecture or {}),
+                               hashlib.sha256(weights).hexdigest())
+        return cls(_build(config, weights, str(path)), config, weights)
+
+    @classmethod
+    def from_bytes(cls, config: EncoderConfig, weights: bytes, name: str) -> FrozenEncoder:
+        """Rebuild from a saved config and weights, checking the checksum."""
+        digest = hashlib.sha256(weights).hexdigest()
+        if config.sha256 and digest != config.sha256:
+            raise ValueError(f"{name}: checksum {digest[:12]} does not match the saved {config.sha256[:12]}")
+        return cls(_build(config, weights, name), config, weights)
+
+    @torch.inference_mode()
+    def __call__(self, frames: np.ndarray) -> np.ndarray:
+        """Features of ``(N, H, W, 3)`` uint8 frames, ``(N, D)`` float32, in chunks."""
+        frames = np.asarray(frames)
+        if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+            raise ValueError(f"the encoder takes (N, H, W, 3) uint8 frames, got {frames.shape} {frames.dtype}")
+        out = []
+        for i in range(0, len(frames), ENCODE_CHUNK):
+            x = torch.from_numpy(np.ascontiguousarray(frames[i : i + ENCODE_CHUNK])).permute(0, 3, 1, 2)
+            x = (x.float() / 255.0 - self.mean) / self.std
+            out.append(self.module(x).reshape(len(x), -1).float())
+        return torch.cat(out).numpy() if out else np.zeros((0, 0), np.float32)
+
+    @property
+    def fingerprint(self) -> str:
+        """Identifies weights and normalisation (for the feature cache)."""
+        return hashlib.sha256(json.dumps(self.config.to_json(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _build(config: EncoderConfig, weights: bytes, name: str) -> nn.Module:
+    try:
+        if config.kind == "torchscript":
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)  # still supported; torch.export is the other
+                return torch.jit.load(io.BytesIO(weights), map_location="cpu")
+        if config.kind == "export":
+            return torch.export.load(io.BytesIO(weights)).module()
+        if config.kind == "small_cnn":
+            arch = config.architecture
+            spec = InputSpec(shape=tuple(arch["shape"]), kind="image", layout="hwc")
+            module = _ChannelsFirst(ImageEncoder(spec, tuple(arch.get("channels", (32, 64, 64))),
+                                                 int(arch.get("features", 256))))
+            state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
+            module.encoder.load_state_dict(state)
+            return module
+    except Exception as error:  # torch raises many types for files it cannot read
+        raise ValueError(f"{name}: cannot load a {config.kind} encoder ({error})") from error
+    raise ValueError(f"{name}: unknown encoder kind {config.kind!r} (torchscript, export or small_cnn)")
+
+
+class _ChannelsFirst(nn.Module):
+    """Feeds normalised (N, 3, H, W) input to an ImageEncoder, bypassing its own uint8 scaling."""
+
+    def __init__(self, encoder: ImageEncoder) -> None:
+        super().__init__()
+        self.encoder = encoder
+        encoder.channels_last = False
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encoder.linear(self.encoder.convs(x))
+
+
+class FeatureCache:
+    """
+    Encoder features of whole trajectories, on disk, keyed by file, its size and time, the preprocessing and
+    the encoder, so that training again on the same videos does not encode them again.
+
+    :param folder: where the ``.npy`` files go
+    """
+
+    def __init__(self, folder: str | os.PathLike) -> None:
+        self.folder = Path(folder)
+
+    def _path(self, source: Path, preprocessing: dict, encoder: FrozenEncoder) -> Path:
+        stat = source.stat()
+        key = json.dumps([str(source.resolve()), stat.st_size, stat.st_mtime_ns, preprocessing, encoder.fingerprint],
+                         sort_keys=True)
+        return self.folder / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.npy"
+
+    def get(self, source: Path, preprocessing: dict, encoder: FrozenEncoder) -> np.ndarray | None:
+        path = self._path(source, preprocessing, encoder)
+        return np.load(path, allow_pickle=False) if path.exists() else None
+
+    def put(self, source: Path, preprocessing: dict, encoder: FrozenEncoder, features: np.ndarray) -> None:
+        path = self._path(source, preprocessing, encoder)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp.npy")
+        np.save(tmp, features)
+        os.replace(tmp, path)

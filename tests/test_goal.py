@@ -1,0 +1,91 @@
+"""Goal conditioning (the paper's Ego4D setting): ranker and discriminator take a state and a goal."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import SAC
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardVecWrapper, Rank2RewardWrapper, fit_ranker
+from sb3_rank2reward.cli import main
+from sb3_rank2reward.discriminator import ExpertSampler
+from sb3_rank2reward.evaluation import reward_curves
+from sb3_rank2reward.ranker import with_goal
+from sb3_rank2reward.video import write_video
+from tests.test_freshness import assert_fresh, check_before_every_gradient_step, tiny
+from tests.test_video import moving_square
+
+
+def reaching_trajectories(n: int = 12, length: int = 20, seed: int = 0) -> list[np.ndarray]:
+    """Points moving from the origin to a goal in a random direction: progress depends on the goal."""
+    rng = np.random.default_rng(seed)
+    trajs = []
+    for _ in range(n):
+        angle = rng.uniform(0, 2 * np.pi)
+        goal = np.array([np.cos(angle), np.sin(angle), 0.0], np.float32)
+        steps = np.linspace(0, 1, length, dtype=np.float32)[:, None]
+        trajs.append(steps * goal + rng.normal(0, 0.02, (length, 3)).astype(np.float32))
+    return trajs
+
+
+def test_goal_conditioned_ranker_tells_true_from_counterfactual_goals():
+    ranker, metrics = fit_ranker(reaching_trajectories(n=40), goal="last-frame", n_steps=800, learning_rate=1e-3,
+                                 progress_bar=False)
+    assert ranker.spec.goal and ranker.spec.input_shape == (2, 3)
+    assert metrics["train_voc_mean"] > 0.9
+    held_out = reaching_trajectories(n=10, seed=7)
+    result = reward_curves(ranker, held_out, [f"t{i}" for i in range(10)])
+    assert result["summary"]["voc_mean"] > 0.8
+    assert result["summary"]["goal_auc"] > 0.7
+    with pytest.raises(ValueError, match=r"expects \(2, 3\) \(state and goal stacked\)"):
+        ranker.score(held_out[0])
+    assert with_goal(held_out[0]).shape == (20, 2, 3)
+
+
+def test_expert_sampler_counterfactual_goals_come_from_other_trajectories():
+    trajs = reaching_trajectories(n=3)
+    disc = Discriminator.like(fit_ranker(trajs, goal="last-frame", n_steps=2, progress_bar=False)[0])
+    sampler = ExpertSampler(trajs, disc.spec)
+    rng = np.random.default_rng(0)
+    goals = {tuple(t[-1]) for t in trajs}
+    positives, negatives = sampler.positives(64, rng), sampler.counterfactuals(64, rng)
+    for batch, own in ((positives, True), (negatives, False)):
+        for state, goal in batch:
+            home = next(t for t in trajs if (t == state).all(axis=1).any())
+            assert tuple(goal) in goals and (tuple(goal) == tuple(home[-1])) == own
+    with pytest.raises(ValueError, match="at least two expert trajectories"):
+        ExpertSampler(trajs[:1], disc.spec)
+
+
+def test_goal_conditioned_rank2reward_stays_fresh(pendulum_demos):
+    trajs = pendulum_demos["states"]
+    ranker, _ = fit_ranker(trajs, goal="last-frame", n_steps=50, hidden_sizes=(16,), progress_bar=False)
+    disc = Discriminator.like(ranker)
+    upright = np.array([1.0, 0.0, 0.0], np.float32)
+    with pytest.raises(ValueError, match="pass goal="):
+        Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc)
+    with pytest.raises(ValueError, match="goal-conditioned"):
+        Rank2RewardVecWrapper(make_vec_env("Pendulum-v1"), ranker, disc)
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, wrapper_class=Rank2RewardWrapper,
+                       wrapper_kwargs=dict(ranker=ranker, disc=disc, goal=upright))
+    model = SAC("MlpPolicy", env, buffer_size=100, **tiny())
+    callback = DiscriminatorCallback(trajs, train_freq=40, gradient_steps=2, batch_size=32)
+    check_before_every_gradient_step(model, callback)
+    model.learn(300, callback=callback)
+    assert callback.side is not None and callback.n_updates >= 3
+    np.testing.assert_array_equal(callback.side.states[5, 0, 1], upright), "the goal is stored with each state"
+    assert_fresh(model, callback)
+
+
+def test_cli_goal_conditioned_fit_and_eval(tmp_path, capsys):
+    for i in range(4):
+        write_video(tmp_path / "videos" / f"clip_{i}.mp4", moving_square(length=10, offset=3 * i))
+    out = tmp_path / "ranker"
+    assert main(["fit-ranker", str(tmp_path / "videos"), "--out", str(out), "--steps", "20", "--goal", "last-frame",
+                 "--val-fraction", "0"]) == 0
+    assert main(["eval-ranker", str(out), str(tmp_path / "videos")]) == 0
+    assert "goal AUC" in capsys.readouterr().out
+    summary = json.loads((out / "eval" / "summary.json").read_text())["summary"]
+    assert 0.0 <= summary["goal_auc"] <= 1.0
