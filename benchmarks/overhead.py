@@ -19,7 +19,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, LearnedReward, Rank2RewardWrapper, fit_ranker
-from sb3_rank2reward.buffers import relabel
+from sb3_rank2reward.buffers import RankingCache, relabel
 from sb3_rank2reward.experts import collect_pendulum_demos
 
 
@@ -30,17 +30,21 @@ def steps_per_second(env: gym.Env, steps: int, callback=None) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def relabel_speed(reward_fn: LearnedReward, n_transitions: int, n_envs: int, repeats: int = 3) -> float:
+def relabel_speed(reward_fn: LearnedReward, n_transitions: int, n_envs: int, cached: bool, repeats: int = 3
+                  ) -> float:
+    """Best time of a full relabel; ``cached``: with the ranking terms kept beside the buffer, as the callback does."""
     space = gym.make("Pendulum-v1").observation_space
-    buffer = ReplayBuffer(n_transitions // n_envs, space, gym.make("Pendulum-v1").action_space, n_envs=n_envs)
+    # SB3 divides buffer_size by n_envs: this buffer holds n_transitions in all
+    buffer = ReplayBuffer(n_transitions, space, gym.make("Pendulum-v1").action_space, n_envs=n_envs)
     rng = np.random.default_rng(0)
     buffer.next_observations[:] = rng.uniform(space.low, space.high, buffer.next_observations.shape)
     buffer.full = True
-    relabel(buffer, reward_fn)  # warm-up
+    ranking = RankingCache(buffer) if cached else None
+    relabel(buffer, reward_fn, ranking=ranking)  # warm-up (and, cached, the one-off ranking terms)
     best = np.inf
     for _ in range(repeats):
         start = time.perf_counter()
-        relabel(buffer, reward_fn)
+        relabel(buffer, reward_fn, ranking=ranking)
         best = min(best, time.perf_counter() - start)
     return best
 
@@ -51,13 +55,14 @@ if __name__ == "__main__":
     parser.add_argument("--repeats", type=int, default=2, help="alternating pairs of measurements")
     parser.add_argument("--train-freq", type=int, default=2000, help="k: env steps between D updates (default)")
     parser.add_argument("--relabel-size", type=int, default=1_000_000)
+    parser.add_argument("--relabel-only", action="store_true", help="skip the SAC measurement")
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}")
 
     demos = collect_pendulum_demos(20, seed=1000)
     ranker, _ = fit_ranker(demos["states"], n_steps=500, progress_bar=False)
     plain, wrapped = [], []
-    for _ in range(args.repeats):
+    for _ in range(0 if args.relabel_only else args.repeats):
         plain.append(steps_per_second(gym.make("Pendulum-v1"), args.steps))
         disc = Discriminator.like(ranker)
         callback = DiscriminatorCallback(demos["states"], train_freq=args.train_freq)
@@ -65,12 +70,15 @@ if __name__ == "__main__":
         wrapped.append(steps_per_second(env, args.steps, callback))
         print(f"  plain {plain[-1]:.1f} steps/s, wrapper + callback {wrapped[-1]:.1f} steps/s "
               f"({callback.n_updates} D updates)")
-    ratio = np.mean(wrapped) / np.mean(plain)
-    print(f"SAC on Pendulum-v1, {args.steps} steps x {args.repeats}: plain {np.mean(plain):.1f} steps/s, "
-          f"with Rank2Reward {np.mean(wrapped):.1f} steps/s, ratio {ratio:.3f} (k = {args.train_freq})")
+    if plain:
+        ratio = np.mean(wrapped) / np.mean(plain)
+        print(f"SAC on Pendulum-v1, {args.steps} steps x {args.repeats}: plain {np.mean(plain):.1f} steps/s, "
+              f"with Rank2Reward {np.mean(wrapped):.1f} steps/s, ratio {ratio:.3f} (k = {args.train_freq})")
 
     reward_fn = LearnedReward(ranker, Discriminator.like(ranker))
-    for n_envs in (1, 4):
-        seconds = relabel_speed(reward_fn, args.relabel_size, n_envs)
-        print(f"full relabel of {args.relabel_size:,} state transitions (n_envs={n_envs}): {seconds:.3f} s, "
-              f"{args.relabel_size / seconds / 1e6:.2f} M transitions/s")
+    for cached in (True, False):
+        for n_envs in (1, 4):
+            seconds = relabel_speed(reward_fn, args.relabel_size, n_envs, cached)
+            what = "ranking terms cached (the callback)" if cached else "both networks evaluated"
+            print(f"full relabel of {args.relabel_size:,} state transitions, n_envs={n_envs}, {what}: "
+                  f"{seconds:.3f} s, {args.relabel_size / seconds / 1e6:.2f} M transitions/s")

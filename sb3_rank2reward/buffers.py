@@ -63,8 +63,39 @@ def stored_reward_inputs(buffer: ReplayBuffer, spec: InputSpec, side: RewardInpu
     return (next_obs[spec.key] if spec.key is not None else next_obs)[:n]
 
 
+class RankingCache:
+    """
+    The ranking term ``log p_RF(s')`` of every stored transition, slot for slot beside a replay buffer. The
+    ranker is frozen, so a transition's term never changes: relabelling then only runs the discriminator.
+
+    :param buffer: the replay buffer to mirror
+    """
+
+    def __init__(self, buffer: ReplayBuffer) -> None:
+        self.terms = np.zeros((buffer.buffer_size, buffer.n_envs), dtype=np.float32)
+        self.known = np.zeros(buffer.buffer_size, dtype=bool)
+
+    def add(self, pos: int, terms: list[float]) -> None:
+        """Record the terms the wrapper computed for the transitions about to be written at ``pos``."""
+        self.terms[pos] = terms
+        self.known[pos] = True
+
+    def fill(self, states: np.ndarray, reward_fn: LearnedReward) -> np.ndarray:
+        """The terms of the first ``len(states)`` slots, computing (once) those not recorded."""
+        n, spec = len(states), reward_fn.spec
+        missing = np.flatnonzero(~self.known[:n])
+        if len(missing):
+            flat = states[missing].reshape(-1, *spec.input_shape)
+            self.terms[missing] = reward_fn.ranking_term(flat).reshape(len(missing), -1)
+            self.known[missing] = True
+        return self.terms[:n]
+
+
 def relabel(
-    buffer: ReplayBuffer, reward_fn: LearnedReward, side: RewardInputBuffer | None = None
+    buffer: ReplayBuffer,
+    reward_fn: LearnedReward,
+    side: RewardInputBuffer | None = None,
+    ranking: RankingCache | None = None,
 ) -> RewardTerms | None:
     """
     Rewrite every stored reward with the current reward function of the stored next state, in one batched pass.
@@ -72,13 +103,15 @@ def relabel(
     :param buffer: the replay buffer (rewritten in place)
     :param reward_fn: the current reward
     :param side: the reward inputs, when they are not the next observations
+    :param ranking: cached ranking terms (then only the discriminator is evaluated)
     :return: the new reward terms, flat, or ``None`` if the buffer is empty
     """
     spec = reward_fn.spec
     states = stored_reward_inputs(buffer, spec, side)
     if len(states) == 0:
         return None
-    terms = reward_fn(states.reshape(-1, *spec.input_shape), what="replay buffer next states")
+    known = None if ranking is None or reward_fn.ranker is None else ranking.fill(states, reward_fn).reshape(-1)
+    terms = reward_fn(states.reshape(-1, *spec.input_shape), what="replay buffer next states", ranking=known)
     buffer.rewards[: len(states)] = terms.reward.reshape(len(states), buffer.n_envs)
     return terms
 

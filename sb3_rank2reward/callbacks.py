@@ -11,6 +11,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from sb3_rank2reward.buffers import (
+    RankingCache,
     RewardInputBuffer,
     check_relabel_support,
     relabel,
@@ -76,7 +77,8 @@ class DiscriminatorCallback(BaseCallback):
 
     - Off-policy learners (SAC, TD3, DDPG, TQC, DQN): after each update, every reward in the replay buffer is
       recomputed from its stored next state, in ``on_rollout_end``, which SB3 calls right before ``train()``;
-      so every gradient step sees the current reward. Negatives are drawn uniformly from the whole buffer.
+      so every gradient step sees the current reward. The frozen ranker's terms are kept beside the buffer, so
+      relabelling only runs the discriminator. Negatives are drawn uniformly from the whole buffer.
     - On-policy learners (PPO, A2C): returns are computed before ``on_rollout_end``, so the update happens
       there and the new D shapes the next rollout. Negatives come from the last ``policy_window`` states.
 
@@ -129,6 +131,7 @@ class DiscriminatorCallback(BaseCallback):
         self.link: RewardLink | None = None
         self.trainer: DiscriminatorTrainer | None = None
         self.side: RewardInputBuffer | None = None
+        self.ranking: RankingCache | None = None
         self.recent: deque[np.ndarray] = deque(maxlen=policy_window)
 
     @property
@@ -156,6 +159,8 @@ class DiscriminatorCallback(BaseCallback):
                 raise ValueError("the replay buffer already holds transitions whose reward inputs were not recorded; "
                                  "start with an empty buffer")
             self.side = RewardInputBuffer(self.model.replay_buffer, spec)
+        if self.off_policy and reward_fn.ranker is not None:
+            self.ranking = RankingCache(self.model.replay_buffer)
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
@@ -166,6 +171,8 @@ class DiscriminatorCallback(BaseCallback):
             return True
         if self.side is not None:
             self.side.add(self.model.replay_buffer.pos, [info[REWARD_INPUT_KEY] for info in infos])
+        if self.ranking is not None:
+            self.ranking.add(self.model.replay_buffer.pos, [info[RANKING_KEY] for info in infos])
         elif not self.off_policy:
             self.recent.extend(info[REWARD_INPUT_KEY] for info in infos)
         return True
@@ -209,7 +216,7 @@ class DiscriminatorCallback(BaseCallback):
         self.logger.record("r2r/disc_updates", self.n_updates)
         if self.off_policy:
             start = time.perf_counter()
-            terms = relabel(self.model.replay_buffer, self.reward_fn, self.side)
+            terms = relabel(self.model.replay_buffer, self.reward_fn, self.side, self.ranking)
             self.logger.record("r2r/relabel_seconds", time.perf_counter() - start)
             if terms is not None:
                 self.logger.record("r2r/reward", float(terms.reward.mean()))

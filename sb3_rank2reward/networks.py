@@ -67,7 +67,7 @@ def mlp(sizes: list[int]) -> nn.Sequential:
     for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
         layers.append(nn.Linear(n_in, n_out))
         if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
+            layers.append(nn.ReLU(inplace=True))  # in place: less memory traffic when scoring large batches
     return nn.Sequential(*layers)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -62,19 +63,22 @@ class PairSampler:
     """
     Samples frame pairs ``(earlier, later)`` from the same trajectory, uniformly over trajectories and times.
 
+    The trajectories are indexed where they are, not concatenated, so that fitting needs no second copy of a
+    large corpus of frames.
+
     :param trajectories: validated trajectories
     :param rng: the random generator
     """
 
     def __init__(self, trajectories: list[np.ndarray], rng: np.random.Generator) -> None:
-        self.frames = stack_frames(trajectories)
+        self.trajectories = trajectories
         self.lengths = np.array([len(t) for t in trajectories])
         self.starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]])
         self.rng = rng
 
     def sample(self, batch_size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:return: indices into ``frames`` of the earlier and the later frame of each pair, and of the last
-        frame of its trajectory (its goal)"""
+        """:return: global indices (over all frames in order) of the earlier and the later frame of each pair,
+        and of the last frame of its trajectory (its goal)"""
         trajectory = self.rng.integers(0, len(self.lengths), size=batch_size)
         length = self.lengths[trajectory]
         first = self.rng.integers(0, length)
@@ -84,10 +88,15 @@ class PairSampler:
         return start + np.minimum(first, second), start + np.maximum(first, second), start + length - 1
 
     def inputs(self, index: np.ndarray, goal_index: np.ndarray | None) -> np.ndarray:
-        """Frames at ``index``, stacked with the goal frames at ``goal_index`` when goal-conditioned."""
+        """Frames at global ``index``, stacked with the goal frames at ``goal_index`` when goal-conditioned."""
         if goal_index is None:
-            return self.frames[index]
-        return np.stack([self.frames[index], self.frames[goal_index]], axis=1)
+            return self._gather(index)
+        return np.stack([self._gather(index), self._gather(goal_index)], axis=1)
+
+    def _gather(self, index: np.ndarray) -> np.ndarray:
+        trajectory = np.searchsorted(self.starts, index, side="right") - 1
+        time_step = index - self.starts[trajectory]
+        return np.stack([self.trajectories[i][t] for i, t in zip(trajectory, time_step, strict=True)])
 
 
 def with_goal(trajectory: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
@@ -228,6 +237,7 @@ def fit_ranker(
             first_step, history = _load_checkpoint(Path(checkpoint_path), settings, ranker, optimizer, sampler,
                                                    generator)
         ranker.train()
+        loop_start = time.perf_counter()
         steps = tqdm(range(first_step, n_steps), desc="fit ranker", disable=not progress_bar, initial=first_step,
                      total=n_steps)
         for step in steps:
@@ -249,12 +259,14 @@ def fit_ranker(
                 _save_checkpoint(Path(checkpoint_path), settings, done, history, ranker, optimizer, sampler,
                                  generator)
         steps.close()
+        train_seconds = time.perf_counter() - loop_start
     ranker.eval()
     ranker.requires_grad_(False)
     if loss == "bt":
         starts = np.stack([with_goal(t)[0] if spec.goal else t[0] for t in trajs])
         ranker.offset.fill_(ranker.score(starts).mean())
-    metrics: dict[str, Any] = {**settings, "history": history}
+    metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
+                               "pairs_per_second": (n_steps - first_step) * batch_size / max(train_seconds, 1e-9)}
     metrics.update(evaluate_ranker(ranker, trajs, prefix="train_"))
     if val_trajs is not None:
         metrics.update(evaluate_ranker(ranker, val_trajs, prefix="val_"))

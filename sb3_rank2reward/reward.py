@@ -89,24 +89,35 @@ class LearnedReward:
         """Whether the reward comes from networks (every method but ``env``)."""
         return self.method != "env"
 
-    def __call__(self, next_states: np.ndarray, what: str = "states") -> RewardTerms:
+    def __call__(self, next_states: np.ndarray, what: str = "states", ranking: np.ndarray | None = None
+                 ) -> RewardTerms:
         """
         Reward of a batch of next states.
 
-        :param next_states: array of shape ``(batch, *spec.shape)``
+        :param next_states: array of shape ``(batch, *spec.input_shape)``
         :param what: how to name the array in error messages
+        :param ranking: the ranking terms of these states if known already (the ranker is frozen, so they never
+            change); then only the discriminator is evaluated
         """
         assert self.is_learned, "the 'env' method passes the environment's reward through; there is nothing to compute"
-        zeros = np.zeros(len(next_states), dtype=np.float32)
-        ranking, disc = zeros, zeros
-        states = next_states
-        if self.ranker is not None:
-            states = self.ranker.to_tensor(next_states, what=what)
-            ranking = F.logsigmoid(self.ranker.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)).numpy()
-        if self.disc is not None:
-            logit = self.disc.score(self.disc.to_tensor(states, what=what)).clamp(-LOGIT_CLIP, LOGIT_CLIP)
-            disc = (torch.sigmoid(logit) if self.method == "gail" else logit).numpy()
+        model = self.ranker if self.ranker is not None else self.disc
+        states = model.to_tensor(next_states, what=what)
+        if ranking is None:
+            ranking = self.ranking_term(states)
+        disc = self.disc_term(states)
         # for the baselines exactly one of the two terms is non-zero
         weight = np.float32(self.alpha) if self.method == "rank2reward" else np.float32(1.0)
-        reward = ranking + weight * disc
-        return RewardTerms(reward=reward.astype(np.float32), ranking=ranking, disc=disc)
+        return RewardTerms(reward=(ranking + weight * disc).astype(np.float32), ranking=ranking, disc=disc)
+
+    def ranking_term(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
+        """``log p_RF(s')`` (zeros for methods without it)."""
+        if self.ranker is None:
+            return np.zeros(len(states), dtype=np.float32)
+        return F.logsigmoid(self.ranker.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)).numpy()
+
+    def disc_term(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
+        """``logit D(s')`` (``D(s')`` for ``gail``; zeros for methods without a discriminator)."""
+        if self.disc is None:
+            return np.zeros(len(states), dtype=np.float32)
+        logit = self.disc.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)
+        return (torch.sigmoid(logit) if self.method == "gail" else logit).numpy()

@@ -26,15 +26,26 @@ def test_pendulum_demos_with_frames():
     assert frames.std() > 0, "frames are not blank"
 
 
-def test_cli_record_then_fit(tmp_path, capsys):
-    demos = tmp_path / "demos.npz"
-    assert main(["record-demos", "--episodes", "3", "--out", str(demos)]) == 0
-    assert len(load_trajectory_arrays(demos)) == 3
+def test_cli_record_pendulum_videos_then_fit(tmp_path):
+    pytest.importorskip("pygame")
+    videos = tmp_path / "videos"
+    assert main(["record-demos", "--env", "pendulum", "--episodes", "3", "--size", "32", "--test-fraction", "0.34",
+                 "--out", str(videos)]) == 0
+    assert len(list((videos / "train").glob("*.mp4"))) == 2
     out = tmp_path / "ranker"
-    assert main(["fit-ranker", str(demos), "--out", str(out), "--steps", "20"]) == 0
+    assert main(["fit-ranker", str(videos / "train"), "--out", str(out), "--steps", "5", "--val-fraction", "0"]) == 0
+    assert Ranker.load(out).spec.shape == (32, 32, 3)
+
+
+def test_cli_fit_from_arrays(tmp_path):
+    demos = collect_pendulum_demos(3, seed=0)
+    np.savez(tmp_path / "demos.npz", **{f"trajectory_{i}": s for i, s in enumerate(demos["states"])})
+    assert len(load_trajectory_arrays(tmp_path / "demos.npz")) == 3
+    out = tmp_path / "ranker"
+    assert main(["fit-ranker", str(tmp_path / "demos.npz"), "--out", str(out), "--steps", "20"]) == 0
     assert Ranker.load(out).spec.shape == (3,)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert "train_voc_mean" in metrics and len(metrics["history"]["loss"]) > 0
+    assert "train_voc_mean" in metrics and "val_voc_mean" in metrics and len(metrics["history"]["loss"]) > 0
 
 
 def test_cli_bad_inputs_name_the_file(tmp_path, capsys):
@@ -46,8 +57,10 @@ def test_cli_bad_inputs_name_the_file(tmp_path, capsys):
     assert "bad.npz: cannot be read" in capsys.readouterr().err
     one_frame = tmp_path / "short.npz"
     np.savez(one_frame, a=np.zeros((1, 3), np.float32))
-    assert main(["fit-ranker", str(one_frame), "--out", str(tmp_path / "r")]) == 2
+    assert main(["fit-ranker", str(one_frame), "--out", str(tmp_path / "r"), "--val-fraction", "0"]) == 2
     assert "has 1 frame" in capsys.readouterr().err
+    assert main(["fit-ranker", str(one_frame), "--out", str(tmp_path / "r")]) == 2
+    assert "short.npz[0]: only one trajectory" in capsys.readouterr().err
     assert not (tmp_path / "r").exists(), "no ranker directory is left behind"
 
 
@@ -55,3 +68,15 @@ def test_natural_order_of_npy_folder(tmp_path):
     for i in (10, 2, 1):
         np.save(tmp_path / f"traj_{i}.npy", np.full((3, 2), i, np.float32))
     assert [int(t[0, 0]) for t in load_trajectory_arrays(tmp_path)] == [1, 2, 10]
+
+
+def test_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    for command in ("demo", "record-demos", "fit-ranker", "eval-ranker"):
+        assert command in text
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        assert "usage: sb3-r2r " + command in capsys.readouterr().out

@@ -5,9 +5,9 @@ import pytest
 
 pytest.importorskip("metaworld")
 
-from sb3_rank2reward.cli import main  # noqa: E402
-from sb3_rank2reward.experts.metaworld import needs_flip, record_metaworld_demos  # noqa: E402
-from sb3_rank2reward.video import read_trajectories  # noqa: E402
+from sb3_rank2reward.cli import main
+from sb3_rank2reward.experts.metaworld import needs_flip, record_metaworld_demos
+from sb3_rank2reward.video import read_trajectories
 
 
 def test_record_successful_episodes_with_upright_frames():

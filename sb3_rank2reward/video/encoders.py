@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -65,7 +66,10 @@ class FrozenEncoder:
     """
 
     def __init__(self, module: nn.Module, config: EncoderConfig, weights: bytes) -> None:
-        self.module = module.eval()
+        # a torch.export program cannot switch modes: it keeps the one it was exported in (export in eval mode)
+        with contextlib.suppress(NotImplementedError):
+            module.eval()
+        self.module = module
         for parameter in self.module.parameters():  # (ScriptModules have no requires_grad_)
             parameter.requires_grad = False
         self.config = config

@@ -51,8 +51,7 @@ def discover(root: str | Path) -> tuple[list[TrajectorySource], list[VideoError]
     Find the trajectories under ``root``: each video file is one, each folder holding image files is one.
 
     Folders are searched recursively, in natural order. Hidden files, notes and side data (json, txt, md, npy,
-    npz, csv) are
-    passed over; any other file is reported as not being a video.
+    npz, csv) are passed over; any other file is reported as not being a video.
 
     :param root: a folder, or a single video file
     :return: the trajectories found, and the problems met (files that are neither videos nor frames)
