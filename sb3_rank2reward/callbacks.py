@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections import deque
+from pathlib import Path
 
 import numpy as np
+import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
@@ -97,7 +100,12 @@ class DiscriminatorCallback(BaseCallback):
     :param weight_decay: Adam weight decay of D
     :param use_mixup: mixup of expert and policy states
     :param policy_window: on-policy only: how many recent states to draw negatives from
+    :param vice_final_frames: ``method="vice"`` only: positives are the last this many frames of each expert
+        trajectory
     :param seed: seeds the sampling of batches
+    :param resume_from: a folder written by :meth:`save_state`: the optimiser, counters, sampling state and
+        stored reward inputs of an interrupted run are restored when training starts (the discriminator's own
+        weights and the replay buffer are restored by the caller)
     :param verbose: 1 prints a line per update
     """
 
@@ -112,7 +120,9 @@ class DiscriminatorCallback(BaseCallback):
         weight_decay: float = 0.0,
         use_mixup: bool = False,
         policy_window: int = 100_000,
+        vice_final_frames: int = 5,
         seed: int = 0,
+        resume_from: str | Path | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -125,6 +135,7 @@ class DiscriminatorCallback(BaseCallback):
         self.trainer_kwargs = dict(learning_rate=learning_rate, weight_decay=weight_decay, use_mixup=use_mixup,
                                    seed=seed)
         self.policy_window = policy_window
+        self.vice_final_frames = vice_final_frames
         self.rng = np.random.default_rng(seed)
         self.n_updates = 0
         self.last_update_step = 0
@@ -133,6 +144,7 @@ class DiscriminatorCallback(BaseCallback):
         self.side: RewardInputBuffer | None = None
         self.ranking: RankingCache | None = None
         self.recent: deque[np.ndarray] = deque(maxlen=policy_window)
+        self.resume_from = None if resume_from is None else Path(resume_from)
 
     @property
     def reward_fn(self) -> LearnedReward:
@@ -152,7 +164,8 @@ class DiscriminatorCallback(BaseCallback):
         if not reward_fn.uses_disc:
             return  # ranking_only and env: D is not part of the reward, nothing to train or relabel
         spec = reward_fn.spec
-        self.expert = ExpertSampler(self.expert_source, spec)
+        final = self.vice_final_frames if reward_fn.method == "vice" else None
+        self.expert = ExpertSampler(self.expert_source, spec, final_frames=final)
         self.trainer = DiscriminatorTrainer(reward_fn.disc, **self.trainer_kwargs)
         if self.off_policy and not link.inputs_are_observations:
             if self.model.replay_buffer.pos > 0 or self.model.replay_buffer.full:
@@ -161,6 +174,53 @@ class DiscriminatorCallback(BaseCallback):
             self.side = RewardInputBuffer(self.model.replay_buffer, spec)
         if self.off_policy and reward_fn.ranker is not None:
             self.ranking = RankingCache(self.model.replay_buffer)
+        if self.resume_from is not None:
+            self._load_state(self.resume_from)
+            self.resume_from = None
+            if self.off_policy:  # the buffer's rewards are recomputed with the restored D before any gradient step
+                relabel(self.model.replay_buffer, self.reward_fn, self.side, self.ranking)
+
+    def save_state(self, folder: str | Path) -> None:
+        """
+        Write what a resumed run needs besides D's weights and the replay buffer: the optimiser, the counters,
+        the sampling RNG, the reward inputs kept beside the buffer and the cached ranking terms.
+
+        :param folder: an existing folder (files ``callback.json``, ``disc_optimizer.pt``, ``callback_arrays.npz``)
+        """
+        folder = Path(folder)
+        meta = {"n_updates": self.n_updates, "last_update_step": self.last_update_step,
+                "rng": self.rng.bit_generator.state}
+        (folder / "callback.json").write_text(json.dumps(meta))
+        if self.trainer is None:
+            return
+        torch.save(self.trainer.optimizer.state_dict(), folder / "disc_optimizer.pt")
+        arrays: dict[str, np.ndarray] = {}
+        if self.side is not None:
+            arrays["side_states"] = self.side.states
+        if self.ranking is not None:
+            arrays["ranking_terms"], arrays["ranking_known"] = self.ranking.terms, self.ranking.known
+        if self.recent:
+            arrays["recent"] = np.stack(self.recent)
+        np.savez(folder / "callback_arrays.npz", **arrays)
+
+    def _load_state(self, folder: Path) -> None:
+        meta = json.loads((folder / "callback.json").read_text())
+        self.n_updates, self.last_update_step = int(meta["n_updates"]), int(meta["last_update_step"])
+        self.rng.bit_generator.state = meta["rng"]
+        if self.trainer is None:
+            return
+        self.trainer.optimizer.load_state_dict(torch.load(folder / "disc_optimizer.pt", weights_only=True))
+        with np.load(folder / "callback_arrays.npz", allow_pickle=False) as arrays:
+            for name, target in (("side_states", self.side and self.side.states),
+                                 ("ranking_terms", self.ranking and self.ranking.terms),
+                                 ("ranking_known", self.ranking and self.ranking.known)):
+                if target is not None:
+                    if arrays[name].shape != target.shape:
+                        raise ValueError(f"{folder}: saved {name} have shape {arrays[name].shape}, this run's "
+                                         f"buffer needs {target.shape} (was buffer_size or n_envs changed?)")
+                    target[...] = arrays[name]
+            if "recent" in arrays:
+                self.recent.extend(arrays["recent"])
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]

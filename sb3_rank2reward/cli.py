@@ -1,4 +1,4 @@
-"""The ``sb3-r2r`` command line: ``demo``, ``record-demos``, ``fit-ranker`` and ``eval-ranker``."""
+"""The ``sb3-r2r`` command line: ``demo``, ``record-demos``, ``fit-ranker``, ``eval-ranker`` and ``train``."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_rank2reward.video.reader import VideoError, natural_key
+from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
 
 ARRAY_SUFFIXES = (".npz", ".npy")
 
@@ -88,6 +89,7 @@ def _split(n: int, fraction: float, seed: int, names: list[str]) -> tuple[list[i
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """``sb3-r2r demo``: the built-in Pendulum job."""
     import torch
 
     from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
@@ -108,10 +110,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_record_demos(args: argparse.Namespace) -> int:
+    """``sb3-r2r record-demos``: scripted expert videos (and states)."""
     from sb3_rank2reward.video import write_video
 
     out = Path(args.out)
     if args.env == "pendulum":
+        recording = Recording(env="Pendulum-v1", frame_size=args.size)
         from sb3_rank2reward.experts import collect_pendulum_demos
 
         demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
@@ -125,24 +129,27 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
 
         episodes = record_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
                                           size=args.size, max_steps=args.max_steps)
+        recording = Recording(env=args.env, camera=args.camera, frame_size=args.size)
     n_test = round(args.test_fraction * len(episodes))
     for i, episode in enumerate(episodes):
         split = "test" if i >= len(episodes) - n_test else "train"
         write_video(out / split / f"{args.env}_{i:04d}.mp4", episode["frames"], fps=args.video_fps)
         if args.save_states:
             np.save(out / split / f"{args.env}_{i:04d}.states.npy", episode["states"])
+    recording.save(out)  # how to render live frames like these: read by fit-ranker, kept with the ranker
     print(f"wrote {len(episodes) - n_test} train and {n_test} test videos of {args.env} to {out}")
     return 0
 
 
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
+    """``sb3-r2r fit-ranker``: a ranker from videos or arrays."""
     from sb3_rank2reward.evaluation import plot_reward_curves, reward_curves
     from sb3_rank2reward.ranker import fit_ranker
 
     path, out = Path(args.input), Path(args.out)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
-    preprocessing, encoder = None, None
+    preprocessing, encoder, recording = None, None, None
     if _is_array_input(path):
         trajectories = load_trajectory_arrays(path)
         names = [f"{path}[{i}]" for i in range(len(trajectories))]
@@ -154,6 +161,7 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
             encoder = FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean,
                                               std=args.encoder_std, architecture=json.loads(args.encoder_arch))
         trajectories, names = _read_videos(path, preprocessing, args.skip_bad, encoder, args.cache)
+        recording = Recording.find(path)
     train_idx, val_idx = _split(len(trajectories), args.val_fraction, args.seed, names)
     checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
     if checkpoint.exists() and not args.resume:
@@ -166,20 +174,24 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
         frame_preprocessing=None if preprocessing is None else preprocessing.to_json(),
         checkpoint_path=checkpoint, checkpoint_every=args.checkpoint_every)
     ranker.input_encoder = encoder
+    metrics["input"] = str(path.resolve())
     metrics["train_videos"] = [names[i] for i in train_idx]
     metrics["val_videos"] = [names[i] for i in val_idx]
     files: dict = {"metrics.json": metrics}
+    if recording is not None:
+        files[RECORDING_FILE] = recording.to_json()
     if val_idx and preprocessing is not None:
         curves = reward_curves(ranker, [trajectories[i] for i in val_idx], [names[i] for i in val_idx])
         files["val_curves.png"] = plot_reward_curves(curves, title="held-out videos")
     ranker.save(out, extra_files=files)
-    summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos")}
+    summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos", "input")}
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}")
     return 0
 
 
 def cmd_eval_ranker(args: argparse.Namespace) -> int:
+    """``sb3-r2r eval-ranker``: per-frame rewards, VOC and curves of held-out videos."""
     from sb3_rank2reward.evaluation import plot_reward_curves, reward_curves
     from sb3_rank2reward.ranker import Ranker
     from sb3_rank2reward.serialization import write_directory_atomically
@@ -209,6 +221,32 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    """``sb3-r2r train``: an SB3 agent on a learned reward."""
+    import torch
+
+    from sb3_rank2reward.training import TrainConfig, train
+
+    torch.set_num_threads(args.threads)
+    config = TrainConfig(
+        env=args.env, out=args.out, ranker=args.ranker, method=args.method, algo=args.algo, steps=args.steps,
+        seed=args.seed, n_envs=args.n_envs, alpha=args.alpha, expert=args.expert,
+        max_episode_steps=args.max_episode_steps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+        checkpoint_freq=args.checkpoint_freq, disc_train_freq=args.disc_train_freq,
+        disc_gradient_steps=args.disc_gradient_steps, disc_learning_starts=args.disc_learning_starts,
+        disc_batch_size=args.disc_batch_size,
+        learning_starts=args.learning_starts, learning_rate=args.lr, batch_size=args.batch_size,
+        buffer_size=args.buffer_size, net_arch=args.net_arch, camera=args.camera, frame_size=args.frame_size,
+        verbose=args.verbose)
+    result = train(config, resume=args.resume)
+    final = result["final"]
+    print(f"{args.env} {args.method} seed {args.seed}, {int(final['timesteps'])} steps: success at the final step "
+          f"{final['success_final']:.2f}, at any step {final['success_any']:.2f}, true return "
+          f"{final['true_return']:.1f}, learned return {final['learned_return']:.1f}")
+    print(f"wrote {args.out}/eval.csv, learning_curve.png, tb/, checkpoint/, final/ and result.json")
+    return 0
+
+
 def _add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("frame preprocessing (videos only; saved with the ranker)")
     group.add_argument("--every", type=int, default=1, help="keep every n-th frame")
@@ -219,6 +257,7 @@ def _add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of every ``sb3-r2r`` command (the docs' CLI reference is generated from it)."""
     parser = argparse.ArgumentParser(prog="sb3-r2r", description="Rank2Reward: shaped rewards from passive video "
                                      "for Stable-Baselines3.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -280,10 +319,56 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--skip-bad", action="store_true")
     evaluate.add_argument("--cache", help="folder for cached encoder features (rankers with --encoder)")
     evaluate.set_defaults(run=cmd_eval_ranker)
+
+    from sb3_rank2reward.reward import METHODS
+    from sb3_rank2reward.training.run import ALGOS
+
+    train = commands.add_parser("train", help="train an SB3 agent on a learned reward (Meta-World or any "
+                                "gymnasium env), with periodic evaluation, checkpoints and resumption")
+    train.add_argument("--env", required=True, help="a Meta-World v3 task (reach-v3, ...) or a gymnasium id "
+                       "('module:Id' imports the module first)")
+    train.add_argument("--ranker", help="ranker directory from fit-ranker (all methods but env); a ranker "
+                       "trained on video makes the reward read camera frames, one trained on arrays the observation")
+    train.add_argument("--method", choices=METHODS, default="rank2reward")
+    train.add_argument("--algo", choices=ALGOS, default="sac", help="tqc needs sb3-contrib")
+    train.add_argument("--steps", type=int, default=50_000, help="total environment steps")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--n-envs", type=int, default=1, help="sub-environments (DummyVecEnv)")
+    train.add_argument("--out", required=True, help="run directory (eval.csv, learning_curve.png, tb/, checkpoints)")
+    train.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
+    train.add_argument("--alpha", type=float, default=1.0, help="weight of the discriminator term (rank2reward)")
+    train.add_argument("--expert", help="expert videos or arrays for the discriminator (default: the ranker's input)")
+    train.add_argument("--max-episode-steps", type=int, help="episode length (default 150 for Meta-World)")
+    train.add_argument("--eval-freq", type=int, default=5000, help="environment steps between evaluations")
+    train.add_argument("--eval-episodes", type=int, default=10)
+    train.add_argument("--checkpoint-freq", type=int, default=10_000, help="environment steps between checkpoints")
+    disc = train.add_argument_group("discriminator")
+    disc.add_argument("--disc-train-freq", type=int, default=2000, help="environment steps between updates of D")
+    disc.add_argument("--disc-gradient-steps", type=int, default=20)
+    disc.add_argument("--disc-learning-starts", type=int, default=0, help="no update of D before this step")
+    disc.add_argument("--disc-batch-size", type=int, default=256, help="expert and policy states per step (each)")
+    learner = train.add_argument_group("learner")
+    learner.add_argument("--learning-starts", type=int, default=1000, help="off-policy: random steps first")
+    learner.add_argument("--lr", type=float, default=3e-4, help="learning rate")
+    learner.add_argument("--batch-size", type=int, default=256)
+    learner.add_argument("--buffer-size", type=int, help="replay buffer size (default: min(steps, 1M))")
+    learner.add_argument("--net-arch", type=int, nargs="+", default=[256, 256], help="hidden layer sizes")
+    learner.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for small networks)")
+    cam = train.add_argument_group("camera (default: the recording the ranker's videos came from)")
+    cam.add_argument("--camera", help="Meta-World camera name")
+    cam.add_argument("--frame-size", type=int, help="rendered frame size before the ranker's preprocessing")
+    train.add_argument("--verbose", type=int, default=1)
+    train.set_defaults(run=cmd_train)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """
+    Run ``sb3-r2r``; bad input ends with a message and exit code 2.
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    :return: the exit code
+    """
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)

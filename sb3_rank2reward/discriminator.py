@@ -84,9 +84,12 @@ class ExpertSampler:
 
     :param expert: expert trajectories (or, without goals, one array of frames)
     :param spec: the discriminator's input
+    :param final_frames: draw positives only from the last ``final_frames`` frames of each trajectory (VICE's
+        examples of success); ``None`` draws from all frames
     """
 
-    def __init__(self, expert: Trajectories | np.ndarray, spec: InputSpec) -> None:
+    def __init__(self, expert: Trajectories | np.ndarray, spec: InputSpec, final_frames: int | None = None) -> None:
+        assert final_frames is None or final_frames > 0, f"final_frames must be positive, not {final_frames}"
         if isinstance(expert, np.ndarray) and expert.shape[1:] == spec.shape and not spec.goal:
             spec.check_batch(expert, what="expert states")
             trajs = [expert]
@@ -102,13 +105,21 @@ class ExpertSampler:
         lengths = np.array([len(t) for t in trajs])
         self.trajectory_of = np.repeat(np.arange(len(trajs)), lengths)
         self.goal_index = np.cumsum(lengths) - 1  # the last frame of each trajectory
+        if final_frames is None:
+            self.positive_index = np.arange(len(self.frames))
+        else:
+            if len(trajs) == 1 and isinstance(expert, np.ndarray):
+                raise ValueError("final frames need trajectories: pass a list of trajectories, not one array")
+            starts = self.goal_index + 1 - np.minimum(lengths, final_frames)
+            self.positive_index = np.concatenate([np.arange(s, g + 1) for s, g in zip(starts, self.goal_index,
+                                                                                        strict=True)])
 
     def __len__(self) -> int:
         return len(self.frames)
 
     def positives(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` expert inputs (with their own trajectory's goal when goal-conditioned)."""
-        index = rng.integers(0, len(self.frames), size=n)
+        index = self.positive_index[rng.integers(0, len(self.positive_index), size=n)]
         if not self.spec.goal:
             return self.frames[index]
         return np.stack([self.frames[index], self.frames[self.goal_index[self.trajectory_of[index]]]], axis=1)

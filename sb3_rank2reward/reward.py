@@ -17,7 +17,9 @@ from sb3_rank2reward.spaces import InputSpec
 EPS = 1e-5
 LOGIT_CLIP = math.log((1 - EPS) / EPS)  # about 11.51
 
-METHODS = ("rank2reward", "ranking_only", "gail", "airl", "env")
+METHODS = ("rank2reward", "ranking_only", "gail", "airl", "vice", "env")
+"""The reward methods :class:`LearnedReward` computes, by name."""
+DISC_METHODS = ("rank2reward", "gail", "airl", "vice")  # the methods whose reward contains D
 
 
 @dataclass
@@ -41,8 +43,13 @@ class LearnedReward:
 
     - ``"rank2reward"``: ``log sigmoid(u(s')) + alpha * logit D(s')`` (the paper's equation for r-hat);
     - ``"ranking_only"``: ``log sigmoid(u(s'))``, the paper's ablation without the discriminator;
-    - ``"gail"``: ``D(s')``, the GAIL baseline as the paper's authors coded it;
-    - ``"airl"``: ``logit D(s') = log D - log(1 - D)``, the state-only AIRL baseline;
+    - ``"gail"``: ``D(s')``, the GAIL baseline as the paper's authors coded it (Ho & Ermon, 2016, with a
+      state-only discriminator);
+    - ``"airl"``: ``logit D(s') = log D - log(1 - D)``, the state-only AIRL baseline (Fu et al., 2018, "Learning
+      robust rewards with adversarial inverse reinforcement learning"; the state-only reward of its section 5);
+    - ``"vice"``: ``log D(s')`` where D separates the final frames of expert trajectories (examples of success)
+      from policy states (Fu et al., 2018, "Variational inverse control with events", reward ``log p(e=1|s)``;
+      :class:`~sb3_rank2reward.callbacks.DiscriminatorCallback` draws its positives from the last frames only);
     - ``"env"``: the environment's own reward (oracle); no network is evaluated.
 
     ``p_RF`` and ``D`` are clipped to ``[1e-5, 1 - 1e-5]``. One forward pass per network scores a whole batch.
@@ -68,7 +75,7 @@ class LearnedReward:
         self.method = method
         self.alpha = float(alpha)
         self.uses_ranker = method in ("rank2reward", "ranking_only")
-        self.uses_disc = method in ("rank2reward", "gail", "airl")
+        self.uses_disc = method in DISC_METHODS
         if self.uses_ranker and ranker is None:
             raise ValueError(f"method {method!r} needs a ranker")
         if self.uses_disc and disc is None:
@@ -116,8 +123,12 @@ class LearnedReward:
         return F.logsigmoid(self.ranker.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)).numpy()
 
     def disc_term(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
-        """``logit D(s')`` (``D(s')`` for ``gail``; zeros for methods without a discriminator)."""
+        """``logit D(s')`` (``D(s')`` for ``gail``, ``log D(s')`` for ``vice``; zeros without a discriminator)."""
         if self.disc is None:
             return np.zeros(len(states), dtype=np.float32)
         logit = self.disc.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)
-        return (torch.sigmoid(logit) if self.method == "gail" else logit).numpy()
+        if self.method == "gail":
+            return torch.sigmoid(logit).numpy()
+        if self.method == "vice":
+            return F.logsigmoid(logit).numpy()
+        return logit.numpy()

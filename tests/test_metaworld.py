@@ -32,3 +32,44 @@ def test_record_demos_cli_writes_train_and_test_videos(tmp_path):
     with pytest.raises(SystemExit):
         main(["record-demos", "--help"])
     assert main(["record-demos", "--env", "no-such-task-v3", "--out", str(out)]) == 2
+
+
+def test_reward_during_rl_sees_frames_preprocessed_as_the_rankers_training_frames(tmp_path):
+    from sb3_rank2reward import Ranker
+    from sb3_rank2reward.experts.metaworld import expert_policy
+    from sb3_rank2reward.reward import LearnedReward
+    from sb3_rank2reward.training.envs import make_task_env, wrap_reward
+    from sb3_rank2reward.video import FramePreprocessing, Recording
+
+    videos, ranker_dir = tmp_path / "videos", tmp_path / "ranker"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "1", "--size", "64", "--test-fraction", "0",
+                 "--seed", "7", "--max-steps", "150", "--out", str(videos)]) == 0
+    # a preprocessing that is not the identity: crop, then resize
+    assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker_dir), "--steps", "3", "--val-fraction", "0",
+                 "--crop", "8", "4", "48", "56", "--size", "32"]) == 0
+    recording = Recording.load(ranker_dir)
+    assert recording == Recording(env="reach-v3", camera="corner2", frame_size=64), "kept with the ranker"
+    ranker = Ranker.load(ranker_dir)
+    preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
+    (recorded,), _, _ = read_trajectories(videos / "train", preprocessing)
+    assert recorded.shape[1:] == (32, 32, 3)
+
+    # the environment as `sb3-r2r train` builds it, replaying the recorded episode (same seed, same expert)
+    env = wrap_reward(make_task_env("reach-v3", seed=7, render=True, recording=recording, max_episode_steps=151),
+                      LearnedReward(ranker, None, method="ranking_only"), ranker)
+    policy = expert_policy("reach-v3")
+    obs, _ = env.reset()
+    live = []
+    for _ in range(len(recorded) - 1):
+        obs, _, _, _, info = env.step(policy.get_action(obs))
+        live.append(info["r2r_reward_input"])
+    env.close()
+    live = np.stack(live)
+    # exactly the recorder's frames (before video compression), preprocessed as the ranker's training frames
+    (raw,) = record_metaworld_demos("reach-v3", 1, seed=7, size=64, max_steps=150)
+    np.testing.assert_array_equal(live, preprocessing.batch(raw["frames"][1:]))
+    # and, through the video file, within H.264's loss (about 3.6 levels at 64 px)
+    error = np.abs(live.astype(np.float32) - recorded[1:]).mean()
+    assert error < 5.0, f"live frames differ from the decoded video by {error:.2f} levels on average"
+    upside_down = np.abs(live[:, ::-1, ::-1].astype(np.float32) - recorded[1:]).mean()
+    assert upside_down > 4 * error, f"an unflipped camera would differ by {upside_down:.1f}, not only {error:.1f}"

@@ -16,14 +16,47 @@ def needs_flip(camera: str) -> bool:
     return camera.startswith("corner")
 
 
+def is_metaworld_task(name: str) -> bool:
+    """Whether ``name`` is a Meta-World v3 task (``"reach-v3"``...), not a gymnasium id."""
+    if not name.endswith("-v3") or "/" in name or ":" in name:
+        return False
+    try:
+        from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+    except ImportError:
+        return False
+    return name in ALL_V3_ENVIRONMENTS
+
+
+class UprightRender(gym.Wrapper):
+    """
+    ``render()`` returns frames the right way up (corner cameras flipped on both axes), and checks they are not
+    blank. Expert videos are recorded through it and the reward's camera frames during RL come through it, so
+    both see the same picture.
+
+    :param env: a Meta-World env with ``render_mode="rgb_array"``
+    :param camera: its camera name
+    """
+
+    def __init__(self, env: gym.Env, camera: str) -> None:
+        super().__init__(env)
+        self.camera = camera
+        self.flip = needs_flip(camera)
+
+    def render(self) -> np.ndarray:
+        frame = self.env.render()
+        if not frame.any():
+            raise RuntimeError("the renderer returned a blank frame (DESIGN.md: close and collect old envs first)")
+        return np.ascontiguousarray(frame[::-1, ::-1]) if self.flip else frame
+
+
 def make_metaworld_env(
     task: str, seed: int = 0, camera: str = DEFAULT_CAMERA, size: int = 84, max_episode_steps: int | None = None
 ) -> gym.Env:
     """
-    A single Meta-World task (``"reach-v3"``...) rendering ``size`` x ``size`` RGB frames from ``camera``.
+    A single Meta-World task (``"reach-v3"``...) rendering upright ``size`` x ``size`` RGB frames from ``camera``.
 
     Shadows and multisampling are turned off before the first render: about 10 ms a frame instead of 60-77 ms.
-    Frames from ``env.render()`` are raw (corner cameras upside down); see :func:`needs_flip`.
+    ``env.render()`` goes through :class:`UprightRender`.
 
     :param task: the task name
     :param seed: seeds the task variations
@@ -34,13 +67,15 @@ def make_metaworld_env(
     os.environ.setdefault("MUJOCO_GL", "egl")
     import metaworld  # noqa: F401  (registers the Meta-World environments)
 
+    if not is_metaworld_task(task):
+        raise ValueError(f"{task!r} is not a Meta-World v3 task (e.g. 'reach-v3')")
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
     env = gym.make("Meta-World/MT1", env_name=task, seed=seed, render_mode="rgb_array", width=size, height=size,
                    camera_name=camera, **kwargs)
     quality = env.unwrapped.model.vis.quality
     quality.shadowsize = 0
     quality.offsamples = 0
-    return env
+    return UprightRender(env, camera)
 
 
 def expert_policy(task: str):
@@ -81,7 +116,6 @@ def record_metaworld_demos(
     """
     policy = expert_policy(task)
     env = make_metaworld_env(task, seed=seed, camera=camera, size=size, max_episode_steps=max_steps + 1)
-    flip = needs_flip(camera)
     episodes: list[dict] = []
     try:
         for _ in range(max_attempts or 3 * n_episodes):
@@ -101,12 +135,7 @@ def record_metaworld_demos(
                     break
             if success_step is None:
                 continue
-            frames = np.stack(frames)
-            if flip:
-                frames = frames[:, ::-1, ::-1]
-            if not frames.reshape(len(frames), -1).any(axis=1).all():
-                raise RuntimeError(f"{task}: the renderer returned blank frames (see DESIGN.md: close old envs)")
-            episodes.append({"frames": np.ascontiguousarray(frames), "states": np.stack(states).astype(np.float32),
+            episodes.append({"frames": np.stack(frames), "states": np.stack(states).astype(np.float32),
                              "success_step": success_step})
     finally:
         env.close()

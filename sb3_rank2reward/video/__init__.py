@@ -11,6 +11,7 @@ from sb3_rank2reward.video.reader import (
     read_trajectories,
     read_trajectory,
 )
+from sb3_rank2reward.video.recording import Recording
 from sb3_rank2reward.video.writer import write_video
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "FeatureCache",
     "FramePreprocessing",
     "FrozenEncoder",
+    "Recording",
     "TrajectorySource",
     "VideoError",
     "discover",

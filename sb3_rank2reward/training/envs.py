@@ -1,0 +1,84 @@
+"""Training and evaluation environments for ``sb3-r2r train``: the task, its camera, and the learned reward."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sb3_rank2reward.base import RewardModel
+from sb3_rank2reward.experts.metaworld import DEFAULT_CAMERA, is_metaworld_task, make_metaworld_env
+from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.video import CameraFrames, FramePreprocessing, Recording
+from sb3_rank2reward.wrappers import Rank2RewardWrapper
+
+
+class ResizeRender(gym.Wrapper):
+    """
+    ``render()`` returns frames resized to ``size`` x ``size``, as ``sb3-r2r record-demos`` resized them before
+    writing the expert videos (the same resize function), so that live frames match recorded ones.
+
+    :param env: an env with ``render_mode="rgb_array"``
+    :param size: the recorded frame size
+    """
+
+    def __init__(self, env: gym.Env, size: int) -> None:
+        super().__init__(env)
+        self.resize = FramePreprocessing(size=(size, size))
+
+    def render(self) -> np.ndarray:
+        return self.resize(self.env.render())
+
+
+def uses_camera(model: RewardModel | None) -> bool:
+    """Whether a reward model was trained on video frames (so its input comes from the camera during RL)."""
+    return model is not None and (model.frame_preprocessing is not None or model.input_encoder is not None)
+
+
+def make_task_env(
+    env_id: str,
+    seed: int = 0,
+    render: bool = False,
+    recording: Recording | None = None,
+    max_episode_steps: int | None = None,
+    **make_kwargs: Any,
+) -> gym.Env:
+    """
+    The task environment: a Meta-World v3 task (upright frames from the recording's camera and size) or any
+    registered gymnasium id (``"module:Id"`` ids import their module first).
+
+    :param env_id: a Meta-World task (``"reach-v3"``) or a gymnasium id
+    :param seed: seeds Meta-World's task variations (gymnasium envs are seeded at reset)
+    :param render: whether frames are rendered (``render_mode="rgb_array"``)
+    :param recording: how the expert videos were recorded: camera and frame size
+    :param max_episode_steps: episode length (``None``: the environment's default)
+    :param make_kwargs: passed to ``gym.make`` (gymnasium ids only)
+    """
+    camera = recording.camera if recording is not None and recording.camera else DEFAULT_CAMERA
+    frame_size = recording.frame_size if recording is not None else None
+    if is_metaworld_task(env_id):
+        return make_metaworld_env(env_id, seed=seed, camera=camera, size=frame_size or 84,
+                                  max_episode_steps=max_episode_steps)
+    if max_episode_steps is not None:
+        make_kwargs["max_episode_steps"] = max_episode_steps
+    env = gym.make(env_id, render_mode="rgb_array" if render else None, **make_kwargs)
+    if render and frame_size:
+        env = ResizeRender(env, frame_size)
+    return env
+
+
+def wrap_reward(env: gym.Env, reward: LearnedReward, model: RewardModel | None) -> Rank2RewardWrapper:
+    """
+    Put the learned reward on ``env``: from camera frames (preprocessed as ``model``'s training frames were) for
+    models trained on video, from the observation otherwise.
+
+    :param env: the task environment (rendering, for camera rewards)
+    :param reward: the learned reward (or ``method="env"``)
+    :param model: the ranker or the discriminator (where the preprocessing is saved)
+    """
+    if reward.is_learned and uses_camera(model):
+        camera = CameraFrames.for_model(model)
+        return Rank2RewardWrapper(env, reward=reward, reward_input_fn=camera,
+                                  reward_input_space=CameraFrames.space(model))
+    return Rank2RewardWrapper(env, reward=reward)

@@ -1,0 +1,187 @@
+"""Periodic evaluation during training: success (Meta-World ``info["success"]``), true and learned return."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_rank2reward.wrappers import ENV_REWARD_KEY, Rank2RewardWrapper
+
+EVAL_COLUMNS = ("timesteps", "success_final", "success_any", "true_return", "true_return_std", "learned_return",
+                "episodes", "wall_seconds")
+
+
+def evaluate_policy_success(
+    predict, env: Rank2RewardWrapper, n_episodes: int = 10, seed: int = 10_000, deterministic: bool = True
+) -> dict[str, float]:
+    """
+    Run ``n_episodes`` episodes and measure them.
+
+    ``success_final`` is the share of episodes whose last step has ``info["success"]`` (the paper's metric),
+    ``success_any`` the share with a success at any step (both NaN if the env reports none); ``true_return`` is
+    the return of the environment's own reward and ``learned_return`` that of the learned one.
+
+    :param predict: ``f(obs, deterministic) -> action``, e.g. ``model.predict`` (its first output is used)
+    :param env: the task env, wrapped so that it computes the learned reward
+    :param n_episodes: how many episodes
+    :param seed: episode ``i`` starts from ``reset(seed=seed + i)``
+    :param deterministic: act deterministically
+    """
+    finals, anys, true_returns, learned_returns = [], [], [], []
+    for i in range(n_episodes):
+        obs, _ = env.reset(seed=seed + i)
+        done, true_return, learned_return, success_any, info = False, 0.0, 0.0, False, {}
+        while not done:
+            action = predict(obs, deterministic=deterministic)[0]
+            obs, reward, terminated, truncated, info = env.step(action)
+            true_return += info[ENV_REWARD_KEY]
+            learned_return += float(reward)
+            success_any = success_any or bool(info.get("success", False))
+            done = terminated or truncated
+        finals.append(float(info["success"]) if "success" in info else math.nan)
+        anys.append(float(success_any) if "success" in info else math.nan)
+        true_returns.append(true_return)
+        learned_returns.append(learned_return)
+    return {
+        "success_final": float(np.mean(finals)),
+        "success_any": float(np.mean(anys)),
+        "true_return": float(np.mean(true_returns)),
+        "true_return_std": float(np.std(true_returns)),
+        "learned_return": float(np.mean(learned_returns)),
+        "episodes": n_episodes,
+    }
+
+
+def read_eval_csv(path: str | Path) -> list[dict[str, float]]:
+    """The rows of an evaluation CSV written by :class:`SuccessEvalCallback` (empty if there is none)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with path.open(newline="") as file:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(file)]
+
+
+def write_eval_csv(path: str | Path, rows: list[dict[str, float]]) -> None:
+    """Write evaluation rows, replacing the file atomically."""
+    path = Path(path)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=EVAL_COLUMNS)
+    writer.writeheader()
+    writer.writerows({k: row[k] for k in EVAL_COLUMNS} for row in rows)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(buffer.getvalue())
+    tmp.replace(path)
+
+
+class SuccessEvalCallback(BaseCallback):
+    """
+    At the first rollout end after every ``eval_freq`` environment steps, evaluate the policy with
+    :func:`evaluate_policy_success`, log ``eval/*`` through the SB3 logger (TensorBoard) and append a row to
+    ``csv_path``.
+
+    The evaluation env computes the learned reward with its own copy of the discriminator; ``sync_disc`` copies
+    the current weights in before each evaluation, so the learned return is that of the current reward.
+
+    :param eval_env: the task env wrapped in :class:`~sb3_rank2reward.wrappers.Rank2RewardWrapper`
+    :param eval_freq: environment steps (summed over sub-environments) between evaluations
+    :param n_episodes: episodes per evaluation
+    :param csv_path: where rows go (rows already there are kept: a resumed run goes on appending)
+    :param sync_disc: ``f() -> discriminator state dict or None``, called before each evaluation
+    :param seed: evaluation episodes start from ``reset(seed=seed + i)``, the same at every evaluation
+    :param verbose: 1 prints a line per evaluation
+    """
+
+    def __init__(
+        self,
+        eval_env: Rank2RewardWrapper,
+        eval_freq: int = 5000,
+        n_episodes: int = 10,
+        csv_path: str | Path | None = None,
+        sync_disc=None,
+        seed: int = 10_000,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        assert eval_freq > 0 and n_episodes > 0, "eval_freq and n_episodes must be positive"
+        self.eval_env = eval_env
+        self.eval_freq = eval_freq
+        self.n_episodes = n_episodes
+        self.csv_path = None if csv_path is None else Path(csv_path)
+        self.sync_disc = sync_disc
+        self.seed = seed
+        self.rows: list[dict[str, float]] = [] if self.csv_path is None else read_eval_csv(self.csv_path)
+        self.last_eval = int(self.rows[-1]["timesteps"]) if self.rows else 0
+        self.start = time.perf_counter()
+
+    def keep_rows_until(self, timesteps: int) -> None:
+        """Drop rows after ``timesteps`` (a run resumed from an earlier checkpoint evaluates those steps again)."""
+        self.rows = [row for row in self.rows if row["timesteps"] <= timesteps]
+        self.last_eval = int(self.rows[-1]["timesteps"]) if self.rows else 0
+        if self.csv_path is not None:
+            write_eval_csv(self.csv_path, self.rows)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        # at a rollout's end, after the discriminator callback (placed first) has updated D: the learned return
+        # is that of the reward the next gradient steps train on
+        if self.num_timesteps - self.last_eval >= self.eval_freq:
+            self.evaluate()
+
+    def evaluate(self) -> dict[str, Any]:
+        """Evaluate now and record the row."""
+        state = self.sync_disc() if self.sync_disc is not None else None
+        if state is not None:
+            self.eval_env.load_discriminator_state(state)
+        result = evaluate_policy_success(self.model.predict, self.eval_env, self.n_episodes, seed=self.seed)
+        previous = self.rows[-1]["wall_seconds"] if self.rows else 0.0
+        row = {"timesteps": float(self.num_timesteps), **result,
+               "wall_seconds": previous + time.perf_counter() - self.start}
+        self.start = time.perf_counter()
+        self.rows.append(row)
+        self.last_eval = self.num_timesteps
+        for key in ("success_final", "success_any", "true_return", "learned_return"):
+            self.logger.record(f"eval/{key}", row[key])
+        if self.csv_path is not None:
+            write_eval_csv(self.csv_path, self.rows)
+        if self.verbose:
+            print(f"[eval] step {self.num_timesteps}: success final {row['success_final']:.2f} "
+                  f"any {row['success_any']:.2f}, true return {row['true_return']:.1f}, "
+                  f"learned return {row['learned_return']:.1f}", flush=True)
+        return row
+
+
+def plot_learning_curve(rows: list[dict[str, float]], title: str = "") -> bytes:
+    """
+    PNG of success (final step and any step) and true return against environment steps.
+
+    :param rows: evaluation rows (see :data:`EVAL_COLUMNS`)
+    :param title: the figure's title
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [r["timesteps"] for r in rows]
+    fig, (ax_success, ax_return) = plt.subplots(1, 2, figsize=(9, 3.2))
+    ax_success.plot(steps, [r["success_final"] for r in rows], marker="o", label="success at final step")
+    ax_success.plot(steps, [r["success_any"] for r in rows], marker=".", linestyle="--", label="success at any step")
+    ax_success.set(xlabel="environment steps", ylabel="success rate", ylim=(-0.05, 1.05))
+    ax_success.legend(fontsize=8)
+    ax_return.plot(steps, [r["true_return"] for r in rows], marker="o", label="true return")
+    ax_return.set(xlabel="environment steps", ylabel="true return")
+    fig.suptitle(title)
+    fig.tight_layout()
+    out = io.BytesIO()
+    fig.savefig(out, format="png", dpi=100)
+    plt.close(fig)
+    return out.getvalue()

@@ -1,0 +1,348 @@
+"""One training run of ``sb3-r2r train``: a task, a learned reward, an SB3 learner, evaluation and checkpoints."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_rank2reward.callbacks import DiscriminatorCallback
+from sb3_rank2reward.discriminator import Discriminator
+from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.reward import METHODS, LearnedReward
+from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
+from sb3_rank2reward.training.envs import make_task_env, uses_camera, wrap_reward
+from sb3_rank2reward.training.evaluation import SuccessEvalCallback, plot_learning_curve
+from sb3_rank2reward.video import Recording
+
+ALGOS = ("sac", "td3", "tqc", "ppo")
+CONFIG_FILE = "config.json"
+RESULT_FILE = "result.json"
+EVAL_FILE = "eval.csv"
+CURVE_FILE = "learning_curve.png"
+CHECKPOINT_DIR = "checkpoint"
+FINAL_DIR = "final"
+EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never overlap with training ones
+# settings that may change between an interrupted run and its resumption
+RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq"}
+
+
+@dataclass
+class TrainConfig:
+    """
+    Everything that defines a training run (saved as ``RUN_DIR/config.json``).
+
+    :param env: a Meta-World v3 task (``"reach-v3"``) or a gymnasium id
+    :param out: the run directory
+    :param ranker: the ranker directory (needed by every method but ``env``; its input defines the reward's
+        input: camera frames for rankers trained on video, the observation otherwise)
+    :param method: the reward, one of :data:`~sb3_rank2reward.reward.METHODS`
+    :param algo: ``sac``, ``td3``, ``tqc`` (sb3-contrib) or ``ppo``
+    :param steps: total environment steps
+    :param seed: seeds the learner, the discriminator and the environments
+    :param n_envs: sub-environments (``DummyVecEnv``)
+    :param alpha: weight of the discriminator term of ``rank2reward``
+    :param expert: expert videos or arrays for the discriminator's positives (default: the ranker's input)
+    :param max_episode_steps: episode length (default: 150 for Meta-World, the env's own otherwise)
+    :param eval_freq: environment steps between evaluations
+    :param eval_episodes: episodes per evaluation
+    :param checkpoint_freq: environment steps between checkpoints
+    :param disc_train_freq: environment steps between discriminator updates
+    :param disc_gradient_steps: gradient steps per discriminator update
+    :param disc_learning_starts: no discriminator update before this many steps
+    :param disc_batch_size: expert and policy states per discriminator gradient step (each)
+    :param learning_starts: off-policy learners: random steps before learning
+    :param learning_rate: the learner's learning rate
+    :param batch_size: the learner's batch size
+    :param buffer_size: replay buffer size (default: ``min(steps, 1_000_000)``)
+    :param net_arch: hidden layers of the policy and value networks
+    :param camera: override the recording's camera (Meta-World)
+    :param frame_size: override the recording's frame size
+    :param verbose: 1 prints evaluations and discriminator updates
+    """
+
+    env: str
+    out: str
+    ranker: str | None = None
+    method: str = "rank2reward"
+    algo: str = "sac"
+    steps: int = 50_000
+    seed: int = 0
+    n_envs: int = 1
+    alpha: float = 1.0
+    expert: str | None = None
+    max_episode_steps: int | None = None
+    eval_freq: int = 5000
+    eval_episodes: int = 10
+    checkpoint_freq: int = 10_000
+    disc_train_freq: int = 2000
+    disc_gradient_steps: int = 20
+    disc_learning_starts: int = 0
+    disc_batch_size: int = 256
+    learning_starts: int = 1000
+    learning_rate: float = 3e-4
+    batch_size: int = 256
+    buffer_size: int | None = None
+    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    camera: str | None = None
+    frame_size: int | None = None
+    verbose: int = 0
+
+    def __post_init__(self) -> None:
+        assert self.method in METHODS, f"method must be one of {METHODS}, not {self.method!r}"
+        assert self.algo in ALGOS, f"algo must be one of {ALGOS}, not {self.algo!r}"
+        assert self.steps > 0 and self.n_envs > 0, "steps and n_envs must be positive"
+        if self.method != "env" and self.ranker is None:
+            raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> TrainConfig:
+        """Rebuild from ``asdict`` output, ignoring unknown keys."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+def _learner_class(algo: str) -> type[BaseAlgorithm]:
+    if algo == "tqc":
+        try:
+            from sb3_contrib import TQC
+        except ImportError as error:
+            raise ValueError("--algo tqc needs sb3-contrib: pip install 'sb3-rank2reward[contrib]'") from error
+        return TQC
+    return {"sac": SAC, "td3": TD3, "ppo": PPO}[algo]
+
+
+def _max_episode_steps(config: TrainConfig) -> int | None:
+    from sb3_rank2reward.experts.metaworld import is_metaworld_task
+
+    if config.max_episode_steps is None and is_metaworld_task(config.env):
+        return 150  # the expert videos end 10 steps after success (36-118 steps in); Meta-World's 500 wastes budget
+    return config.max_episode_steps
+
+
+def _recording(config: TrainConfig) -> Recording:
+    saved = Recording.load(config.ranker) if config.ranker else None
+    return Recording(env=config.env, camera=config.camera or (saved.camera if saved else None),
+                     frame_size=config.frame_size or (saved.frame_size if saved else None))
+
+
+def load_expert(config: TrainConfig, ranker: Ranker) -> list[np.ndarray]:
+    """
+    Expert trajectories for the discriminator's positives, read as the ranker's inputs were (its preprocessing
+    and encoder): ``config.expert``, or else the input the ranker was fitted on.
+    """
+    from sb3_rank2reward.cli import _is_array_input, load_trajectory_arrays
+    from sb3_rank2reward.video import FramePreprocessing, read_trajectories
+
+    source = config.expert
+    if source is None:
+        metrics_file = Path(config.ranker) / "metrics.json"
+        metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
+        source = metrics.get("input")
+        if source is None:
+            raise ValueError(f"{config.ranker}: the ranker does not record its training input; pass --expert")
+    path = Path(source)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: expert data for the discriminator not found")
+    if _is_array_input(path):
+        return load_trajectory_arrays(path)
+    preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
+    frames, _, _ = read_trajectories(path, preprocessing, encoder=ranker.input_encoder)
+    return frames
+
+
+class TrainingRun:
+    """
+    Build (or restore) everything a run needs and train it; see :func:`train`.
+
+    :param config: the run's settings
+    :param resume: continue from ``RUN_DIR/checkpoint`` if it exists
+    """
+
+    def __init__(self, config: TrainConfig, resume: bool = False) -> None:
+        self.config = config
+        self.out = Path(config.out)
+        self._check_run_dir(resume)
+        torch.manual_seed(config.seed)
+        self.ranker = Ranker.load(config.ranker) if config.ranker else None
+        self.recording = _recording(config)
+        self.reward = self._reward()
+        self.camera_model = self.ranker if self.ranker is not None else None
+        render = uses_camera(self.camera_model)
+        steps = _max_episode_steps(config)
+
+        def make(rank: int):
+            def thunk():
+                env = make_task_env(config.env, seed=config.seed * 100 + rank, render=render,
+                                    recording=self.recording, max_episode_steps=steps)
+                return Monitor(wrap_reward(env, self.reward, self.camera_model))
+            return thunk
+
+        self.env = DummyVecEnv([make(i) for i in range(config.n_envs)])
+        self.env.seed(config.seed)
+        eval_reward = self._eval_reward()
+        self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=render,
+                                                  recording=self.recording, max_episode_steps=steps),
+                                    eval_reward, self.camera_model)
+        self.checkpoint = self.out / CHECKPOINT_DIR
+        self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
+        self.model = self._load_model() if self.resuming else self._new_model()
+
+    def _check_run_dir(self, resume: bool) -> None:
+        saved_file = self.out / CONFIG_FILE
+        new = asdict(self.config)
+        if saved_file.is_file():
+            if not resume:
+                raise ValueError(f"{self.out} holds a run already: pass --resume to continue it, or another --out")
+            saved = json.loads(saved_file.read_text())
+            changed = {k for k in new if k not in RESUMABLE_CHANGES and saved.get(k) != new[k]}
+            if changed:
+                raise ValueError(f"{self.out}: --resume with different settings: "
+                                 + ", ".join(f"{k} {saved.get(k)!r} -> {new[k]!r}" for k in sorted(changed)))
+        self.out.mkdir(parents=True, exist_ok=True)
+        tmp = saved_file.with_name(f".{CONFIG_FILE}.tmp")
+        tmp.write_text(json.dumps(new, indent=2))
+        tmp.replace(saved_file)
+
+    def _reward(self) -> LearnedReward:
+        config = self.config
+        if config.method == "env":
+            return LearnedReward(None, None, method="env")
+        disc = Discriminator.like(self.ranker, seed=config.seed) if config.method != "ranking_only" else None
+        return LearnedReward(self.ranker, disc, method=config.method, alpha=config.alpha)
+
+    def _eval_reward(self) -> LearnedReward:
+        # its own D, given the current weights before each evaluation
+        reward = self.reward
+        if reward.disc is None:
+            return reward
+        disc = Discriminator.like(self.ranker)
+        disc.load_state_dict(reward.disc.state_dict())
+        return LearnedReward(reward.ranker, disc, method=reward.method, alpha=reward.alpha)
+
+    def _algo_kwargs(self) -> dict[str, Any]:
+        config = self.config
+        kwargs: dict[str, Any] = dict(learning_rate=config.learning_rate, seed=config.seed, verbose=0,
+                                      policy_kwargs=dict(net_arch=list(config.net_arch)),
+                                      tensorboard_log=str(self.out / "tb"))
+        if config.algo == "ppo":
+            # SB3's 2048 steps per rollout, unless the whole run is shorter
+            n_steps = max(16, min(2048, config.steps // config.n_envs))
+            return {**kwargs, "n_steps": n_steps, "batch_size": min(config.batch_size, n_steps * config.n_envs)}
+        # the replay buffer (and the camera frames kept beside it) never needs more room than the run's steps
+        buffer_size = config.buffer_size or min(config.steps, 1_000_000)
+        kwargs.update(batch_size=config.batch_size, learning_starts=config.learning_starts,
+                      buffer_size=max(1, buffer_size // config.n_envs) * config.n_envs)
+        if config.algo == "td3":
+            n_actions = self.env.action_space.shape[0]
+            kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), 0.1 * np.ones(n_actions))
+        return kwargs
+
+    def _new_model(self) -> BaseAlgorithm:
+        return _learner_class(self.config.algo)("MlpPolicy", self.env, **self._algo_kwargs())
+
+    def _load_model(self) -> BaseAlgorithm:
+        cls = _learner_class(self.config.algo)
+        kwargs = {"tensorboard_log": str(self.out / "tb")}
+        model = cls.load(self.checkpoint / MODEL_FILE, env=self.env, **kwargs)
+        if isinstance(model, OffPolicyAlgorithm):
+            model.load_replay_buffer(self.checkpoint / BUFFER_FILE)
+        if self.reward.disc is not None:
+            saved = Discriminator.load(self.checkpoint / DISC_DIR)
+            self.reward.disc.load_state_dict(saved.state_dict())
+        return model
+
+    def _disc_callback(self) -> DiscriminatorCallback | None:
+        if not self.reward.uses_disc:
+            return None
+        config = self.config
+        return DiscriminatorCallback(
+            load_expert(config, self.ranker), train_freq=config.disc_train_freq,
+            gradient_steps=config.disc_gradient_steps, batch_size=config.disc_batch_size,
+            learning_starts=config.disc_learning_starts, seed=config.seed,
+            resume_from=self.checkpoint / CALLBACK_DIR if self.resuming else None, verbose=config.verbose)
+
+    def _write_progress(self, rows: list[dict[str, float]]) -> None:
+        if rows:
+            (self.out / CURVE_FILE).write_bytes(plot_learning_curve(
+                rows, title=f"{self.config.env}, {self.config.method}, seed {self.config.seed}"))
+
+    def train(self) -> dict[str, Any]:
+        """Train until ``config.steps`` environment steps, evaluating and checkpointing; returns the result."""
+        config = self.config
+        start = time.perf_counter()
+        disc_callback = self._disc_callback()
+        sync = None if disc_callback is None else (lambda: disc_callback.reward_fn.disc.state_dict())
+        evaluation = SuccessEvalCallback(self.eval_env, eval_freq=config.eval_freq, n_episodes=config.eval_episodes,
+                                         csv_path=self.out / EVAL_FILE, sync_disc=sync, seed=EVAL_SEED,
+                                         verbose=config.verbose)
+        evaluation.keep_rows_until(self.model.num_timesteps)
+        checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
+                                     after_save=lambda _: self._write_progress(evaluation.rows))
+        callbacks = [c for c in (disc_callback, evaluation, checkpoint) if c is not None]
+        remaining = config.steps - self.model.num_timesteps
+        if remaining > 0:
+            self.model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=not self.resuming,
+                             tb_log_name=f"{config.method}_seed{config.seed}")
+        if not evaluation.rows or evaluation.rows[-1]["timesteps"] < self.model.num_timesteps:
+            evaluation.evaluate()  # the final policy is always evaluated
+        checkpoint.save()
+        self._write_progress(evaluation.rows)
+        self._save_final(disc_callback)
+        result = {"config": asdict(config), "final": evaluation.rows[-1], "evaluations": evaluation.rows,
+                  "seconds_this_session": time.perf_counter() - start}
+        (self.out / RESULT_FILE).write_text(json.dumps(result, indent=2))
+        return result
+
+    def _save_final(self, disc_callback: DiscriminatorCallback | None) -> None:
+        from sb3_rank2reward.serialization import write_directory_atomically
+
+        def fill(folder: Path) -> None:
+            self.model.save(folder / MODEL_FILE)
+            if disc_callback is not None:
+                disc_callback.reward_fn.disc.save(folder / DISC_DIR)
+
+        write_directory_atomically(self.out / FINAL_DIR, fill)
+
+    def close(self) -> None:
+        """Close the environments (rendering contexts first, see DESIGN.md)."""
+        import gc
+
+        self.env.close()
+        self.eval_env.close()
+        gc.collect()
+
+
+def train(config: TrainConfig, resume: bool = False) -> dict[str, Any]:
+    """
+    Train an SB3 learner on a learned reward and evaluate it as it goes.
+
+    Writes into ``config.out``: ``config.json``, ``eval.csv`` (one row per evaluation), ``learning_curve.png``,
+    TensorBoard logs (``tb/``), ``checkpoint/`` (replaced every ``checkpoint_freq`` steps), ``final/`` (model zip
+    and discriminator) and ``result.json``.
+
+    Example:
+        >>> train(TrainConfig(env="reach-v3", ranker="runs/ranker", out="runs/reach-r2r", steps=20_000))
+        ... # doctest: +SKIP
+
+    :param config: the run's settings
+    :param resume: continue an interrupted run from its last checkpoint
+    :return: the final evaluation and all of them
+    """
+    run = TrainingRun(config, resume=resume)
+    try:
+        return run.train()
+    finally:
+        run.close()

@@ -1,0 +1,69 @@
+"""How expert videos were recorded (environment, camera, frame size), kept with the videos and the ranker."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+RECORDING_FILE = "recording.json"
+
+
+@dataclass(frozen=True)
+class Recording:
+    """
+    Where expert videos come from, so that the reward's live camera frames during RL are made the same way.
+
+    ``sb3-r2r record-demos`` writes it next to the videos, ``fit-ranker`` copies it into the ranker directory and
+    ``sb3-r2r train`` renders with its camera and frame size (then applies the ranker's own preprocessing).
+
+    :param env: the environment (a Meta-World task or a gymnasium id)
+    :param camera: the camera name (Meta-World), if any
+    :param frame_size: the width and height of the recorded frames, if fixed
+    """
+
+    env: str
+    camera: str | None = None
+    frame_size: int | None = None
+
+    def to_json(self) -> dict:
+        """The fields as a JSON-serialisable dict."""
+        return asdict(self)
+
+    def save(self, folder: str | Path) -> Path:
+        """Write ``recording.json`` into ``folder``."""
+        path = Path(folder) / RECORDING_FILE
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_json(), indent=2))
+        return path
+
+    @classmethod
+    def load(cls, folder: str | Path) -> Recording | None:
+        """
+        Read ``folder/recording.json``; ``None`` if there is none.
+
+        :param folder: a video folder or a ranker directory
+        """
+        path = Path(folder) / RECORDING_FILE
+        if not path.is_file():
+            return None
+        try:
+            data = json.loads(path.read_text())
+            return cls(env=str(data["env"]), camera=data.get("camera"), frame_size=data.get("frame_size"))
+        except (json.JSONDecodeError, KeyError, TypeError) as error:
+            raise ValueError(f"{path}: not a valid recording description ({error})") from error
+
+    @classmethod
+    def find(cls, path: str | Path, levels: int = 2) -> Recording | None:
+        """
+        The recording of the videos under ``path``: its own ``recording.json`` or that of a parent folder.
+
+        :param path: a video folder (e.g. ``OUT/train`` of ``record-demos``)
+        :param levels: how many parent folders to look in
+        """
+        folder = Path(path).resolve()
+        for candidate in [folder, *folder.parents][: levels + 1]:
+            recording = cls.load(candidate)
+            if recording is not None:
+                return recording
+        return None

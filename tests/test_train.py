@@ -1,0 +1,155 @@
+"""``sb3-r2r train``: every method and learner, evaluation, checkpoints and resumption (Pendulum, tiny budgets)."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from sb3_rank2reward import Discriminator, Ranker
+from sb3_rank2reward.cli import main
+from sb3_rank2reward.discriminator import ExpertSampler
+from sb3_rank2reward.experts import collect_pendulum_demos
+from sb3_rank2reward.reward import METHODS
+from sb3_rank2reward.training import TrainConfig
+from sb3_rank2reward.training.evaluation import SuccessEvalCallback
+from sb3_rank2reward.training.run import TrainingRun
+
+TINY = ["--steps", "240", "--learning-starts", "60", "--eval-freq", "120", "--eval-episodes", "1",
+        "--max-episode-steps", "40", "--disc-train-freq", "60", "--disc-gradient-steps", "2",
+        "--checkpoint-freq", "120", "--batch-size", "32", "--disc-batch-size", "32", "--net-arch", "32", "32",
+        "--verbose", "0"]
+
+
+@pytest.fixture(scope="module")
+def state_ranker(tmp_path_factory):
+    """A ranker fitted with the CLI on Pendulum expert states stored as .npz (so the reward reads observations)."""
+    folder = tmp_path_factory.mktemp("pendulum")
+    demos = collect_pendulum_demos(4, seed=1000)
+    np.savez(folder / "demos.npz", **{f"t{i}": s for i, s in enumerate(demos["states"])})
+    ranker = folder / "ranker"
+    assert main(["fit-ranker", str(folder / "demos.npz"), "--out", str(ranker), "--steps", "50",
+                 "--val-fraction", "0"]) == 0
+    return ranker
+
+
+def read_rows(run_dir):
+    with (run_dir / "eval.csv").open() as file:
+        return list(csv.DictReader(file))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_train_every_method_writes_a_complete_run(state_ranker, tmp_path, method):
+    out = tmp_path / "run"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", method,
+                 "--out", str(out), *TINY]) == 0
+    rows = read_rows(out)
+    assert [int(float(r["timesteps"])) for r in rows] == [120, 240]
+    assert all(np.isnan(float(r["success_final"])) for r in rows), "Pendulum reports no success"
+    assert all(float(r["true_return"]) < 0 for r in rows), "Pendulum's own reward is negative"
+    for name in ("config.json", "learning_curve.png", "result.json", "final/model.zip", "checkpoint/model.zip"):
+        assert (out / name).is_file(), name
+    assert any((out / "tb").rglob("events.out.tfevents.*")), "TensorBoard logs"
+    if method in ("rank2reward", "gail", "airl", "vice"):
+        callback = json.loads((out / "checkpoint" / "callback" / "callback.json").read_text())
+        assert callback["n_updates"] == 4, "D is updated every 60 steps"
+        assert Discriminator.load(out / "final" / "disc").spec == Ranker.load(state_ranker).spec
+    if method == "env":
+        learned = [float(r["learned_return"]) for r in rows]
+        assert learned == [float(r["true_return"]) for r in rows], "the oracle trains on the env's reward"
+
+
+@pytest.mark.parametrize("algo", ["td3", "tqc", "ppo"])
+def test_train_other_learners(state_ranker, tmp_path, algo):
+    pytest.importorskip("sb3_contrib")
+    out = tmp_path / "run"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--algo", algo,
+                 "--out", str(out), *TINY]) == 0
+    assert read_rows(out)[-1]["timesteps"] == "240.0"
+    callback = json.loads((out / "checkpoint" / "callback" / "callback.json").read_text())
+    assert callback["n_updates"] >= 1
+
+
+def test_learned_return_is_that_of_the_current_discriminator(state_ranker, tmp_path):
+    config = TrainConfig(env="Pendulum-v1", ranker=str(state_ranker), out=str(tmp_path / "run"), steps=120,
+                         learning_starts=60, eval_freq=120, eval_episodes=1, max_episode_steps=30,
+                         disc_train_freq=60, disc_gradient_steps=5, batch_size=32, disc_batch_size=32,
+                         net_arch=[32, 32])
+    run = TrainingRun(config)
+    try:
+        run.train()
+        trained, evaluated = run.reward.disc, run.eval_env.reward_fn.disc
+        assert trained is not evaluated
+        for a, b in zip(trained.state_dict().values(), evaluated.state_dict().values(), strict=True):
+            assert np.array_equal(a.numpy(), b.numpy()), "the eval env's D is synced before evaluating"
+    finally:
+        run.close()
+
+
+def test_interrupted_run_resumes_from_its_checkpoint(state_ranker, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY]
+    args[args.index("--steps") + 1] = "360"
+    real_evaluate = SuccessEvalCallback.evaluate
+
+    def interrupt_late(self):
+        if self.num_timesteps >= 360 - 120:
+            raise KeyboardInterrupt  # the process dies after the checkpoint at 120 steps, before the one at 240
+        return real_evaluate(self)
+
+    monkeypatch.setattr(SuccessEvalCallback, "evaluate", interrupt_late)
+    with pytest.raises(KeyboardInterrupt):
+        main(args)
+    monkeypatch.setattr(SuccessEvalCallback, "evaluate", real_evaluate)
+    assert [int(float(r["timesteps"])) for r in read_rows(out)] == [120]
+    before = json.loads((out / "checkpoint" / "callback" / "callback.json").read_text())
+    assert before["n_updates"] == 2
+    assert main(args) == 2, "an existing run is never overwritten without --resume"
+    assert main([*args, "--resume", "--method", "gail"]) == 2, "resuming with another method is refused"
+    assert main([*args, "--resume"]) == 0
+    rows = read_rows(out)
+    assert [int(float(r["timesteps"])) for r in rows] == [120, 240, 360], "steps after the checkpoint are redone"
+    after = json.loads((out / "checkpoint" / "callback" / "callback.json").read_text())
+    assert after["n_updates"] == 6, "the discriminator's update count continues from the checkpoint"
+    result = json.loads((out / "result.json").read_text())
+    assert result["final"]["timesteps"] == 360
+
+
+def test_resumed_buffer_holds_the_current_reward(state_ranker, tmp_path):
+    base = dict(env="Pendulum-v1", ranker=str(state_ranker), out=str(tmp_path / "run"), learning_starts=60,
+                eval_freq=1000, eval_episodes=1, max_episode_steps=40, disc_train_freq=60, disc_gradient_steps=3,
+                checkpoint_freq=100, batch_size=32, disc_batch_size=32, net_arch=[32, 32])
+    first = TrainingRun(TrainConfig(steps=150, **base))
+    first.train()
+    first.close()
+    run = TrainingRun(TrainConfig(steps=200, **base), resume=True)
+    try:
+        assert run.model.num_timesteps == 150
+        run.train()
+        buffer = run.model.replay_buffer
+        expected = run.reward(buffer.next_observations[: buffer.pos].reshape(-1, 3)).reward
+        # the last transition of a rollout is scored by the wrapper with the D of that step
+        np.testing.assert_allclose(buffer.rewards[: buffer.pos - 1, 0], expected[:-1], atol=1e-5)
+    finally:
+        run.close()
+
+
+def test_vice_positives_are_final_frames():
+    trajs = [np.arange(10, dtype=np.float32)[:, None] + 100 * i for i in range(3)]
+    sampler = ExpertSampler(trajs, _spec(), final_frames=2)
+    values = sampler.positives(500, np.random.default_rng(0))[:, 0]
+    assert set(np.unique(values)) == {8, 9, 108, 109, 208, 209}
+
+
+def _spec():
+    from sb3_rank2reward.spaces import InputSpec
+
+    return InputSpec(shape=(1,), kind="vector")
+
+
+def test_config_errors_name_the_problem(tmp_path, capsys):
+    assert main(["train", "--env", "Pendulum-v1", "--out", str(tmp_path / "r")]) == 2
+    assert "needs --ranker" in capsys.readouterr().err
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(tmp_path / "nothing"),
+                 "--out", str(tmp_path / "r2")]) == 2
+    assert "nothing" in capsys.readouterr().err
