@@ -118,4 +118,10 @@ def gap_closed(mean_return: float, reference: dict[str, float]) -> float:
 
 
 def result_row(result: PendulumResult, reference: dict[str, float]) -> dict:
+    """
+    One run's result with its share of the random-to-expert gap closed.
+
+    :param result: the run's result
+    :param reference: the random policy's and the expert's returns (:func:`reference_returns`)
+    """
     return {**asdict(result), "gap_closed": gap_closed(result.mean_return, reference)}

@@ -159,6 +159,7 @@ class DiscriminatorTrainer:
 
     @property
     def spec(self) -> InputSpec:
+        """What the discriminator takes as input."""
         return self.disc.spec
 
     def step(self, expert_states: np.ndarray, policy_states: np.ndarray) -> dict[str, float]:

@@ -40,6 +40,7 @@ class NetworkConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
+        """The architecture as JSON data (saved in ``config.json``)."""
         return {
             "spec": self.spec.to_json(),
             "hidden_sizes": list(self.hidden_sizes),
@@ -51,6 +52,7 @@ class NetworkConfig:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> NetworkConfig:
+        """Rebuild the architecture from :meth:`to_json`'s data."""
         return cls(
             spec=InputSpec.from_json(data["spec"]),
             hidden_sizes=tuple(data["hidden_sizes"]),

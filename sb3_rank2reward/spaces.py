@@ -52,10 +52,12 @@ class InputSpec:
         return (h_w_c[2], h_w_c[0], h_w_c[1])
 
     def to_json(self) -> dict[str, Any]:
+        """The spec as JSON data."""
         return asdict(self)
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> InputSpec:
+        """Rebuild a spec from :meth:`to_json`'s data."""
         return cls(shape=tuple(data["shape"]), kind=data["kind"], layout=data.get("layout"), key=data.get("key"),
                    goal=bool(data.get("goal", False)))
 

@@ -153,3 +153,25 @@ def test_config_errors_name_the_problem(tmp_path, capsys):
     assert main(["train", "--env", "Pendulum-v1", "--ranker", str(tmp_path / "nothing"),
                  "--out", str(tmp_path / "r2")]) == 2
     assert "nothing" in capsys.readouterr().err
+
+
+def test_video_ranker_on_a_gymnasium_env_reads_resized_camera_frames(tmp_path):
+    pytest.importorskip("pygame")
+    from sb3_rank2reward.video import FramePreprocessing
+
+    videos, ranker = tmp_path / "videos", tmp_path / "ranker"
+    assert main(["record-demos", "--env", "pendulum", "--episodes", "2", "--size", "24", "--test-fraction", "0",
+                 "--out", str(videos)]) == 0
+    assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "8",
+                 "--val-fraction", "0"]) == 0
+    config = TrainConfig(env="Pendulum-v1", ranker=str(ranker), out=str(tmp_path / "run"), steps=1)
+    run = TrainingRun(config)
+    try:
+        env = run.env.envs[0]
+        env.reset(seed=0)
+        _, _, _, _, info = env.step(env.action_space.sample())
+        raw = env.unwrapped.render()  # the inner env's own frame, before the recorder's resize
+        np.testing.assert_array_equal(info["r2r_reward_input"], FramePreprocessing(size=(24, 24))(raw))
+        assert info["r2r_reward_input"].shape == (24, 24, 3)
+    finally:
+        run.close()

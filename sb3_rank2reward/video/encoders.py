@@ -43,10 +43,12 @@ class EncoderConfig:
     sha256: str = ""
 
     def to_json(self) -> dict[str, Any]:
+        """The settings as JSON data (saved in a ranker's ``config.json``)."""
         return asdict(self)
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> EncoderConfig:
+        """Rebuild the settings from :meth:`to_json`'s data."""
         return cls(kind=data["kind"], mean=tuple(data["mean"]), std=tuple(data["std"]),
                    architecture=dict(data.get("architecture", {})), sha256=data.get("sha256", ""))
 
@@ -175,10 +177,25 @@ class FeatureCache:
         return self.folder / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.npy"
 
     def get(self, source: Path, preprocessing: dict, encoder: FrozenEncoder) -> np.ndarray | None:
+        """
+        The cached features of a file, or ``None`` if there are none for this file, preprocessing and encoder.
+
+        :param source: the video or frame folder
+        :param preprocessing: the preprocessing's JSON data
+        :param encoder: the encoder
+        """
         path = self._path(source, preprocessing, encoder)
         return np.load(path, allow_pickle=False) if path.exists() else None
 
     def put(self, source: Path, preprocessing: dict, encoder: FrozenEncoder, features: np.ndarray) -> None:
+        """
+        Cache the features of a file.
+
+        :param source: the video or frame folder
+        :param preprocessing: the preprocessing's JSON data
+        :param encoder: the encoder
+        :param features: its features, shape ``(T, D)``
+        """
         path = self._path(source, preprocessing, encoder)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp.npy")

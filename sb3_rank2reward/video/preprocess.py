@@ -51,10 +51,12 @@ class FramePreprocessing:
         return np.stack([self(f) for f in frames]) if len(frames) else frames
 
     def to_json(self) -> dict[str, Any]:
+        """The settings as JSON data (saved in a ranker's ``config.json``)."""
         return asdict(self)
 
     @classmethod
     def from_json(cls, data: dict[str, Any] | None) -> FramePreprocessing:
+        """Rebuild the settings from :meth:`to_json`'s data (``None``: no preprocessing)."""
         data = dict(data or {})
         for key in ("crop", "size"):
             if data.get(key) is not None:

@@ -43,6 +43,7 @@ class TrajectorySource:
 
     @property
     def name(self) -> str:
+        """The path, as named in messages."""
         return str(self.path)
 
 
