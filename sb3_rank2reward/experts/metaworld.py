@@ -49,33 +49,62 @@ class UprightRender(gym.Wrapper):
         return np.ascontiguousarray(frame[::-1, ::-1]) if self.flip else frame
 
 
+class MetaWorldTask(gym.Wrapper):
+    """
+    A Meta-World task whose goal and object positions are drawn afresh at every reset from the env's own seeded
+    generator ("random initial states", as in the paper), with the goal visible in the observation.
+    ``reset(seed=s)`` reseeds that generator (Meta-World itself ignores the argument), so evaluation episodes
+    can start from the same states every time.
+
+    :param env: a raw Meta-World v3 env on which ``set_task`` was called once
+    :param seed: seeds the positions drawn at each reset
+    """
+
+    def __init__(self, env: gym.Env, seed: int) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        base._partially_observable = False  # the policy sees the goal (Meta-World's "goal-observable" variant)
+        base.__dict__.pop("sawyer_observation_space", None)  # a cached property: recomputed with the goal bounds
+        base.observation_space = base.sawyer_observation_space
+        self.observation_space = base.observation_space
+        base._freeze_rand_vec = False
+        base.seeded_rand_vec = True
+        base.seed(seed)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.env.unwrapped.seed(seed)
+        return self.env.reset(options=options)
+
+
 def make_metaworld_env(
     task: str, seed: int = 0, camera: str = DEFAULT_CAMERA, size: int = 84, max_episode_steps: int | None = None
 ) -> gym.Env:
     """
-    A single Meta-World task (``"reach-v3"``...) rendering upright ``size`` x ``size`` RGB frames from ``camera``.
+    A single Meta-World v3 task (``"reach-v3"``...): goal and object positions drawn at each reset
+    (:class:`MetaWorldTask`), upright ``size`` x ``size`` RGB frames from ``camera`` (:class:`UprightRender`).
 
     Shadows and multisampling are turned off before the first render: about 10 ms a frame instead of 60-77 ms.
-    ``env.render()`` goes through :class:`UprightRender`.
 
     :param task: the task name
-    :param seed: seeds the task variations
+    :param seed: seeds the positions drawn at each reset
     :param camera: the camera name
     :param size: frame width and height
-    :param max_episode_steps: episode length (Meta-World's default is 500)
+    :param max_episode_steps: episode length (default 500, Meta-World's own)
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
-    import metaworld  # noqa: F401  (registers the Meta-World environments)
+    import metaworld
+    from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 
     if not is_metaworld_task(task):
         raise ValueError(f"{task!r} is not a Meta-World v3 task (e.g. 'reach-v3')")
-    kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
-    env = gym.make("Meta-World/MT1", env_name=task, seed=seed, render_mode="rgb_array", width=size, height=size,
-                   camera_name=camera, **kwargs)
-    quality = env.unwrapped.model.vis.quality
+    env = ALL_V3_ENVIRONMENTS[task](render_mode="rgb_array", camera_name=camera, width=size, height=size)
+    env.set_task(metaworld.MT1(task, seed=seed).train_tasks[0])  # Meta-World refuses to reset before a set_task
+    quality = env.model.vis.quality
     quality.shadowsize = 0
     quality.offsamples = 0
-    return UprightRender(env, camera)
+    limit = min(max_episode_steps or env.max_path_length, env.max_path_length)
+    return UprightRender(gym.wrappers.TimeLimit(MetaWorldTask(env, seed), limit), camera)
 
 
 def expert_policy(task: str):
