@@ -1,0 +1,59 @@
+"""The README's "first hour" commands run as written (with smaller budgets): videos -> ranker -> curves -> agent."""
+
+import os
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from sb3_rank2reward.cli import main
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+# the same commands at a budget CI can afford; every other argument is the README's own
+SMALLER = {"--episodes": "3", "--steps": {"fit-ranker": "3", "train": "40"}}
+TRAIN_EXTRA = ["--learning-starts", "20", "--eval-freq", "20", "--eval-episodes", "1", "--max-episode-steps", "20",
+               "--batch-size", "16", "--disc-batch-size", "16", "--disc-train-freq", "20", "--net-arch", "32"]
+
+
+def first_hour_commands() -> list[list[str]]:
+    text = README.read_text()
+    block = re.search(r"<!-- first-hour:start -->(.*?)<!-- first-hour:end -->", text, re.S)
+    assert block, "README.md lost its first-hour block"
+    commands = []
+    for line in block.group(1).splitlines():
+        line = line.split("#")[0].strip()
+        if line.startswith("sb3-r2r "):
+            commands.append(shlex.split(line)[1:])
+    return commands
+
+
+def smaller(args: list[str]) -> list[str]:
+    args = list(args)
+    for i, arg in enumerate(args[:-1]):
+        if arg in SMALLER:
+            value = SMALLER[arg]
+            args[i + 1] = value[args[0]] if isinstance(value, dict) else value
+    if args[0] == "record-demos":
+        args += ["--size", "32"]
+    if args[0] == "fit-ranker":
+        args += ["--batch-size", "8"]
+    if args[0] == "train":
+        args += TRAIN_EXTRA
+    return args
+
+
+def test_first_hour_commands_give_a_ranker_a_curve_and_an_agent(tmp_path):
+    pytest.importorskip("metaworld")
+    commands = first_hour_commands()
+    assert [c[0] for c in commands] == ["record-demos", "fit-ranker", "eval-ranker", "train"]
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        for args in commands:
+            assert main(smaller(args)) == 0, f"sb3-r2r {shlex.join(args)} failed"
+    finally:
+        os.chdir(cwd)
+    assert (tmp_path / "rankers/reach/eval/curves.png").stat().st_size > 1000
+    assert (tmp_path / "runs/reach/learning_curve.png").is_file()
+    assert (tmp_path / "runs/reach/eval.csv").read_text().count("\n") >= 2
