@@ -143,9 +143,13 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
 
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
     """``sb3-r2r fit-ranker``: a ranker from videos or arrays."""
+    import torch
+
     from sb3_rank2reward.evaluation import plot_reward_curves, reward_curves
     from sb3_rank2reward.ranker import fit_ranker
 
+    if args.threads:
+        torch.set_num_threads(args.threads)
     path, out = Path(args.input), Path(args.out)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
@@ -301,6 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--goal", choices=["last-frame"], default=None,
                      help="condition the ranker on each video's last frame (the paper's Ego4D setting)")
     fit.add_argument("--seed", type=int, default=0)
+    fit.add_argument("--threads", type=int, default=None,
+                     help="torch threads (default: torch's choice; use 1 when other jobs share the cores)")
     _add_preprocessing_options(fit)
     enc = fit.add_argument_group("frozen pretrained encoder (default: a small CNN trained with the ranker)")
     enc.add_argument("--encoder", help="local file: a TorchScript module, or a state dict (see --encoder-kind)")

@@ -65,12 +65,10 @@ def plot_reward_curves(result: dict[str, Any], title: str = "", max_curves: int 
     :param title: the figure's title
     :param max_curves: draw at most this many videos
     """
-    import matplotlib
+    from matplotlib.figure import Figure  # not pyplot: the global backend (e.g. a notebook's) stays as it is
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axis = plt.subplots(figsize=(6, 4), dpi=100)
+    figure = Figure(figsize=(6, 4), dpi=100)
+    axis = figure.add_subplot()
     for video in result["videos"][:max_curves]:
         reward = np.array(video["reward"])
         axis.plot(np.linspace(0, 1, len(reward)), reward, alpha=0.8, label=f"VOC {video['voc']:.2f}")
@@ -83,5 +81,4 @@ def plot_reward_curves(result: dict[str, Any], title: str = "", max_curves: int 
     figure.tight_layout()
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png")
-    plt.close(figure)
     return buffer.getvalue()

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tqdm.auto import tqdm
+from tqdm import tqdm  # not tqdm.auto: it warns in notebooks without ipywidgets
 
 from sb3_rank2reward.base import RewardModel
 from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
@@ -268,6 +269,9 @@ def fit_ranker(
     metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
                                "pairs_per_second": (n_steps - first_step) * batch_size / max(train_seconds, 1e-9)}
     metrics.update(evaluate_ranker(ranker, trajs, prefix="train_"))
+    if metrics["train_score_std"] < 1e-4:
+        warnings.warn("the ranker gives every training frame the same score: it learned nothing. Try a lower "
+                      "learning rate, more steps or larger frames", stacklevel=2)
     if val_trajs is not None:
         metrics.update(evaluate_ranker(ranker, val_trajs, prefix="val_"))
     if checkpoint_path is not None:
@@ -306,15 +310,17 @@ def _load_checkpoint(path: Path, settings: dict, ranker: Ranker, optimizer, samp
 
 def evaluate_ranker(ranker: Ranker, trajectories: list[np.ndarray], prefix: str = "") -> dict[str, float]:
     """
-    VOC (Spearman correlation of score and frame index) over trajectories, and ``p_RF`` at the ends.
+    VOC (Spearman correlation of score and frame index) over trajectories, ``p_RF`` at the ends, and the spread
+    of scores within a trajectory (``score_std``; zero means a constant ranker).
 
     :param ranker: the ranker
     :param trajectories: validated trajectories
     :param prefix: prepended to each metric's name
     """
-    vocs, first, last = [], [], []
+    vocs, first, last, spreads = [], [], [], []
     for trajectory in trajectories:
         scores = ranker.score(with_goal(trajectory) if ranker.spec.goal else trajectory).numpy()
+        spreads.append(float(scores.std()))
         vocs.append(value_order_correlation(scores))
         first.append(1 / (1 + np.exp(-scores[0])))
         last.append(1 / (1 + np.exp(-scores[-1])))
@@ -323,4 +329,5 @@ def evaluate_ranker(ranker: Ranker, trajectories: list[np.ndarray], prefix: str 
         f"{prefix}voc_std": float(np.std(vocs)),
         f"{prefix}progress_first_frame": float(np.mean(first)),
         f"{prefix}progress_last_frame": float(np.mean(last)),
+        f"{prefix}score_std": float(np.mean(spreads)),
     }

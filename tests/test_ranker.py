@@ -103,3 +103,10 @@ def test_rank_metrics():
     assert value_order_correlation(-np.arange(10.0)) == pytest.approx(-1.0)
     assert spearman(np.array([1, 2, 2, 3]), np.array([1, 2, 3, 4])) == pytest.approx(0.9486832980505138)
     assert isinstance(Ranker, type)
+
+
+def test_a_ranker_that_learned_nothing_is_reported():
+    frames = [np.full((6, 32, 32, 3), 100, dtype=np.uint8) for _ in range(3)]  # nothing changes along the videos
+    with pytest.warns(UserWarning, match="same score"):
+        _, metrics = fit_ranker(frames, n_steps=2, batch_size=4, progress_bar=False)
+    assert metrics["train_score_std"] < 1e-4

@@ -166,13 +166,11 @@ def plot_learning_curve(rows: list[dict[str, float]], title: str = "") -> bytes:
     :param rows: evaluation rows (see :data:`EVAL_COLUMNS`)
     :param title: the figure's title
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # not pyplot: the global backend (e.g. a notebook's) stays as it is
 
     steps = [r["timesteps"] for r in rows]
-    fig, (ax_success, ax_return) = plt.subplots(1, 2, figsize=(9, 3.2))
+    fig = Figure(figsize=(9, 3.2))
+    ax_success, ax_return = fig.subplots(1, 2)
     ax_success.plot(steps, [r["success_final"] for r in rows], marker="o", label="success at final step")
     ax_success.plot(steps, [r["success_any"] for r in rows], marker=".", linestyle="--", label="success at any step")
     ax_success.set(xlabel="environment steps", ylabel="success rate", ylim=(-0.05, 1.05))
@@ -183,5 +181,4 @@ def plot_learning_curve(rows: list[dict[str, float]], title: str = "") -> bytes:
     fig.tight_layout()
     out = io.BytesIO()
     fig.savefig(out, format="png", dpi=100)
-    plt.close(fig)
     return out.getvalue()
