@@ -114,7 +114,11 @@ class ImageEncoder(nn.Module):
             n_in = n_out
         self.convs = nn.Sequential(*convs, nn.Flatten())
         with torch.no_grad():
-            n_flat = self.convs(torch.zeros(1, n_channels, height, width)).shape[1]
+            try:
+                n_flat = self.convs(torch.zeros(1, n_channels, height, width)).shape[1]
+            except RuntimeError as error:
+                raise ValueError(f"frames of {height}x{width} pixels are too small for the CNN encoder "
+                                 "(resize them to 16x16 or more, e.g. --size 32)") from error
         self.linear = nn.Sequential(nn.Linear(n_flat, features), nn.ReLU())
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:

@@ -110,3 +110,8 @@ def test_a_ranker_that_learned_nothing_is_reported():
     with pytest.warns(UserWarning, match="same score"):
         _, metrics = fit_ranker(frames, n_steps=2, batch_size=4, progress_bar=False)
     assert metrics["train_score_std"] < 1e-4
+
+
+def test_frames_too_small_for_the_cnn_get_a_clear_error():
+    with pytest.raises(ValueError, match="too small for the CNN"):
+        fit_ranker([np.zeros((4, 6, 6, 3), dtype=np.uint8)] * 2, n_steps=1, progress_bar=False)
