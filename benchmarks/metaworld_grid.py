@@ -10,8 +10,8 @@ table into docs/benchmarks.md, the figure docs/images/metaworld_curves.png and b
 The rewards read 84x84 corner2 camera frames through the rankers of benchmarks/reward_quality.py (recorded and
 fitted by the same commands if missing); the policy acts from Meta-World's 39-d state.
 
-    python benchmarks/metaworld.py --steps 15000 --workers 2
-    python benchmarks/metaworld.py --steps 15000 --report
+    python benchmarks/metaworld_grid.py --steps 15000 --workers 2
+    python benchmarks/metaworld_grid.py --steps 15000 --report
 """
 
 from __future__ import annotations
