@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, SupportsFloat
+from typing import Any, Literal, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.video.camera import CameraFrames, uses_camera
 
 # info keys set on every step
 ENV_REWARD_KEY = "env_reward"  # the environment's own reward
@@ -38,20 +39,27 @@ class Rank2RewardWrapper(gym.Wrapper):
     ``log p_RF(s') + alpha * logit D(s')`` by default (see :class:`~sb3_rank2reward.reward.LearnedReward`).
 
     The reward's input is the observation (or its ``ranker.spec.key`` for Dict observations) unless
-    ``reward_input_fn`` computes it otherwise, e.g. camera frames for a policy that sees states.
+    ``reward_input_fn`` computes it otherwise: ``"camera"`` renders the environment and preprocesses the frame
+    as the ranker's training frames were (:class:`~sb3_rank2reward.video.camera.CameraFrames`), for a policy that
+    sees states while the reward sees video; any ``f(env, next_obs)`` works too.
     ``info`` gets ``"env_reward"``, ``"r2r_ranking"``, ``"r2r_disc"`` and ``"r2r_reward_input"``.
 
     Example:
         >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc)  # doctest: +SKIP
         >>> model = SAC("MlpPolicy", env).learn(10_000, callback=DiscriminatorCallback(expert))  # doctest: +SKIP
+        >>> # a ranker fitted on videos, a policy acting from states:
+        >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1", render_mode="rgb_array"), video_ranker, disc,
+        ...                          reward_input_fn="camera")  # doctest: +SKIP
 
     :param env: the environment
     :param ranker: the frozen ranker
     :param disc: the discriminator, retrained during RL by :class:`~sb3_rank2reward.callbacks.DiscriminatorCallback`
     :param method: which reward (see :data:`~sb3_rank2reward.reward.METHODS`)
     :param alpha: weight of the discriminator term
-    :param reward_input_fn: ``f(env, next_obs) -> reward input``; ``None`` uses the observation
-    :param reward_input_space: the space of ``reward_input_fn``'s output, checked against the networks
+    :param reward_input_fn: ``f(env, next_obs) -> reward input``; ``"camera"`` for the ranker's camera input
+        (``CameraFrames.for_model``); ``None`` uses the observation
+    :param reward_input_space: the space of ``reward_input_fn``'s output, checked against the networks (set
+        by ``"camera"``)
     :param reward: a ready :class:`LearnedReward`, instead of ``ranker``, ``disc``, ``method`` and ``alpha``
     :param goal: for goal-conditioned networks: the goal, in the form of one reward input (a preprocessed frame,
         or its features); change it with :meth:`set_goal`
@@ -64,13 +72,20 @@ class Rank2RewardWrapper(gym.Wrapper):
         disc: Discriminator | None = None,
         method: str = "rank2reward",
         alpha: float = 1.0,
-        reward_input_fn: RewardInputFn | None = None,
+        reward_input_fn: RewardInputFn | Literal["camera"] | None = None,
         reward_input_space: gym.Space | None = None,
         reward: LearnedReward | None = None,
         goal: np.ndarray | None = None,
     ) -> None:
         super().__init__(env)
         self.reward_fn = _make_reward(ranker, disc, method, alpha, reward)
+        if isinstance(reward_input_fn, str):
+            assert reward_input_fn == "camera", f"reward_input_fn: a function, 'camera' or None: {reward_input_fn!r}"
+            model = self.reward_fn.ranker if self.reward_fn.ranker is not None else self.reward_fn.disc
+            if not uses_camera(model):
+                raise ValueError("reward_input_fn='camera' needs a ranker or discriminator fitted on video frames; "
+                                 "this one was fitted on arrays, so its input is the observation")
+            reward_input_fn, reward_input_space = CameraFrames.for_model(model), CameraFrames.space(model)
         self.reward_input_fn = reward_input_fn
         self.goal: np.ndarray | None = None
         spec = self.reward_fn.spec

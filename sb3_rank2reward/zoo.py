@@ -34,6 +34,7 @@ from sb3_rank2reward.callbacks import DiscriminatorCallback, RewardLink
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.video import uses_camera
 from sb3_rank2reward.wrappers import Rank2RewardWrapper
 
 
@@ -47,11 +48,6 @@ def expand_path(path: str | os.PathLike) -> Path:
     if "$" in expanded:
         raise ValueError(f"{path}: an environment variable in this path is not set")
     return Path(expanded)
-
-
-def _uses_camera(model: Ranker | Discriminator) -> bool:
-    # models trained on video keep how frames were preprocessed (or the frozen encoder they came through)
-    return model.frame_preprocessing is not None or model.input_encoder is not None
 
 
 class Rank2RewardZooWrapper(Rank2RewardWrapper):
@@ -97,14 +93,8 @@ class Rank2RewardZooWrapper(Rank2RewardWrapper):
         if ranker is None and disc is None and method != "env":
             raise ValueError(f"method {method!r} needs ranker_dir (a saved ranker) or disc_dir (a saved discriminator)")
         reward = LearnedReward(ranker, disc, method=method, alpha=alpha)
-        model = ranker if ranker is not None else disc
-        camera = None
-        if reward.is_learned and model is not None and _uses_camera(model):
-            from sb3_rank2reward.video import CameraFrames
-
-            camera = CameraFrames.for_model(model)
-        super().__init__(env, reward=reward, reward_input_fn=camera,
-                         reward_input_space=None if camera is None else CameraFrames.space(model))
+        camera = reward.is_learned and uses_camera(ranker if ranker is not None else disc)
+        super().__init__(env, reward=reward, reward_input_fn="camera" if camera else None)
 
 
 class ZooDiscriminatorCallback(DiscriminatorCallback):

@@ -19,7 +19,7 @@ from sb3_rank2reward.envs.maze_landscape import (
     position_grid,
     visited_positions,
 )
-from sb3_rank2reward.experts import collect_maze_demos
+from sb3_rank2reward.experts import MazeExpert, collect_maze_demos, run_episode
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -129,6 +129,19 @@ def test_expert_reaches_the_goal_in_most_episodes():
     for states in short["states"]:
         assert 10 < len(states) < 101
         assert np.linalg.norm(states[-1] - GOAL) <= TwoWallMazeEnv().goal_radius, "a cut demo must end at the goal"
+
+
+def test_run_episode_records_states_frames_and_can_stop_at_success():
+    env = gym.make(MAZE_ID, render_mode="rgb_array")
+    expert = MazeExpert(env.unwrapped, noise=0.0, seed=0)
+    full = run_episode(env, expert, seed=3, render=True)
+    assert full.states.shape == (101, 2) and full.frames.shape == (101, 64, 64, 3) and full.success
+    expert.reset()
+    cut = run_episode(env, expert, seed=3, until_success=True)
+    n = len(cut.states)
+    assert cut.frames is None and 10 < n < 101
+    np.testing.assert_array_equal(cut.states, full.states[:n])  # the same start and moves, cut at the success
+    assert full.total_reward < cut.total_reward < 0  # negative distances: the full episode sums more of them
 
 
 def test_render_draws_walls_goal_and_point():

@@ -4,6 +4,7 @@ import json
 import os
 
 import av
+import gymnasium as gym
 import imageio.v3 as iio
 import numpy as np
 import pytest
@@ -250,7 +251,6 @@ def _stale_checkpoint(tmp_path, trajs):
 
 
 def test_wrapper_preprocesses_frames_as_training_did(tmp_path):
-    import gymnasium as gym
 
     raw = [moving_square(length=10, size=48, offset=i) for i in range(3)]
     for i, frames in enumerate(raw):
@@ -275,15 +275,21 @@ def test_wrapper_preprocesses_frames_as_training_did(tmp_path):
         def render(self):
             return raw[1][self.t]
 
-    base = Camera(gym.make("Pendulum-v1"))
     disc = Discriminator.like(ranker)
-    camera = CameraFrames.for_model(ranker)
-    env = Rank2RewardWrapper(base, ranker, None, method="ranking_only", reward_input_fn=camera,
-                             reward_input_space=camera.space(ranker))
     assert disc.frame_preprocessing == ranker.frame_preprocessing
-    env.reset(seed=0)
-    for t in range(1, 4):
-        _, reward, _, _, info = env.step(env.action_space.sample())
-        np.testing.assert_array_equal(info["r2r_reward_input"], training_frames[t])
-        expected = float(np.log(ranker.progress(training_frames[t : t + 1]).clip(1e-5, 1 - 1e-5))[0])
-        assert reward == pytest.approx(expected, abs=1e-5)
+    camera = CameraFrames.for_model(ranker)
+    explicit = dict(reward_input_fn=camera, reward_input_space=camera.space(ranker))
+    for inputs in (explicit, dict(reward_input_fn="camera")):  # the object, or the wrapper's shortcut for it
+        env = Rank2RewardWrapper(Camera(gym.make("Pendulum-v1")), ranker, None, method="ranking_only", **inputs)
+        env.reset(seed=0)
+        for t in range(1, 4):
+            _, reward, _, _, info = env.step(env.action_space.sample())
+            np.testing.assert_array_equal(info["r2r_reward_input"], training_frames[t])
+            expected = float(np.log(ranker.progress(training_frames[t : t + 1]).clip(1e-5, 1 - 1e-5))[0])
+            assert reward == pytest.approx(expected, abs=1e-5)
+
+
+def test_camera_shortcut_refuses_a_ranker_fitted_on_states(pendulum_ranker):
+    with pytest.raises(ValueError, match="fitted on video frames"):
+        Rank2RewardWrapper(gym.make("Pendulum-v1"), pendulum_ranker, None, method="ranking_only",
+                           reward_input_fn="camera")

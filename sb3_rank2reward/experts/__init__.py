@@ -2,5 +2,6 @@
 
 from sb3_rank2reward.experts.maze import MazeExpert, collect_maze_demos
 from sb3_rank2reward.experts.pendulum import PendulumExpert, collect_pendulum_demos
+from sb3_rank2reward.experts.rollout import Episode, run_episode
 
-__all__ = ["MazeExpert", "PendulumExpert", "collect_maze_demos", "collect_pendulum_demos"]
+__all__ = ["Episode", "MazeExpert", "PendulumExpert", "collect_maze_demos", "collect_pendulum_demos", "run_episode"]

@@ -9,6 +9,7 @@ import numpy as np
 
 from sb3_rank2reward.envs import MAZE_ID
 from sb3_rank2reward.envs.maze import TwoWallMazeEnv
+from sb3_rank2reward.experts.rollout import run_episode
 
 # Through the bottom opening of the left wall, then the top opening of the right wall (default layout).
 DEFAULT_WAYPOINTS = ((0.335, 0.2), (0.665, 0.8))
@@ -97,26 +98,16 @@ def collect_maze_demos(
             if episode >= 10 * n_episodes:
                 raise RuntimeError(f"the expert reached the goal in only {len(demos['states'])} of {episode} "
                                    "episodes; lower the noise")
-            obs, _ = env.reset(seed=seed + episode)
-            episode += 1
             expert.reset()
-            states, frames = [obs], [env.render()] if render else []
-            total, success, done = 0.0, False, False
-            while not done:
-                obs, reward, terminated, truncated, info = env.step(expert(obs))
-                states.append(obs)
-                if render:
-                    frames.append(env.render())
-                total += float(reward)
-                success = success or bool(info["success"])
-                done = terminated or truncated or (until_success and success)
-            if successful_only and not success:
+            run = run_episode(env, expert, seed + episode, render, until_success)
+            episode += 1
+            if successful_only and not run.success:
                 continue
-            demos["states"].append(np.array(states, dtype=np.float32))
-            demos["returns"].append(total)
-            demos["successes"].append(success)
+            demos["states"].append(run.states)
+            demos["returns"].append(run.total_reward)
+            demos["successes"].append(run.success)
             if render:
-                demos["frames"].append(np.array(frames, dtype=np.uint8))
+                demos["frames"].append(run.frames)
     finally:
         env.close()
     if not render:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from sb3_rank2reward.experts.rollout import run_episode
+
 # Pendulum-v1 dynamics: theta_ddot = 3 g / (2 l) sin(theta) + 3 / (m l^2) u, with g = 10, m = l = 1.
 GRAVITY_GAIN = 15.0
 TORQUE_GAIN = 3.0
@@ -66,20 +68,11 @@ def collect_pendulum_demos(
     demos: dict[str, list] = {"states": [], "returns": [], "frames": []}
     try:
         for i in range(n_episodes):
-            obs, _ = env.reset(seed=seed + i)
-            states, frames, total = [obs], [env.render()] if render else [], 0.0
-            done = False
-            while not done:
-                obs, reward, terminated, truncated, _ = env.step(expert(obs))
-                states.append(obs)
-                if render:
-                    frames.append(env.render())
-                total += float(reward)
-                done = terminated or truncated
-            demos["states"].append(np.array(states, dtype=np.float32))
-            demos["returns"].append(total)
+            run = run_episode(env, expert, seed + i, render)
+            demos["states"].append(run.states)
+            demos["returns"].append(run.total_reward)
             if render:
-                demos["frames"].append(np.array(frames, dtype=np.uint8))
+                demos["frames"].append(run.frames)
     finally:
         env.close()
     if not render:

@@ -10,7 +10,7 @@ import numpy as np
 from sb3_rank2reward.base import RewardModel
 from sb3_rank2reward.experts.metaworld import DEFAULT_CAMERA, is_metaworld_task, make_metaworld_env
 from sb3_rank2reward.reward import LearnedReward
-from sb3_rank2reward.video import CameraFrames, FramePreprocessing, Recording
+from sb3_rank2reward.video import FramePreprocessing, Recording, uses_camera
 from sb3_rank2reward.wrappers import Rank2RewardWrapper
 
 
@@ -29,11 +29,6 @@ class ResizeRender(gym.Wrapper):
 
     def render(self) -> np.ndarray:
         return self.resize(self.env.render())
-
-
-def uses_camera(model: RewardModel | None) -> bool:
-    """Whether a reward model was trained on video frames (so its input comes from the camera during RL)."""
-    return model is not None and (model.frame_preprocessing is not None or model.input_encoder is not None)
 
 
 def make_task_env(
@@ -77,8 +72,5 @@ def wrap_reward(env: gym.Env, reward: LearnedReward, model: RewardModel | None) 
     :param reward: the learned reward (or ``method="env"``)
     :param model: the ranker or the discriminator (where the preprocessing is saved)
     """
-    if reward.is_learned and uses_camera(model):
-        camera = CameraFrames.for_model(model)
-        return Rank2RewardWrapper(env, reward=reward, reward_input_fn=camera,
-                                  reward_input_space=CameraFrames.space(model))
-    return Rank2RewardWrapper(env, reward=reward)
+    camera = reward.is_learned and uses_camera(model)
+    return Rank2RewardWrapper(env, reward=reward, reward_input_fn="camera" if camera else None)

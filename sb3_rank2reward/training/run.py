@@ -23,9 +23,9 @@ from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import METHODS, LearnedReward
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
-from sb3_rank2reward.training.envs import make_task_env, uses_camera, wrap_reward
+from sb3_rank2reward.training.envs import make_task_env, wrap_reward
 from sb3_rank2reward.training.evaluation import SuccessEvalCallback, plot_learning_curve
-from sb3_rank2reward.video import Recording
+from sb3_rank2reward.video import Recording, uses_camera
 
 ALGOS = ("sac", "td3", "tqc", "ppo")
 CONFIG_FILE = "config.json"

@@ -1,6 +1,6 @@
 """Video input: finding and decoding trajectories, preprocessing frames, camera frames for the reward."""
 
-from sb3_rank2reward.video.camera import CameraFrames
+from sb3_rank2reward.video.camera import CameraFrames, uses_camera
 from sb3_rank2reward.video.encoders import EncoderConfig, FeatureCache, FrozenEncoder
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 from sb3_rank2reward.video.reader import (
@@ -27,5 +27,6 @@ __all__ = [
     "natural_key",
     "read_trajectories",
     "read_trajectory",
+    "uses_camera",
     "write_video",
 ]

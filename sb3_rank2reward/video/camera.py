@@ -12,6 +12,11 @@ from sb3_rank2reward.video.encoders import FrozenEncoder
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 
 
+def uses_camera(model: RewardModel | None) -> bool:
+    """Whether a reward model was trained on video frames (so its input comes from the camera during RL)."""
+    return model is not None and (model.frame_preprocessing is not None or model.input_encoder is not None)
+
+
 class CameraFrames:
     """
     A ``reward_input_fn`` for :class:`~sb3_rank2reward.wrappers.Rank2RewardWrapper`: renders the environment
