@@ -3,8 +3,11 @@ Meta-World from video: SAC on Rank2Reward against the baselines, a grid of tasks
 
 Each cell is one `sb3-r2r train` run (printed as it starts, so it can be reproduced by hand) in its own process,
 resumed from its checkpoint if it was interrupted and skipped once finished: the grid can be stopped at any
-point and run again, across sessions. `--workers 2` runs two cells at once (a lock file per cell keeps two
-launches of this script from running the same cell). `--report` only reads what is finished and writes the
+point and run again. A finished cell's result.json, eval.csv and config.json are copied into
+benchmarks/results/metaworld/ (a few KB, committed), so finished cells outlive the run folders and the grid
+grows across sessions and machines; checkpoints and logs stay in --root.
+`--workers 2` runs two cells at once (a lock file per cell keeps two launches of this script from running the
+same cell). `--report` only reads what is finished and writes the
 table into docs/benchmarks.md, the figure docs/images/metaworld_curves.png and benchmarks/results/metaworld.json.
 
 The rewards read 84x84 corner2 camera frames through the rankers of benchmarks/reward_quality.py (recorded and
@@ -30,6 +33,7 @@ import numpy as np
 
 TASKS = ["reach-v3", "drawer-open-v3", "push-v3", "button-press-v3"]
 METHODS = ["rank2reward", "gail", "airl", "ranking_only", "env"]
+KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 MARK_START, MARK_END = "<!-- metaworld-grid:start -->", "<!-- metaworld-grid:end -->"
 
 
@@ -50,13 +54,22 @@ def ensure_ranker(task: str, args: argparse.Namespace) -> tuple[Path, Path]:
     return videos / "train", ranker
 
 
-def cell_dir(args: argparse.Namespace, task: str, method: str, seed: int) -> Path:
-    return args.root / f"steps{args.steps}" / task / method / f"seed{seed}"
+def cell_name(args: argparse.Namespace, task: str, method: str, seed: int) -> Path:
+    return Path(f"steps{args.steps}") / task / method / f"seed{seed}"
 
 
 def finished(run: Path, steps: int) -> bool:
     result = run / "result.json"
     return result.is_file() and json.loads(result.read_text())["final"]["timesteps"] >= steps
+
+
+def keep_result(run: Path, kept: Path) -> None:
+    """Copy a finished cell's small files into the repository's results folder (each file replaced atomically)."""
+    kept.mkdir(parents=True, exist_ok=True)
+    for name in KEPT_FILES:
+        tmp = kept / f".{name}.tmp"
+        tmp.write_bytes((run / name).read_bytes())
+        os.replace(tmp, kept / name)
 
 
 def take_lock(run: Path) -> bool:
@@ -78,8 +91,14 @@ def take_lock(run: Path) -> bool:
 
 
 def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> None:
-    run = cell_dir(args, task, method, seed)
-    if finished(run, args.steps) or not take_lock(run):
+    name = cell_name(args, task, method, seed)
+    run, kept = args.root / name, args.results / name
+    if finished(kept, args.steps):
+        return
+    if finished(run, args.steps):  # finished before its files were kept (killed in between)
+        keep_result(run, kept)
+        return
+    if not take_lock(run):
         return
     try:
         expert, ranker = ensure_ranker(task, args)
@@ -88,6 +107,7 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
                  "--seed", str(seed), "--steps", str(args.steps), "--eval-freq", str(args.eval_freq),
                  "--eval-episodes", "10", "--checkpoint-freq", str(args.eval_freq), "--camera", "corner2",
                  "--frame-size", "84", "--out", str(run), "--resume"], log=run / "train.log")
+        keep_result(run, kept)
         final = json.loads((run / "result.json").read_text())["final"]
         print(f"{task} {method} seed {seed}: success {final['success_final']:.2f} "
               f"({time.perf_counter() - start:.0f} s)", flush=True)
@@ -107,7 +127,7 @@ def report(args: argparse.Namespace) -> None:
     cells = {}
     for task in args.tasks:
         for method in args.methods:
-            runs = [cell_dir(args, task, method, s) for s in args.seeds]
+            runs = [args.results / cell_name(args, task, method, s) for s in args.seeds]
             done = [run for run in runs if finished(run, args.steps)]
             cells[(task, method)] = [read_eval_csv(run / "eval.csv") for run in done]
     results = []
@@ -137,10 +157,13 @@ def report(args: argparse.Namespace) -> None:
     Path("benchmarks/results").mkdir(parents=True, exist_ok=True)
     Path("benchmarks/results/metaworld.json").write_text(json.dumps({"steps": args.steps, "cells": results},
                                                                     indent=2))
-    plot(cells, args)
+    figure = ""
+    if results:  # no figure before the first cell has finished
+        plot(cells, args)
+        figure = "\n\n![Meta-World learning curves](images/metaworld_curves.png)"
     docs = Path("docs/benchmarks.md")
     text = docs.read_text()
-    block = f"{MARK_START}\n{table}\n\n![Meta-World learning curves](images/metaworld_curves.png)\n{MARK_END}"
+    block = f"{MARK_START}\n{table}{figure}\n{MARK_END}"
     if MARK_START in text:
         text = text[: text.index(MARK_START)] + block + text[text.index(MARK_END) + len(MARK_END):]
     else:
@@ -181,7 +204,9 @@ if __name__ == "__main__":
     parser.add_argument("--eval-freq", type=int, default=3000)
     parser.add_argument("--workers", type=int, default=1, help="cells run at once (one core each)")
     parser.add_argument("--report", action="store_true", help="only write the table and figure")
-    parser.add_argument("--root", type=Path, default=Path("runs/metaworld"))
+    parser.add_argument("--root", type=Path, default=Path("runs/metaworld"), help="run folders (checkpoints, logs)")
+    parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
+                        help="where finished cells' small files are kept (committed)")
     parser.add_argument("--videos-root", type=Path, default=Path("runs/reward_quality/videos"))
     parser.add_argument("--rankers-root", type=Path, default=Path("runs/reward_quality/rankers"))
     args = parser.parse_args()
