@@ -3,6 +3,7 @@ Is the learned reward informative in the RL environment itself? The ranking term
 episode for the scripted expert, the expert with Gaussian action noise (std 0.5) and a uniformly random policy,
 in the environment `sb3-r2r train` builds (live camera frames through the ranker's preprocessing, goal and
 object positions drawn at each reset). No RL: it separates "the reward is wrong" from "RL needs more steps".
+The results file keeps the rows of tasks not run in this call, so tasks can be checked one call at a time.
 
     python benchmarks/metaworld_reward_check.py --tasks reach-v3 drawer-open-v3 push-v3 button-press-v3
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -63,4 +65,8 @@ if __name__ == "__main__":
         env.close()
         del env
         gc.collect()  # an old rendering context collected later would blank the next env's frames
-    Path("benchmarks/results/metaworld_reward_check.json").write_text(json.dumps(rows, indent=2))
+    out = Path("benchmarks/results/metaworld_reward_check.json")
+    kept = [r for r in json.loads(out.read_text()) if r["task"] not in args.tasks] if out.exists() else []
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(json.dumps(kept + rows, indent=2))
+    os.replace(tmp, out)
