@@ -9,7 +9,7 @@ import numpy as np
 
 from sb3_rank2reward.envs import MAZE_ID
 from sb3_rank2reward.envs.maze import TwoWallMazeEnv
-from sb3_rank2reward.experts.rollout import run_episode
+from sb3_rank2reward.experts.rollout import Episode, episodes_to_demos, run_episode
 
 # Through the bottom opening of the left wall, then the top opening of the right wall (default layout).
 DEFAULT_WAYPOINTS = ((0.335, 0.2), (0.665, 0.8))
@@ -91,25 +91,18 @@ def collect_maze_demos(
     assert n_episodes > 0, f"n_episodes must be positive, not {n_episodes}"
     env = gym.make(MAZE_ID, render_mode="rgb_array" if render else None, max_episode_steps=max_episode_steps)
     expert = MazeExpert(env.unwrapped, noise=noise, seed=seed)
-    demos: dict[str, list] = {"states": [], "returns": [], "successes": [], "frames": []}
+    kept: list[Episode] = []
     episode = 0
     try:
-        while len(demos["states"]) < n_episodes:
+        while len(kept) < n_episodes:
             if episode >= 10 * n_episodes:
-                raise RuntimeError(f"the expert reached the goal in only {len(demos['states'])} of {episode} "
+                raise RuntimeError(f"the expert reached the goal in only {len(kept)} of {episode} "
                                    "episodes; lower the noise")
             expert.reset()
             run = run_episode(env, expert, seed + episode, render, until_success)
             episode += 1
-            if successful_only and not run.success:
-                continue
-            demos["states"].append(run.states)
-            demos["returns"].append(run.total_reward)
-            demos["successes"].append(run.success)
-            if render:
-                demos["frames"].append(run.frames)
+            if run.success or not successful_only:
+                kept.append(run)
     finally:
         env.close()
-    if not render:
-        del demos["frames"]
-    return demos
+    return episodes_to_demos(kept, with_successes=True)

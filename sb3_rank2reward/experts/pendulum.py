@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from sb3_rank2reward.experts.rollout import run_episode
+from sb3_rank2reward.experts.rollout import episodes_to_demos, run_episode
 
 # Pendulum-v1 dynamics: theta_ddot = 3 g / (2 l) sin(theta) + 3 / (m l^2) u, with g = 10, m = l = 1.
 GRAVITY_GAIN = 15.0
@@ -65,16 +65,8 @@ def collect_pendulum_demos(
     """
     expert = expert or PendulumExpert()
     env = gym.make("Pendulum-v1", render_mode="rgb_array" if render else None, max_episode_steps=max_episode_steps)
-    demos: dict[str, list] = {"states": [], "returns": [], "frames": []}
     try:
-        for i in range(n_episodes):
-            run = run_episode(env, expert, seed + i, render)
-            demos["states"].append(run.states)
-            demos["returns"].append(run.total_reward)
-            if render:
-                demos["frames"].append(run.frames)
+        episodes = [run_episode(env, expert, seed + i, render) for i in range(n_episodes)]
     finally:
         env.close()
-    if not render:
-        del demos["frames"]
-    return demos
+    return episodes_to_demos(episodes)

@@ -26,6 +26,22 @@ class Episode:
     success: bool
 
 
+def episodes_to_demos(episodes: list[Episode], with_successes: bool = False) -> dict[str, list]:
+    """
+    The dict of lists the demo collectors return.
+
+    :param episodes: the recorded episodes
+    :param with_successes: include ``"successes"``
+    :return: ``"states"`` and ``"returns"``, ``"successes"`` if asked, ``"frames"`` if the episodes were rendered
+    """
+    demos: dict[str, list] = {"states": [e.states for e in episodes], "returns": [e.total_reward for e in episodes]}
+    if with_successes:
+        demos["successes"] = [e.success for e in episodes]
+    if episodes and episodes[0].frames is not None:
+        demos["frames"] = [e.frames for e in episodes]
+    return demos
+
+
 def run_episode(
     env: gym.Env,
     policy: Callable[[np.ndarray], np.ndarray],
