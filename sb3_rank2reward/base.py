@@ -44,6 +44,15 @@ class RewardModel(nn.Module):
         """What the model takes as input."""
         return self.config.spec
 
+    @property
+    def input_dtype(self) -> np.dtype:
+        """The dtype of this model's inputs: uint8 frames, a frozen encoder's features, or float32 vectors."""
+        if self.spec.kind == "image":
+            return np.dtype(np.uint8)
+        if self.input_encoder is not None:
+            return np.dtype(self.input_encoder.config.feature_dtype)
+        return np.dtype(np.float32)
+
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         """:return: one logit per state, shape ``(batch,)``, with gradients"""
         return self.net(states)

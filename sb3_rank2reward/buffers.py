@@ -36,10 +36,13 @@ class RewardInputBuffer:
 
     :param buffer: the replay buffer to mirror
     :param spec: the reward's input
+    :param dtype: how the inputs are stored (default: uint8 for images, float32 for vectors); e.g. float16 for
+        the features of a frozen encoder that rounds to it
     """
 
-    def __init__(self, buffer: ReplayBuffer, spec: InputSpec) -> None:
-        dtype = np.uint8 if spec.kind == "image" else np.float32
+    def __init__(self, buffer: ReplayBuffer, spec: InputSpec, dtype: np.dtype | type | None = None) -> None:
+        if dtype is None:
+            dtype = np.uint8 if spec.kind == "image" else np.float32
         self.states = np.zeros((buffer.buffer_size, buffer.n_envs, *spec.input_shape), dtype=dtype)
         self.spec = spec
 

@@ -168,10 +168,13 @@ class DiscriminatorCallback(BaseCallback):
         self.expert = ExpertSampler(self.expert_source, spec, final_frames=final)
         self.trainer = DiscriminatorTrainer(reward_fn.disc, **self.trainer_kwargs)
         if self.off_policy and not link.inputs_are_observations:
-            if self.model.replay_buffer.pos > 0 or self.model.replay_buffer.full:
+            buffer = self.model.replay_buffer
+            # a resumed run restores the inputs from its checkpoint (below); any other filled buffer lacks them
+            if self.resume_from is None and (buffer.pos > 0 or buffer.full):
                 raise ValueError("the replay buffer already holds transitions whose reward inputs were not recorded; "
                                  "start with an empty buffer")
-            self.side = RewardInputBuffer(self.model.replay_buffer, spec)
+            model = reward_fn.ranker if reward_fn.ranker is not None else reward_fn.disc
+            self.side = RewardInputBuffer(self.model.replay_buffer, spec, dtype=model.input_dtype)
         if self.off_policy and reward_fn.ranker is not None:
             self.ranking = RankingCache(self.model.replay_buffer)
         if self.resume_from is not None:

@@ -238,7 +238,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         max_episode_steps=args.max_episode_steps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
         checkpoint_freq=args.checkpoint_freq, disc_train_freq=args.disc_train_freq,
         disc_gradient_steps=args.disc_gradient_steps, disc_learning_starts=args.disc_learning_starts,
-        disc_batch_size=args.disc_batch_size,
+        disc_batch_size=args.disc_batch_size, disc_input=args.disc_input,
         learning_starts=args.learning_starts, learning_rate=args.lr, batch_size=args.batch_size,
         buffer_size=args.buffer_size, net_arch=args.net_arch, camera=args.camera, frame_size=args.frame_size,
         verbose=args.verbose)
@@ -328,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from sb3_rank2reward.reward import METHODS
     from sb3_rank2reward.training.run import ALGOS
+    from sb3_rank2reward.trunk import DISC_INPUTS
 
     train = commands.add_parser("train", help="train an SB3 agent on a learned reward (Meta-World or any "
                                 "gymnasium env), with periodic evaluation, checkpoints and resumption")
@@ -353,6 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
     disc.add_argument("--disc-gradient-steps", type=int, default=20)
     disc.add_argument("--disc-learning-starts", type=int, default=0, help="no update of D before this step")
     disc.add_argument("--disc-batch-size", type=int, default=256, help="expert and policy states per step (each)")
+    disc.add_argument("--disc-input", choices=DISC_INPUTS, default="trunk",
+                      help="rankers of camera frames: D reads the ranker's cached conv features (trunk) or has a "
+                      "CNN of its own on the frames (frames)")
     learner = train.add_argument_group("learner")
     learner.add_argument("--learning-starts", type=int, default=1000, help="off-policy: random steps first")
     learner.add_argument("--lr", type=float, default=3e-4, help="learning rate")

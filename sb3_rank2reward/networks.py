@@ -30,6 +30,9 @@ class NetworkConfig:
     :param cnn_features: size of the feature vector the CNN produces (images only)
     :param random_shift: images only: in training mode, shift each image by up to this many pixels
         (replicate-pad, then random crop, as in DrQ); 0 turns it off
+    :param feature_clip: vectors only: standardised features are clipped to ``[-feature_clip, feature_clip]``;
+        ``None`` passes them through unclipped (e.g. a head split off an image network, which must compute
+        exactly what it computed before)
     """
 
     spec: InputSpec
@@ -37,6 +40,7 @@ class NetworkConfig:
     cnn_channels: tuple[int, ...] = (32, 64, 64)
     cnn_features: int = 256
     random_shift: int = 0
+    feature_clip: float | None = FEATURE_CLIP
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -47,6 +51,7 @@ class NetworkConfig:
             "cnn_channels": list(self.cnn_channels),
             "cnn_features": self.cnn_features,
             "random_shift": self.random_shift,
+            "feature_clip": self.feature_clip,
             "extra": self.extra,
         }
 
@@ -59,6 +64,7 @@ class NetworkConfig:
             cnn_channels=tuple(data["cnn_channels"]),
             cnn_features=int(data["cnn_features"]),
             random_shift=int(data.get("random_shift", 0)),
+            feature_clip=data.get("feature_clip", FEATURE_CLIP),
             extra=dict(data.get("extra", {})),
         )
 
@@ -135,10 +141,12 @@ class VectorEncoder(nn.Module):
     Standardises state vectors with statistics of the expert data (buffers, saved with the weights).
 
     :param spec: a vector spec
+    :param clip: standardised features are clipped to ``[-clip, clip]`` (``None``: not clipped)
     """
 
-    def __init__(self, spec: InputSpec) -> None:
+    def __init__(self, spec: InputSpec, clip: float | None = FEATURE_CLIP) -> None:
         super().__init__()
+        self.clip = clip
         n_features = int(np.prod(spec.shape))
         self.register_buffer("mean", torch.zeros(n_features))
         self.register_buffer("std", torch.ones(n_features))
@@ -152,7 +160,8 @@ class VectorEncoder(nn.Module):
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         flat = states.reshape(states.shape[0], -1).float()
-        return ((flat - self.mean) / self.std).clamp(-FEATURE_CLIP, FEATURE_CLIP)
+        standardised = (flat - self.mean) / self.std
+        return standardised if self.clip is None else standardised.clamp(-self.clip, self.clip)
 
 
 class ScoreNetwork(nn.Module):
@@ -170,7 +179,7 @@ class ScoreNetwork(nn.Module):
             self.encoder: nn.Module = ImageEncoder(spec, config.cnn_channels, config.cnn_features, config.random_shift)
             n_features = config.cnn_features
         else:
-            self.encoder = VectorEncoder(spec)
+            self.encoder = VectorEncoder(spec, config.feature_clip)
             n_features = self.encoder.n_features
         self.goal = spec.goal
         # goal-conditioned: one shared encoder for state and goal, their features concatenated

@@ -164,7 +164,9 @@ def test_video_ranker_on_a_gymnasium_env_reads_resized_camera_frames(tmp_path):
                  "--out", str(videos)]) == 0
     assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "8",
                  "--val-fraction", "0"]) == 0
-    config = TrainConfig(env="Pendulum-v1", ranker=str(ranker), out=str(tmp_path / "run"), steps=1)
+    # frames, not the trunk's features, are the reward input with disc_input="frames" (tests/test_trunk.py: trunk)
+    config = TrainConfig(env="Pendulum-v1", ranker=str(ranker), out=str(tmp_path / "run"), steps=1,
+                         disc_input="frames")
     run = TrainingRun(config)
     try:
         env = run.env.envs[0]

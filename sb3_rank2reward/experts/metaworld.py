@@ -45,7 +45,9 @@ class UprightRender(gym.Wrapper):
     def render(self) -> np.ndarray:
         frame = self.env.render()
         if not frame.any():
-            raise RuntimeError("the renderer returned a blank frame (DESIGN.md: close and collect old envs first)")
+            raise RuntimeError("the renderer returned a blank frame: an old rendering env was garbage-collected after "
+                               "this one started rendering; close and collect old envs (env.close(); gc.collect()) "
+                               "before making new ones")
         return np.ascontiguousarray(frame[::-1, ::-1]) if self.flip else frame
 
 
@@ -84,7 +86,11 @@ def make_metaworld_env(
     A single Meta-World v3 task (``"reach-v3"``...): goal and object positions drawn at each reset
     (:class:`MetaWorldTask`), upright ``size`` x ``size`` RGB frames from ``camera`` (:class:`UprightRender`).
 
-    Shadows and multisampling are turned off before the first render: about 10 ms a frame instead of 60-77 ms.
+    Shadows, multisampling and reflections are turned off before the first render: about 7 ms a frame instead
+    of 60-77 ms. Without reflections the frames differ by 0.05 mean absolute pixel value (of 255); the other
+    passes (skybox, fog, haze) change the picture and stay on. Expert videos and the reward's camera frames
+    both come from here, so both have the same settings. The software renderer gets one thread per process
+    (``LP_NUM_THREADS``, unless set), so that parallel workers do not oversubscribe the cores.
 
     :param task: the task name
     :param seed: seeds the positions drawn at each reset
@@ -93,7 +99,9 @@ def make_metaworld_env(
     :param max_episode_steps: episode length (default 500, Meta-World's own)
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("LP_NUM_THREADS", "1")  # Mesa's llvmpipe; read when the first GL context is made
     import metaworld
+    import mujoco
     from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 
     if not is_metaworld_task(task):
@@ -103,6 +111,9 @@ def make_metaworld_env(
     quality = env.model.vis.quality
     quality.shadowsize = 0
     quality.offsamples = 0
+    # the scene exists once the off-screen viewer does; creating it now puts the flag in place before any frame
+    viewer = env.mujoco_renderer._get_viewer("rgb_array")
+    viewer.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
     limit = min(max_episode_steps or env.max_path_length, env.max_path_length)
     return UprightRender(gym.wrappers.TimeLimit(MetaWorldTask(env, seed), limit), camera)
 

@@ -25,6 +25,7 @@ from sb3_rank2reward.reward import METHODS, LearnedReward
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
 from sb3_rank2reward.training.envs import make_task_env, wrap_reward
 from sb3_rank2reward.training.evaluation import SuccessEvalCallback, plot_learning_curve
+from sb3_rank2reward.trunk import DISC_INPUTS, can_split, split_ranker
 from sb3_rank2reward.video import Recording, uses_camera
 
 ALGOS = ("sac", "td3", "tqc", "ppo")
@@ -63,6 +64,9 @@ class TrainConfig:
     :param disc_gradient_steps: gradient steps per discriminator update
     :param disc_learning_starts: no discriminator update before this many steps
     :param disc_batch_size: expert and policy states per discriminator gradient step (each)
+    :param disc_input: for rankers of camera frames: ``"trunk"``, the ranker is split at its convolutional
+        trunk and D is an MLP on the trunk's cached features (one CNN pass per frame, cheap updates and
+        relabelling); ``"frames"``, D has a CNN of its own on the frames
     :param learning_starts: off-policy learners: random steps before learning
     :param learning_rate: the learner's learning rate
     :param batch_size: the learner's batch size
@@ -91,6 +95,7 @@ class TrainConfig:
     disc_gradient_steps: int = 20
     disc_learning_starts: int = 0
     disc_batch_size: int = 256
+    disc_input: str = "trunk"
     learning_starts: int = 1000
     learning_rate: float = 3e-4
     batch_size: int = 256
@@ -104,6 +109,8 @@ class TrainConfig:
         assert self.method in METHODS, f"method must be one of {METHODS}, not {self.method!r}"
         assert self.algo in ALGOS, f"algo must be one of {ALGOS}, not {self.algo!r}"
         assert self.steps > 0 and self.n_envs > 0, "steps and n_envs must be positive"
+        if self.disc_input not in DISC_INPUTS:
+            raise ValueError(f"disc_input must be one of {DISC_INPUTS}, not {self.disc_input!r}")
         if self.method != "env" and self.ranker is None:
             raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
 
@@ -177,6 +184,10 @@ class TrainingRun:
         self._check_run_dir(resume)
         torch.manual_seed(config.seed)
         self.ranker = Ranker.load(config.ranker) if config.ranker else None
+        # D's head: as wide as the ranker's (before a split adds the projection to the ranker's head)
+        self.disc_hidden = None if self.ranker is None else self.ranker.config.hidden_sizes
+        if self.ranker is not None and config.disc_input == "trunk" and can_split(self.ranker):
+            self.ranker = split_ranker(self.ranker)
         self.recording = _recording(config)
         self.reward = self._reward()
         self.camera_model = self.ranker if self.ranker is not None else None
@@ -220,7 +231,8 @@ class TrainingRun:
         config = self.config
         if config.method == "env":
             return LearnedReward(None, None, method="env")
-        disc = Discriminator.like(self.ranker, seed=config.seed) if config.method != "ranking_only" else None
+        disc = (Discriminator.like(self.ranker, hidden_sizes=self.disc_hidden, seed=config.seed)
+                if config.method != "ranking_only" else None)
         return LearnedReward(self.ranker, disc, method=config.method, alpha=config.alpha)
 
     def _eval_reward(self) -> LearnedReward:
@@ -228,7 +240,7 @@ class TrainingRun:
         reward = self.reward
         if reward.disc is None:
             return reward
-        disc = Discriminator.like(self.ranker)
+        disc = Discriminator.like(self.ranker, hidden_sizes=self.disc_hidden)
         disc.load_state_dict(reward.disc.state_dict())
         return LearnedReward(reward.ranker, disc, method=reward.method, alpha=reward.alpha)
 

@@ -48,7 +48,7 @@ class CameraFrames:
         """The space of the inputs the model takes (frames, or features of a frozen encoder)."""
         if model.spec.kind == "image":
             return gym.spaces.Box(0, 255, model.spec.shape, np.uint8)
-        return gym.spaces.Box(-np.inf, np.inf, model.spec.shape, np.float32)
+        return gym.spaces.Box(-np.inf, np.inf, model.spec.shape, model.input_dtype)
 
     def __call__(self, env: gym.Env, obs: Any) -> np.ndarray:
         frame = env.render()

@@ -21,6 +21,7 @@ from sb3_rank2reward.spaces import InputSpec
 
 ENCODER_FILE = "encoder.pt"
 ENCODE_CHUNK = 256  # frames per forward pass
+FEATURE_DTYPES = ("float32", "float16")
 
 
 @dataclass(frozen=True)
@@ -29,11 +30,15 @@ class EncoderConfig:
     How to rebuild and feed a frozen encoder.
 
     :param kind: ``"torchscript"`` (a ``torch.jit`` module file), ``"export"`` (a ``torch.export`` program,
-        ``.pt2``) or ``"small_cnn"`` (a state dict of this package's :class:`~sb3_rank2reward.networks.ImageEncoder`)
+        ``.pt2``), ``"small_cnn"`` (a state dict of this package's :class:`~sb3_rank2reward.networks.ImageEncoder`)
+        or ``"conv_trunk"`` (the convolutional layers of one, without its final projection: a ranker's trunk,
+        see :func:`~sb3_rank2reward.trunk.split_ranker`)
     :param mean: per-channel mean subtracted from pixels scaled to [0, 1]
     :param std: per-channel standard deviation they are divided by
-    :param architecture: for ``small_cnn``: ``shape`` (H, W, C), ``channels``, ``features``
+    :param architecture: for ``small_cnn`` and ``conv_trunk``: ``shape`` (H, W, C), ``channels``, ``features``
     :param sha256: checksum of the weights file, checked on load
+    :param feature_dtype: ``"float32"``, or ``"float16"`` to halve the memory of stored features (the encoder
+        rounds its output, so every consumer sees the same values)
     """
 
     kind: str
@@ -41,6 +46,11 @@ class EncoderConfig:
     std: tuple[float, ...] = (1.0, 1.0, 1.0)
     architecture: dict[str, Any] = field(default_factory=dict)
     sha256: str = ""
+    feature_dtype: str = "float32"
+
+    def __post_init__(self) -> None:
+        if self.feature_dtype not in FEATURE_DTYPES:
+            raise ValueError(f"feature_dtype must be one of {FEATURE_DTYPES}, not {self.feature_dtype!r}")
 
     def to_json(self) -> dict[str, Any]:
         """The settings as JSON data (saved in a ranker's ``config.json``)."""
@@ -50,7 +60,8 @@ class EncoderConfig:
     def from_json(cls, data: dict[str, Any]) -> EncoderConfig:
         """Rebuild the settings from :meth:`to_json`'s data."""
         return cls(kind=data["kind"], mean=tuple(data["mean"]), std=tuple(data["std"]),
-                   architecture=dict(data.get("architecture", {})), sha256=data.get("sha256", ""))
+                   architecture=dict(data.get("architecture", {})), sha256=data.get("sha256", ""),
+                   feature_dtype=data.get("feature_dtype", "float32"))
 
 
 class FrozenEncoder:
@@ -109,7 +120,7 @@ class FrozenEncoder:
 
     @torch.inference_mode()
     def __call__(self, frames: np.ndarray) -> np.ndarray:
-        """Features of ``(N, H, W, 3)`` uint8 frames, ``(N, D)`` float32, in chunks."""
+        """Features of ``(N, H, W, 3)`` uint8 frames, ``(N, D)`` of ``config.feature_dtype``, in chunks."""
         frames = np.asarray(frames)
         if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
             raise ValueError(f"the encoder takes (N, H, W, 3) uint8 frames, got {frames.shape} {frames.dtype}")
@@ -118,7 +129,8 @@ class FrozenEncoder:
             x = torch.from_numpy(np.ascontiguousarray(frames[i : i + ENCODE_CHUNK])).permute(0, 3, 1, 2)
             x = (x.float() / 255.0 - self.mean) / self.std
             out.append(self.module(x).reshape(len(x), -1).float())
-        return torch.cat(out).numpy() if out else np.zeros((0, 0), np.float32)
+        dtype = np.dtype(self.config.feature_dtype)
+        return torch.cat(out).numpy().astype(dtype, copy=False) if out else np.zeros((0, 0), dtype)
 
     @property
     def fingerprint(self) -> str:
@@ -142,9 +154,15 @@ def _build(config: EncoderConfig, weights: bytes, name: str) -> nn.Module:
             state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
             module.encoder.load_state_dict(state)
             return module
+        if config.kind == "conv_trunk":
+            arch = config.architecture
+            spec = InputSpec(shape=tuple(arch["shape"]), kind="image", layout="hwc")
+            convs = ImageEncoder(spec, tuple(arch["channels"]), int(arch.get("features", 1))).convs
+            convs.load_state_dict(torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True))
+            return convs  # (N, 3, H, W) in [0, 1] -> flattened conv map
     except Exception as error:  # torch raises many types for files it cannot read
         raise ValueError(f"{name}: cannot load a {config.kind} encoder ({error})") from error
-    raise ValueError(f"{name}: unknown encoder kind {config.kind!r} (torchscript, export or small_cnn)")
+    raise ValueError(f"{name}: unknown encoder kind {config.kind!r} (torchscript, export, small_cnn or conv_trunk)")
 
 
 class _ChannelsFirst(nn.Module):

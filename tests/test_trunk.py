@@ -1,0 +1,150 @@
+"""A camera ranker split at its conv trunk: same scores, cached features beside the buffer, fresh rewards."""
+
+import gc
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import SAC
+
+from sb3_rank2reward import Discriminator, DiscriminatorCallback, Ranker, fit_ranker
+from sb3_rank2reward.cli import main
+from sb3_rank2reward.training import TrainConfig
+from sb3_rank2reward.training.run import TrainingRun
+from sb3_rank2reward.trunk import can_split, split_ranker
+from tests.conftest import ramp_images
+from tests.test_freshness import angle_image, assert_fresh, check_before_every_gradient_step, pendulum_env, tiny
+
+
+@pytest.fixture(scope="module")
+def frames_and_ranker(pendulum_demos):
+    frames = [np.stack([angle_image(s) for s in states]) for states in pendulum_demos["states"]]
+    ranker, _ = fit_ranker(frames, n_steps=40, hidden_sizes=(16, 16), progress_bar=False)
+    return frames, ranker
+
+
+def test_split_ranker_scores_what_the_image_ranker_scores(tmp_path):
+    frames = ramp_images(n=4, length=12, size=20)
+    ranker, _ = fit_ranker(frames, n_steps=150, hidden_sizes=(16, 16), progress_bar=False)
+    batch = np.concatenate(frames)
+    exact = split_ranker(ranker, feature_dtype="float32")
+    features = exact.input_encoder(batch)
+    assert features.dtype == np.float32 and features.shape == (len(batch), *exact.spec.shape)
+    np.testing.assert_allclose(exact.score(features).numpy(), ranker.score(batch).numpy(), atol=1e-5)
+    half = split_ranker(ranker)
+    features16 = half.input_encoder(batch)
+    assert features16.dtype == np.float16
+    np.testing.assert_array_equal(features16, features.astype(np.float16))
+    np.testing.assert_allclose(half.score(features16).numpy(), ranker.score(batch).numpy(), atol=2e-2)
+    assert half.score(features16).std() > 0.05, "a constant ranker would make the comparison vacuous"
+    # the split ranker (and a D on its features) saves and loads with its trunk, and scores the same
+    half.save(tmp_path / "split")
+    loaded = Ranker.load(tmp_path / "split")
+    np.testing.assert_array_equal(loaded.input_encoder(batch), features16)
+    np.testing.assert_array_equal(loaded.score(features16).numpy(), half.score(features16).numpy())
+
+
+def test_only_plain_camera_rankers_are_split(pendulum_ranker):
+    assert not can_split(pendulum_ranker)
+    with pytest.raises(ValueError, match="HWC camera frames"):
+        split_ranker(pendulum_ranker)
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_cached_features_keep_every_reward_fresh_after_wraparound(frames_and_ranker, n_envs):
+    frames, image_ranker = frames_and_ranker
+    ranker = split_ranker(image_ranker)
+    trunk = ranker.input_encoder
+    expert = [trunk(f) for f in frames]
+    disc = Discriminator.like(ranker, hidden_sizes=(16, 16))
+    env = pendulum_env(ranker, disc, n_envs=n_envs, reward_input_fn=lambda env, obs: trunk(angle_image(obs)[None])[0],
+                       reward_input_space=gym.spaces.Box(-np.inf, np.inf, ranker.spec.shape, np.float16))
+    model = SAC("MlpPolicy", env, buffer_size=120 // n_envs * n_envs, **tiny())
+    callback = DiscriminatorCallback(expert, train_freq=40, gradient_steps=2, batch_size=32)
+    counter = check_before_every_gradient_step(model, callback)
+    model.learn(400, callback=callback)
+    assert model.replay_buffer.full and callback.n_updates >= 5 and counter["train_calls"] > 50
+    side = callback.side
+    assert side is not None and side.states.dtype == np.float16
+    # the cached features are the trunk's features of each stored next state's frame, slot for slot
+    next_obs = model.replay_buffer.next_observations
+    for slot in (0, 7, len(next_obs) - 1):
+        for env_index in range(n_envs):
+            np.testing.assert_array_equal(side.states[slot, env_index],
+                                          trunk(angle_image(next_obs[slot, env_index])[None])[0])
+    assert assert_fresh(model, callback) == model.replay_buffer.buffer_size
+
+
+@pytest.fixture(scope="module")
+def camera_ranker(tmp_path_factory):
+    """A ranker fitted with the CLI on rendered Pendulum videos (so ``train`` reads camera frames)."""
+    pytest.importorskip("pygame")
+    folder = tmp_path_factory.mktemp("camera")
+    assert main(["record-demos", "--env", "pendulum", "--episodes", "2", "--size", "24", "--test-fraction", "0",
+                 "--out", str(folder / "videos")]) == 0
+    assert main(["fit-ranker", str(folder / "videos" / "train"), "--out", str(folder / "ranker"), "--steps", "2",
+                 "--batch-size", "8", "--val-fraction", "0"]) == 0
+    return folder / "ranker"
+
+
+def test_training_run_splits_the_ranker_and_resumes_with_the_same_cached_features(camera_ranker, tmp_path):
+    base = dict(env="Pendulum-v1", ranker=str(camera_ranker), out=str(tmp_path / "run"), learning_starts=40,
+                eval_freq=1000, eval_episodes=1, max_episode_steps=30, disc_train_freq=40, disc_gradient_steps=2,
+                checkpoint_freq=80, batch_size=16, disc_batch_size=16, net_arch=[16, 16], buffer_size=200)
+    first = TrainingRun(TrainConfig(steps=100, **base))
+    try:
+        assert first.ranker.input_encoder is not None and first.ranker.input_encoder.config.kind == "conv_trunk"
+        assert first.reward.disc.spec.kind == "vector", "D reads the trunk's features"
+        first.train()
+        saved = first.model.replay_buffer.pos
+        cached = np.load(tmp_path / "run" / "checkpoint" / "callback" / "callback_arrays.npz")["side_states"]
+    finally:
+        first.close()
+    assert cached.dtype == np.float16 and np.abs(cached[:saved]).sum() > 0
+    run = TrainingRun(TrainConfig(steps=140, **base), resume=True)
+    try:
+        run.train()
+        callback_side = np.load(tmp_path / "run" / "checkpoint" / "callback" / "callback_arrays.npz")["side_states"]
+        np.testing.assert_array_equal(callback_side[:saved], cached[:saved])
+        # and the features written after resuming come from the same trunk: recompute one from its frame
+        env = run.env.envs[0]
+        env.reset(seed=3)
+        _, _, _, _, info = env.step(env.action_space.sample())
+        trunk = run.ranker.input_encoder  # rebuilt on resume: the one the checkpoint's D was saved with
+        disc = Discriminator.load(tmp_path / "run" / "checkpoint" / "disc")
+        assert disc.input_encoder is not None and disc.input_encoder.config.sha256 == trunk.config.sha256
+        frame = env.render()
+        assert info["r2r_reward_input"].dtype == np.float16
+        np.testing.assert_array_equal(info["r2r_reward_input"], trunk(frame[None])[0])
+    finally:
+        run.close()
+
+
+def test_frames_option_keeps_a_cnn_discriminator(camera_ranker, tmp_path):
+    config = TrainConfig(env="Pendulum-v1", ranker=str(camera_ranker), out=str(tmp_path / "run"), steps=1,
+                         disc_input="frames")
+    run = TrainingRun(config)
+    try:
+        assert run.ranker.input_encoder is None and run.reward.disc.spec.kind == "image"
+    finally:
+        run.close()
+    with pytest.raises(ValueError, match="disc_input"):
+        TrainConfig(env="Pendulum-v1", ranker=str(camera_ranker), out=str(tmp_path / "r2"), disc_input="pixels")
+
+
+def test_metaworld_renders_without_reflections():
+    pytest.importorskip("metaworld")
+    import mujoco
+
+    from sb3_rank2reward.experts.metaworld import make_metaworld_env
+
+    env = make_metaworld_env("reach-v3", size=32)
+    try:
+        viewer = env.unwrapped.mujoco_renderer._get_viewer("rgb_array")
+        assert viewer.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] == 0
+        env.reset()
+        assert env.render().any()
+    finally:
+        env.close()
+        del env
+        gc.collect()  # before another test makes a rendering env
