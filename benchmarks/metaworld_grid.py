@@ -1,20 +1,24 @@
 """
 Meta-World from video: SAC on Rank2Reward against the baselines, a grid of tasks x methods x seeds.
 
-Each cell is one `sb3-r2r train` run (printed as it starts, so it can be reproduced by hand) in its own process,
-resumed from its checkpoint if it was interrupted and skipped once finished: the grid can be stopped at any
-point and run again. A finished cell's result.json, eval.csv and config.json are copied into
-benchmarks/results/metaworld/ (a few KB, committed), so finished cells outlive the run folders and the grid
-grows across sessions and machines; checkpoints and logs stay in --root.
-`--workers 2` runs two cells at once (a lock file per cell keeps two launches of this script from running the
-same cell). `--report` only reads what is finished and writes the
-table into docs/benchmarks.md, the figure docs/images/metaworld_curves.png and benchmarks/results/metaworld.json.
+Each cell is one `sb3-r2r train` run (printed as it starts, so it can be reproduced by hand) in its own process
+with one torch and one renderer thread, resumed from its checkpoint if it was interrupted and skipped once
+finished: the grid can be stopped at any point and run again, on any machine. A finished cell's result.json,
+eval.csv and config.json are copied into benchmarks/results/metaworld/ (a few KB, committed), so finished cells
+outlive the run folders; checkpoints, logs, videos and rankers stay in --root (outside the repository).
+`--workers 2` runs two cells at once (a lock file per cell keeps two launches from running the same cell);
+`--shard I/N` runs every N-th cell from the I-th (0-based), so N machines (or a job array) share a grid.
 
-The rewards read 84x84 corner2 camera frames through the rankers of benchmarks/reward_quality.py (recorded and
-fitted by the same commands if missing); the policy acts from Meta-World's 39-d state.
+A method may carry a variant after a '+': `rank2reward+frames` is rank2reward with a discriminator that has a
+CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features.
 
-    python benchmarks/metaworld_grid.py --steps 15000 --workers 2
-    python benchmarks/metaworld_grid.py --steps 15000 --report
+    python benchmarks/metaworld_grid.py --calibrate --steps 60000          # env oracle on reach-v3, 3 seeds
+    python benchmarks/metaworld_grid.py --steps 30000 --workers 2
+    python benchmarks/metaworld_grid.py --steps 30000 --report             # table, figures, json from the kept cells
+
+The rewards read 84x84 corner2 camera frames through a ranker fitted on 40 recorded scripted-expert episodes
+(32 train, 8 test; 2000 steps; recorded and fitted by the printed commands if missing); the policy acts from
+Meta-World's 39-d state with the goal visible.
 """
 
 from __future__ import annotations
@@ -31,31 +35,47 @@ from pathlib import Path
 
 import numpy as np
 
-TASKS = ["reach-v3", "drawer-open-v3", "push-v3", "button-press-v3"]
-METHODS = ["rank2reward", "gail", "airl", "ranking_only", "env"]
+TASKS = ["reach-v3", "button-press-v3", "drawer-open-v3", "push-v3"]
+METHODS = ["rank2reward", "gail", "ranking_only", "env"]
+VARIANTS = {"frames": ["--disc-input", "frames"]}  # method+variant -> extra train options
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 MARK_START, MARK_END = "<!-- metaworld-grid:start -->", "<!-- metaworld-grid:end -->"
+CAL_START, CAL_END = "<!-- metaworld-calibration:start -->", "<!-- metaworld-calibration:end -->"
+CALIBRATION_TASK, CALIBRATION_TARGET = "reach-v3", 0.8
+HOME = Path.home() / "sb3-r2r-runs"
+# one thread each for torch, BLAS and Mesa's llvmpipe: two cells on two cores must not oversubscribe them
+THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "LP_NUM_THREADS": "1",
+              "MUJOCO_GL": "egl"}
 
 
 def sb3_r2r(args: list[str], log: Path | None = None) -> None:
     command = [sys.executable, "-m", "sb3_rank2reward.cli", *args]
     print("$ sb3-r2r " + shlex.join(args), flush=True)
+    env = {**os.environ, **THREAD_ENV}
     with (open(log, "a") if log else open(os.devnull, "w")) as out:
-        subprocess.run(command, check=True, stdout=out if log else None, stderr=subprocess.STDOUT if log else None)
+        subprocess.run(command, check=True, env=env, stdout=out if log else None,
+                       stderr=subprocess.STDOUT if log else None)
 
 
 def ensure_ranker(task: str, args: argparse.Namespace) -> tuple[Path, Path]:
-    videos, ranker = args.videos_root / task, args.rankers_root / f"{task}-bce"
+    videos, ranker = args.root / "videos" / task, args.root / "rankers" / f"{task}-bce"
     if not (videos / "train").exists():
         sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", "--out", str(videos)])
     if not (ranker / "weights.pt").exists():
         sb3_r2r(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2000", "--val-fraction", "0.1",
-                 "--resume"])
+                 "--resume", "--threads", "1"])
     return videos / "train", ranker
 
 
-def cell_name(args: argparse.Namespace, task: str, method: str, seed: int) -> Path:
-    return Path(f"steps{args.steps}") / task / method / f"seed{seed}"
+def split_method(method: str) -> tuple[str, list[str]]:
+    name, _, variant = method.partition("+")
+    if variant and variant not in VARIANTS:
+        raise SystemExit(f"error: unknown variant {variant!r} of {method!r} (known: {sorted(VARIANTS)})")
+    return name, VARIANTS.get(variant, [])
+
+
+def cell_name(steps: int, task: str, method: str, seed: int) -> Path:
+    return Path(f"steps{steps}") / task / method / f"seed{seed}"
 
 
 def finished(run: Path, steps: int) -> bool:
@@ -91,8 +111,8 @@ def take_lock(run: Path) -> bool:
 
 
 def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> None:
-    name = cell_name(args, task, method, seed)
-    run, kept = args.root / name, args.results / name
+    name = cell_name(args.steps, task, method, seed)
+    run, kept = args.root / "metaworld" / name, args.results / name
     if finished(kept, args.steps):
         return
     if finished(run, args.steps):  # finished before its files were kept (killed in between)
@@ -101,15 +121,20 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
     if not take_lock(run):
         return
     try:
-        expert, ranker = ensure_ranker(task, args)
+        base, extra = split_method(method)
+        reward = []
+        if base != "env":
+            expert, ranker = ensure_ranker(task, args)
+            reward = ["--ranker", str(ranker), "--expert", str(expert)]
         start = time.perf_counter()
-        sb3_r2r(["train", "--env", task, "--ranker", str(ranker), "--expert", str(expert), "--method", method,
-                 "--seed", str(seed), "--steps", str(args.steps), "--eval-freq", str(args.eval_freq),
-                 "--eval-episodes", "10", "--checkpoint-freq", str(args.eval_freq), "--camera", "corner2",
-                 "--frame-size", "84", "--out", str(run), "--resume"], log=run / "train.log")
+        sb3_r2r(["train", "--env", task, *reward, "--method", base, *extra, "--seed", str(seed),
+                 "--steps", str(args.steps), "--eval-freq", str(args.eval_freq), "--eval-episodes", "10",
+                 "--checkpoint-freq", str(args.eval_freq), "--threads", "1", "--out", str(run), "--resume"],
+                log=run / "train.log")
         keep_result(run, kept)
         final = json.loads((run / "result.json").read_text())["final"]
-        print(f"{task} {method} seed {seed}: success {final['success_final']:.2f} "
+        print(f"{task} {method} seed {seed}: success any {final['success_any']:.2f} final "
+              f"{final['success_final']:.2f}, return {final['true_return']:.0f} "
               f"({time.perf_counter() - start:.0f} s)", flush=True)
     except subprocess.CalledProcessError:
         print(f"{task} {method} seed {seed}: FAILED, see {run / 'train.log'}", flush=True)
@@ -117,103 +142,193 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
         (run / ".lock").unlink(missing_ok=True)
 
 
-def steps_to(rows: list[dict], threshold: float) -> float | None:
-    return next((r["timesteps"] for r in rows if r["success_final"] >= threshold), None)
+def mean_std(values: np.ndarray, digits: int = 2) -> str:
+    return f"{values.mean():.{digits}f} ± {values.std():.{digits}f}"
 
 
-def report(args: argparse.Namespace) -> None:
+def read_cells(results: Path, steps: int, tasks: list[str], methods: list[str], seeds: list[int]) -> dict:
     from sb3_rank2reward.training.evaluation import read_eval_csv
 
     cells = {}
-    for task in args.tasks:
-        for method in args.methods:
-            runs = [args.results / cell_name(args, task, method, s) for s in args.seeds]
-            done = [run for run in runs if finished(run, args.steps)]
-            cells[(task, method)] = [read_eval_csv(run / "eval.csv") for run in done]
+    for task in tasks:
+        for method in methods:
+            runs = [results / cell_name(steps, task, method, s) for s in seeds]
+            cells[(task, method)] = [read_eval_csv(run / "eval.csv") for run in runs if finished(run, steps)]
+    return cells
+
+
+def report(args: argparse.Namespace) -> None:
+    cells = read_cells(args.results, args.steps, args.tasks, args.methods, args.seeds)
     results = []
-    lines = [f"SAC, {args.steps} environment steps, 150-step episodes, success at the final step over 10 evaluation "
-             "episodes (mean ± std over seeds; per-seed values in brackets). Steps to 50% / 80%: the first "
-             "evaluation at or above it, median over the seeds that got there (how many in brackets).", "",
-             "| task | method | seeds | final success | success at any step | steps to 50% | steps to 80% | "
-             "true return |", "|---|---|---|---|---|---|---|---|"]
+    lines = [f"SAC from state, {args.steps} environment steps, 150-step episodes, 10 evaluation episodes from fixed "
+             "start states at the end of training. Mean ± std over seeds, per-seed values in brackets. "
+             "Success at any step is Meta-World's convention; the paper reports return. D's accuracies are those "
+             "of its last update (training batches); corr is the Pearson correlation of learned and true return "
+             "over each run's evaluations (mean over seeds).", "",
+             "| task | method | seeds | success (any step) | success (final step) | true return | "
+             "D acc expert / policy | corr(learned, true) |", "|---|---|---|---|---|---|---|---|"]
     for (task, method), curves in cells.items():
         if not curves:
             lines.append(f"| {task} | {method} | 0 | not run yet | | | | |")
             continue
-        final = np.array([c[-1]["success_final"] for c in curves])
-        anyst = np.array([c[-1]["success_any"] for c in curves])
-        ret = np.array([c[-1]["true_return"] for c in curves])
-        reach = {t: [s for s in (steps_to(c, t) for c in curves) if s is not None] for t in (0.5, 0.8)}
-        fmt = {t: f"{np.median(v):.0f} ({len(v)}/{len(curves)})" if v else f"— (0/{len(curves)})"
-               for t, v in reach.items()}
-        lines.append(f"| {task} | {method} | {len(curves)} | {final.mean():.2f} ± {final.std():.2f} "
-                     f"[{', '.join(f'{v:.1f}' for v in final)}] | {anyst.mean():.2f} ± {anyst.std():.2f} | "
-                     f"{fmt[0.5]} | {fmt[0.8]} | {ret.mean():.0f} ± {ret.std():.0f} |")
-        results.append({"task": task, "method": method, "seeds": len(curves), "final_success": final.tolist(),
-                        "success_any": anyst.tolist(), "true_return": ret.tolist(),
-                        "steps_to_50": reach[0.5], "steps_to_80": reach[0.8]})
+        last = [c[-1] for c in curves]
+        anyst = np.array([r["success_any"] for r in last])
+        final = np.array([r["success_final"] for r in last])
+        ret = np.array([r["true_return"] for r in last])
+        acc_e = np.array([r.get("disc_acc_expert", np.nan) for r in last])
+        acc_p = np.array([r.get("disc_acc_policy", np.nan) for r in last])
+        corr = np.array([np.corrcoef([r["learned_return"] for r in c], [r["true_return"] for r in c])[0, 1]
+                         if len(c) > 2 and method != "env" else np.nan for c in curves])
+        disc = "—" if np.isnan(acc_e).all() else f"{np.nanmean(acc_e):.2f} / {np.nanmean(acc_p):.2f}"
+        lines.append(f"| {task} | {method} | {len(curves)} | {mean_std(anyst)} [{', '.join(f'{v:.1f}' for v in anyst)}]"
+                     f" | {mean_std(final)} | {mean_std(ret, 0)} | {disc} | "
+                     f"{'—' if np.isnan(corr).all() else f'{np.nanmean(corr):.2f}'} |")
+        results.append({"task": task, "method": method, "seeds": len(curves), "success_any": anyst.tolist(),
+                        "success_final": final.tolist(), "true_return": ret.tolist(),
+                        "disc_acc_expert": acc_e.tolist(), "disc_acc_policy": acc_p.tolist(),
+                        "corr_learned_true": corr.tolist()})
     table = "\n".join(lines)
     print(table)
-    Path("benchmarks/results").mkdir(parents=True, exist_ok=True)
-    Path("benchmarks/results/metaworld.json").write_text(json.dumps({"steps": args.steps, "cells": results},
-                                                                    indent=2))
-    figure = ""
-    if results:  # no figure before the first cell has finished
-        plot(cells, args)
-        figure = "\n\n![Meta-World learning curves](images/metaworld_curves.png)"
+    out = args.results.parent / f"metaworld_steps{args.steps}.json"
+    out.write_text(json.dumps({"steps": args.steps, "cells": results}, indent=2))
+    figures = [(task, plot_task(cells, task, args)) for task in args.tasks
+               if any(cells[(task, m)] for m in args.methods)]
+    block = table + "".join(f"\n\n![{task}](images/{name})" for task, name in figures)
+    write_block(MARK_START, MARK_END, block, "## Meta-World from video: SAC on the learned rewards")
+
+
+def write_block(start: str, end: str, block: str, heading: str) -> None:
     docs = Path("docs/benchmarks.md")
     text = docs.read_text()
-    block = f"{MARK_START}\n{table}{figure}\n{MARK_END}"
-    if MARK_START in text:
-        text = text[: text.index(MARK_START)] + block + text[text.index(MARK_END) + len(MARK_END):]
+    block = f"{start}\n{block}\n{end}"
+    if start in text:
+        text = text[: text.index(start)] + block + text[text.index(end) + len(end):]
     else:
-        text += f"\n## Meta-World from video: SAC on the learned rewards\n\n{block}\n"
+        text += f"\n{heading}\n\n{block}\n"
     docs.write_text(text)
 
 
-def plot(cells: dict, args: argparse.Namespace) -> None:
+def plot_task(cells: dict, task: str, args: argparse.Namespace) -> str:
+    """One figure per task: success at any step and true return against steps, mean and min-max over seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(args.tasks), figsize=(4 * len(args.tasks), 3.2), squeeze=False)
-    for ax, task in zip(axes[0], args.tasks, strict=True):
-        for method in args.methods:
-            curves = cells[(task, method)]
-            if not curves:
-                continue
-            n = min(len(c) for c in curves)
-            steps = [r["timesteps"] for r in curves[0][:n]]
-            success = np.array([[r["success_final"] for r in c[:n]] for c in curves])
-            ax.plot(steps, success.mean(0), marker=".", label=f"{method} ({len(curves)})")
-            ax.fill_between(steps, success.min(0), success.max(0), alpha=0.15)
-        ax.set(title=task, xlabel="environment steps", ylabel="success at final step", ylim=(-0.05, 1.05))
-    axes[0][0].legend(fontsize=7)
+    fig, (ax_success, ax_return) = plt.subplots(1, 2, figsize=(9, 3.2))
+    for method in args.methods:
+        curves = cells[(task, method)]
+        if not curves:
+            continue
+        n = min(len(c) for c in curves)
+        steps = [r["timesteps"] for r in curves[0][:n]]
+        for ax, key in ((ax_success, "success_any"), (ax_return, "true_return")):
+            values = np.array([[r[key] for r in c[:n]] for c in curves])
+            (line,) = ax.plot(steps, values.mean(0), marker=".", label=f"{method} ({len(curves)} seeds)")
+            ax.fill_between(steps, values.min(0), values.max(0), alpha=0.15, color=line.get_color())
+    ax_success.set(title=task, xlabel="environment steps", ylabel="success at any step", ylim=(-0.05, 1.05))
+    ax_return.set(title=task, xlabel="environment steps", ylabel="true return")
+    ax_success.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig("docs/images/metaworld_curves.png", dpi=100)
+    name = f"metaworld_{task}.png"
+    fig.savefig(Path("docs/images") / name, dpi=100)
     plt.close(fig)
+    return name
+
+
+def calibration(args: argparse.Namespace) -> None:
+    """The env oracle on reach-v3 over the seeds; the budget is its first evaluation at >= 80% any-step success."""
+    name = Path("calibration") / CALIBRATION_TASK / "env"
+    if not args.report:
+        with ThreadPoolExecutor(args.workers) as pool:
+            for future in [pool.submit(run_calibration_seed, name / f"seed{s}", s, args) for s in args.seeds]:
+                future.result()
+    from sb3_rank2reward.training.evaluation import read_eval_csv
+
+    curves = [read_eval_csv(args.results / name / f"seed{s}" / "eval.csv") for s in args.seeds]
+    curves = [c for c in curves if c]
+    if not curves:
+        print("no calibration run has evaluated yet")
+        return
+    n = min(len(c) for c in curves)
+    rows = ["| steps | " + " | ".join(f"seed {s}" for s in args.seeds[: len(curves)]) + " | mean |",
+            "|---|" + "---|" * (len(curves) + 1)]
+    budget = None
+    for i in range(n):
+        values = np.array([c[i]["success_any"] for c in curves])
+        steps = int(curves[0][i]["timesteps"])
+        rows.append(f"| {steps} | " + " | ".join(f"{v:.1f}" for v in values) + f" | {values.mean():.2f} |")
+        if budget is None and len(curves) == len(args.seeds) and values.mean() >= CALIBRATION_TARGET:
+            budget = steps
+    verdict = (f"Budget: **{budget} steps**, the first evaluation at which the mean any-step success over the "
+               f"{len(curves)} seeds reaches {CALIBRATION_TARGET:.0%}." if budget else
+               f"No evaluation so far reaches {CALIBRATION_TARGET:.0%} mean any-step success.")
+    text = (f"SAC with the environment's own reward on {CALIBRATION_TASK} from state, success at any step over 10 "
+            "evaluation episodes:\n\n" + "\n".join(rows) + "\n\n" + verdict)
+    print(text)
+    (args.results.parent / "metaworld_calibration.json").write_text(json.dumps(
+        {"task": CALIBRATION_TASK, "target": CALIBRATION_TARGET, "budget": budget,
+         "success_any": [[r["success_any"] for r in c] for c in curves],
+         "timesteps": [r["timesteps"] for r in curves[0]]}, indent=2))
+    write_block(CAL_START, CAL_END, text, "### Calibration of the budget")
+
+
+def run_calibration_seed(name: Path, seed: int, args: argparse.Namespace) -> None:
+    run, kept = args.root / name, args.results / name
+    if finished(kept, args.steps) or not take_lock(run):
+        return
+    try:
+        sb3_r2r(["train", "--env", CALIBRATION_TASK, "--method", "env", "--seed", str(seed), "--steps",
+                 str(args.steps), "--eval-freq", "5000", "--eval-episodes", "10", "--checkpoint-freq", "5000",
+                 "--threads", "1", "--out", str(run), "--resume"], log=run / "train.log")
+        keep_result(run, kept)
+    except subprocess.CalledProcessError:
+        print(f"calibration seed {seed}: FAILED, see {run / 'train.log'}", flush=True)
+    finally:
+        (run / ".lock").unlink(missing_ok=True)
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    index, _, count = text.partition("/")
+    try:
+        shard = int(index), int(count)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--shard takes I/N, e.g. 0/4, not {text!r}") from None
+    if not 0 <= shard[0] < shard[1]:
+        raise argparse.ArgumentTypeError(f"--shard {text}: need 0 <= I < N")
+    return shard
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--tasks", nargs="+", default=TASKS)
-    parser.add_argument("--methods", nargs="+", default=METHODS)
+    parser.add_argument("--methods", nargs="+", default=METHODS, help="methods, e.g. rank2reward+frames for a variant")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--steps", type=int, default=15_000, help="environment steps per run")
-    parser.add_argument("--eval-freq", type=int, default=3000)
+    parser.add_argument("--steps", type=int, default=30_000, help="environment steps per run")
+    parser.add_argument("--eval-freq", type=int, default=5000)
     parser.add_argument("--workers", type=int, default=1, help="cells run at once (one core each)")
-    parser.add_argument("--report", action="store_true", help="only write the table and figure")
-    parser.add_argument("--root", type=Path, default=Path("runs/metaworld"), help="run folders (checkpoints, logs)")
+    parser.add_argument("--shard", type=parse_shard, default=(0, 1), help="I/N: run every N-th cell from the I-th")
+    parser.add_argument("--calibrate", action="store_true", help="run (or report) the budget's calibration")
+    parser.add_argument("--report", action="store_true", help="only write the table and figures")
+    parser.add_argument("--prepare", action="store_true", help="only record the videos and fit the rankers")
+    parser.add_argument("--root", type=Path, default=HOME, help="run folders, videos, rankers (outside the repo)")
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
                         help="where finished cells' small files are kept (committed)")
-    parser.add_argument("--videos-root", type=Path, default=Path("runs/reward_quality/videos"))
-    parser.add_argument("--rankers-root", type=Path, default=Path("runs/reward_quality/rankers"))
     args = parser.parse_args()
+    for method in args.methods:
+        split_method(method)
+    if args.prepare:
+        for task in args.tasks:
+            ensure_ranker(task, args)
+        raise SystemExit(0)
+    if args.calibrate:
+        calibration(args)
+        raise SystemExit(0)
     if not args.report:
         # task-major: each task's methods and seeds complete before the next task starts
         cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
+        index, count = args.shard
         with ThreadPoolExecutor(args.workers) as pool:
-            for future in [pool.submit(run_cell, *cell, args) for cell in cells]:
+            for future in [pool.submit(run_cell, *cell, args) for cell in cells[index::count]]:
                 future.result()
     report(args)

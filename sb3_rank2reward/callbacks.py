@@ -139,6 +139,7 @@ class DiscriminatorCallback(BaseCallback):
         self.rng = np.random.default_rng(seed)
         self.n_updates = 0
         self.last_update_step = 0
+        self.last_stats: dict[str, float] = {}  # D's loss and accuracies, averaged over its last update
         self.link: RewardLink | None = None
         self.trainer: DiscriminatorTrainer | None = None
         self.side: RewardInputBuffer | None = None
@@ -192,7 +193,7 @@ class DiscriminatorCallback(BaseCallback):
         """
         folder = Path(folder)
         meta = {"n_updates": self.n_updates, "last_update_step": self.last_update_step,
-                "rng": self.rng.bit_generator.state}
+                "rng": self.rng.bit_generator.state, "last_stats": self.last_stats}
         (folder / "callback.json").write_text(json.dumps(meta))
         if self.trainer is None:
             return
@@ -210,6 +211,7 @@ class DiscriminatorCallback(BaseCallback):
         meta = json.loads((folder / "callback.json").read_text())
         self.n_updates, self.last_update_step = int(meta["n_updates"]), int(meta["last_update_step"])
         self.rng.bit_generator.state = meta["rng"]
+        self.last_stats = dict(meta.get("last_stats", {}))
         if self.trainer is None:
             return
         self.trainer.optimizer.load_state_dict(torch.load(folder / "disc_optimizer.pt", weights_only=True))
@@ -274,8 +276,9 @@ class DiscriminatorCallback(BaseCallback):
         self.link.push_disc()
         self.n_updates += 1
         self.last_update_step = self.num_timesteps
-        for name in history[0]:
-            self.logger.record(f"r2r/disc_{name}", float(np.mean([h[name] for h in history])))
+        self.last_stats = {name: float(np.mean([h[name] for h in history])) for name in history[0]}
+        for name, value in self.last_stats.items():
+            self.logger.record(f"r2r/disc_{name}", value)
         self.logger.record("r2r/disc_updates", self.n_updates)
         if self.off_policy:
             start = time.perf_counter()

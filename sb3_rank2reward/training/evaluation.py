@@ -12,10 +12,10 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_rank2reward.wrappers import ENV_REWARD_KEY, Rank2RewardWrapper
+from sb3_rank2reward.wrappers import ENV_REWARD_KEY, RANKING_KEY, Rank2RewardWrapper
 
 EVAL_COLUMNS = ("timesteps", "success_final", "success_any", "true_return", "true_return_std", "learned_return",
-                "episodes", "wall_seconds")
+                "ranking_return", "disc_acc_expert", "disc_acc_policy", "episodes", "wall_seconds")
 
 
 def evaluate_policy_success(
@@ -26,7 +26,8 @@ def evaluate_policy_success(
 
     ``success_final`` is the share of episodes whose last step has ``info["success"]`` (the paper's metric),
     ``success_any`` the share with a success at any step (both NaN if the env reports none); ``true_return`` is
-    the return of the environment's own reward and ``learned_return`` that of the learned one.
+    the return of the environment's own reward, ``learned_return`` that of the learned one and ``ranking_return``
+    that of its ranking term ``log p_RF`` alone (0 for methods without one).
 
     :param predict: ``f(obs, deterministic) -> action``, e.g. ``model.predict`` (its first output is used)
     :param env: the task env, wrapped so that it computes the learned reward
@@ -34,27 +35,30 @@ def evaluate_policy_success(
     :param seed: episode ``i`` starts from ``reset(seed=seed + i)``
     :param deterministic: act deterministically
     """
-    finals, anys, true_returns, learned_returns = [], [], [], []
+    finals, anys, true_returns, learned_returns, ranking_returns = [], [], [], [], []
     for i in range(n_episodes):
         obs, _ = env.reset(seed=seed + i)
-        done, true_return, learned_return, success_any, info = False, 0.0, 0.0, False, {}
+        done, true_return, learned_return, ranking_return, success_any, info = False, 0.0, 0.0, 0.0, False, {}
         while not done:
             action = predict(obs, deterministic=deterministic)[0]
             obs, reward, terminated, truncated, info = env.step(action)
             true_return += info[ENV_REWARD_KEY]
             learned_return += float(reward)
+            ranking_return += info.get(RANKING_KEY, 0.0)
             success_any = success_any or bool(info.get("success", False))
             done = terminated or truncated
         finals.append(float(info["success"]) if "success" in info else math.nan)
         anys.append(float(success_any) if "success" in info else math.nan)
         true_returns.append(true_return)
         learned_returns.append(learned_return)
+        ranking_returns.append(ranking_return)
     return {
         "success_final": float(np.mean(finals)),
         "success_any": float(np.mean(anys)),
         "true_return": float(np.mean(true_returns)),
         "true_return_std": float(np.std(true_returns)),
         "learned_return": float(np.mean(learned_returns)),
+        "ranking_return": float(np.mean(ranking_returns)),
         "episodes": n_episodes,
     }
 
@@ -74,7 +78,7 @@ def write_eval_csv(path: str | Path, rows: list[dict[str, float]]) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=EVAL_COLUMNS)
     writer.writeheader()
-    writer.writerows({k: row[k] for k in EVAL_COLUMNS} for row in rows)
+    writer.writerows({k: row.get(k, math.nan) for k in EVAL_COLUMNS} for row in rows)  # older rows lack some
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(buffer.getvalue())
     tmp.replace(path)
@@ -94,6 +98,8 @@ class SuccessEvalCallback(BaseCallback):
     :param n_episodes: episodes per evaluation
     :param csv_path: where rows go (rows already there are kept: a resumed run goes on appending)
     :param sync_disc: ``f() -> discriminator state dict or None``, called before each evaluation
+    :param disc_stats: ``f() -> dict`` with ``acc_expert`` and ``acc_policy`` of D's last update (recorded with
+        each evaluation as ``disc_acc_*``), or ``None``
     :param seed: evaluation episodes start from ``reset(seed=seed + i)``, the same at every evaluation
     :param verbose: 1 prints a line per evaluation
     """
@@ -105,6 +111,7 @@ class SuccessEvalCallback(BaseCallback):
         n_episodes: int = 10,
         csv_path: str | Path | None = None,
         sync_disc=None,
+        disc_stats=None,
         seed: int = 10_000,
         verbose: int = 0,
     ) -> None:
@@ -115,6 +122,7 @@ class SuccessEvalCallback(BaseCallback):
         self.n_episodes = n_episodes
         self.csv_path = None if csv_path is None else Path(csv_path)
         self.sync_disc = sync_disc
+        self.disc_stats = disc_stats
         self.seed = seed
         self.rows: list[dict[str, float]] = [] if self.csv_path is None else read_eval_csv(self.csv_path)
         self.last_eval = int(self.rows[-1]["timesteps"]) if self.rows else 0
@@ -143,7 +151,9 @@ class SuccessEvalCallback(BaseCallback):
             self.eval_env.load_discriminator_state(state)
         result = evaluate_policy_success(self.model.predict, self.eval_env, self.n_episodes, seed=self.seed)
         previous = self.rows[-1]["wall_seconds"] if self.rows else 0.0
+        stats = self.disc_stats() if self.disc_stats is not None else {}
         row = {"timesteps": float(self.num_timesteps), **result,
+               **{f"disc_{k}": float(stats.get(k, math.nan)) for k in ("acc_expert", "acc_policy")},
                "wall_seconds": previous + time.perf_counter() - self.start}
         self.start = time.perf_counter()
         self.rows.append(row)

@@ -297,9 +297,10 @@ class TrainingRun:
         start = time.perf_counter()
         disc_callback = self._disc_callback()
         sync = None if disc_callback is None else (lambda: disc_callback.reward_fn.disc.state_dict())
+        stats = None if disc_callback is None else (lambda: disc_callback.last_stats)
         evaluation = SuccessEvalCallback(self.eval_env, eval_freq=config.eval_freq, n_episodes=config.eval_episodes,
-                                         csv_path=self.out / EVAL_FILE, sync_disc=sync, seed=EVAL_SEED,
-                                         verbose=config.verbose)
+                                         csv_path=self.out / EVAL_FILE, sync_disc=sync, disc_stats=stats,
+                                         seed=EVAL_SEED, verbose=config.verbose)
         evaluation.keep_rows_until(self.model.num_timesteps)
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
                                      after_save=lambda _: self._write_progress(evaluation.rows))
