@@ -1,4 +1,5 @@
-"""DESIGN.md invariant 1 and 3: every reward a learner trains on is the current reward of its stored next state."""
+"""Fresh rewards: every reward a learner trains on is the current reward of its stored next state (off-policy),
+and an on-policy learner's D update shapes the next rollout."""
 
 import gymnasium as gym
 import numpy as np

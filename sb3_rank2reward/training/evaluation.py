@@ -24,7 +24,7 @@ def evaluate_policy_success(
     """
     Run ``n_episodes`` episodes and measure them.
 
-    ``success_final`` is the share of episodes whose last step has ``info["success"]`` (the paper's metric),
+    ``success_final`` is the share of episodes whose last step has ``info["success"]``,
     ``success_any`` the share with a success at any step (both NaN if the env reports none); ``true_return`` is
     the return of the environment's own reward, ``learned_return`` that of the learned one and ``ranking_return``
     that of its ranking term ``log p_RF`` alone (0 for methods without one).

@@ -330,7 +330,7 @@ class TrainingRun:
         write_directory_atomically(self.out / FINAL_DIR, fill)
 
     def close(self) -> None:
-        """Close the environments (rendering contexts first, see DESIGN.md)."""
+        """Close the environments and collect them (an old rendering context collected later blanks new frames)."""
         import gc
 
         self.env.close()

@@ -1,0 +1,196 @@
+"""
+What a camera-reward SAC step costs, side by side with a plain one, and where the time goes.
+
+One process, one torch thread, reach-v3 (84x84 corner2 frames, 150-step episodes), SAC from state:
+
+1. throughput of `sb3-r2r train` (no evaluation, no checkpoint) for
+   - `env`: the environment's own reward, no rendering (the baseline);
+   - `rank2reward`, `--disc-input trunk`: the ranker split at its conv trunk, D an MLP on cached fp16 features;
+   - `rank2reward`, `--disc-input frames`: D with a CNN of its own on stored frames;
+   and the ratio of each camera-reward run's steps/s to the baseline's;
+2. the per-step breakdown: render, reward, SAC gradient step, D update (per update and per step at k = 2000);
+3. relabelling: seconds per full relabel of a buffer of 10k, 100k, 300k and 1M transitions (trunk features) and
+   of 10k and 100k (frames; the CNN is too slow for more);
+4. optionally (`--concurrent 2`), two trunk runs at once, one per core: steps/s per core.
+
+    python benchmarks/step_cost.py --ranker ~/sb3-r2r-runs/rankers/reach-v3-bce \
+        --expert ~/sb3-r2r-runs/videos/reach-v3/train
+
+Writes benchmarks/results/step_cost.json and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("LP_NUM_THREADS", "1")
+
+import numpy as np
+import torch
+from stable_baselines3.common.buffers import ReplayBuffer
+
+from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, relabel
+from sb3_rank2reward.training import TrainConfig
+from sb3_rank2reward.training.run import TrainingRun
+from sb3_rank2reward.video.camera import CameraFrames
+
+TASK = "reach-v3"
+
+
+def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "trunk") -> TrainConfig:
+    return TrainConfig(env=TASK, out=out, ranker=None if method == "env" else str(args.ranker),
+                       expert=None if method == "env" else str(args.expert), method=method, disc_input=disc_input,
+                       steps=args.steps, seed=0, eval_freq=10**9, checkpoint_freq=10**9,
+                       learning_starts=args.learning_starts, verbose=0)
+
+
+def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk") -> dict[str, float]:
+    """Environment steps per second of a whole `train` run, after its setup."""
+    with tempfile.TemporaryDirectory() as out:
+        run = TrainingRun(config(args, out, method, disc_input))
+        try:
+            callback = run._disc_callback()
+            start = time.perf_counter()
+            run.model.learn(args.steps, callback=callback)
+            seconds = time.perf_counter() - start
+        finally:
+            run.close()
+            del run
+            gc.collect()
+    return {"steps": args.steps, "seconds": seconds, "steps_per_second": args.steps / seconds}
+
+
+def timed(fn, repeats: int) -> float:
+    """Mean seconds of one call."""
+    fn()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - start) / repeats
+
+
+def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
+    """Milliseconds per step of each part, measured on the objects `train` builds."""
+    with tempfile.TemporaryDirectory() as out:
+        run = TrainingRun(config(args, out, "rank2reward", disc_input))
+        try:
+            env = run.env.envs[0]
+            inner = env.unwrapped
+            env.reset(seed=0)
+            camera = CameraFrames.for_model(run.ranker)
+            reward_fn = run.reward
+            render_ms = 1e3 * timed(lambda: env.env.render(), 200)  # Monitor -> Rank2RewardWrapper -> task env
+            task_env = env.env.env
+            reward_input = camera(task_env, None)
+            reward_ms = 1e3 * timed(lambda: reward_fn(camera(task_env, None)[None]), 200) - render_ms
+            env_step_ms = 1e3 * timed(lambda: inner.step(inner.action_space.sample()), 200)
+            model = run.model
+            disc_callback = run._disc_callback()
+            model.learn(1500, callback=disc_callback)  # fills the buffer past learning_starts, one D update
+            sac_ms = 1e3 * timed(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), 100)
+            update_s = timed(lambda: _train_disc_only(disc_callback), 3)
+        finally:
+            run.close()
+            del run
+            gc.collect()
+    return {"render_ms": render_ms, "reward_ms": reward_ms, "env_step_ms": env_step_ms, "sac_update_ms": sac_ms,
+            "disc_update_s": update_s, "disc_update_ms_per_step_at_k2000": 1e3 * update_s / 2000,
+            "reward_input_bytes": int(np.asarray(reward_input).nbytes)}
+
+
+def _train_disc_only(callback) -> None:
+    """D's gradient steps of one update, without the relabel (timed separately)."""
+    for _ in range(callback.gradient_steps):
+        callback.trainer.step(callback.expert.positives(callback.batch_size, callback.rng),
+                              callback._sample_policy_states())
+
+
+def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int]) -> dict[str, float]:
+    """Seconds of one full relabel of buffers of ``sizes`` transitions (synthetic inputs of the real shape)."""
+    with tempfile.TemporaryDirectory() as out:
+        run = TrainingRun(config(args, out, "rank2reward", disc_input))
+        reward_fn, spec = run.reward, run.reward.spec
+        dtype = run.ranker.input_dtype
+        obs_space, action_space = run.env.observation_space, run.env.action_space
+        run.close()
+        del run
+        gc.collect()
+    rng = np.random.default_rng(0)
+    result = {}
+    for n in sizes:
+        buffer = ReplayBuffer(n, obs_space, action_space, n_envs=1)
+        buffer.pos, buffer.full = 0, True
+        side = RewardInputBuffer(buffer, spec, dtype=dtype)
+        chunk = rng.random((min(n, 10_000), *spec.input_shape)) * (255 if spec.kind == "image" else 1)
+        for i in range(0, n, len(chunk)):
+            side.states[i : i + len(chunk), 0] = chunk[: n - i].astype(dtype)
+        ranking = RankingCache(buffer)
+        ranking.known[:] = True  # as in RL: the ranker's terms are recorded when each transition is collected
+        start = time.perf_counter()
+        relabel(buffer, reward_fn, side, ranking)
+        result[str(n)] = time.perf_counter() - start
+        print(f"  relabel {disc_input} {n}: {result[str(n)]:.2f} s", flush=True)
+        del buffer, side, ranking
+        gc.collect()
+    return result
+
+
+def concurrent(args: argparse.Namespace, n: int) -> dict[str, float]:
+    """Steps/s of ``n`` trunk runs at once, each its own process with one thread."""
+    command = [sys.executable, __file__, "--ranker", str(args.ranker), "--expert", str(args.expert),
+               "--steps", str(args.steps), "--learning-starts", str(args.learning_starts), "--only-trunk-throughput"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}
+    procs = [subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env) for _ in range(n)]
+    rates = [json.loads(p.communicate()[0].strip().splitlines()[-1])["steps_per_second"] for p in procs]
+    return {"processes": n, "steps_per_second_each": rates, "steps_per_second_total": float(sum(rates))}
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument("--ranker", type=Path, required=True, help="a reach-v3 ranker fitted on 84x84 corner2 videos")
+    parser.add_argument("--expert", type=Path, required=True, help="its training videos")
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--learning-starts", type=int, default=500)
+    parser.add_argument("--relabel-sizes", type=int, nargs="+", default=[10_000, 100_000, 300_000, 1_000_000])
+    parser.add_argument("--frames-relabel-sizes", type=int, nargs="+", default=[10_000, 100_000])
+    parser.add_argument("--concurrent", type=int, default=0, help="also run this many trunk runs at once")
+    parser.add_argument("--only-trunk-throughput", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/step_cost.json"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    if args.only_trunk_throughput:  # a worker of --concurrent
+        print(json.dumps(throughput(args, "rank2reward", "trunk")))
+        raise SystemExit(0)
+    load_before = os.getloadavg()
+    result: dict = {"task": TASK, "torch_threads": 1, "load_average_before": load_before}
+    runs = {"env": ("env", "trunk"), "rank2reward_trunk": ("rank2reward", "trunk"),
+            "rank2reward_frames": ("rank2reward", "frames")}
+    result["throughput"] = {}
+    for name, (method, disc_input) in runs.items():
+        result["throughput"][name] = throughput(args, method, disc_input)
+        print(f"{name}: {result['throughput'][name]['steps_per_second']:.1f} steps/s", flush=True)
+    base = result["throughput"]["env"]["steps_per_second"]
+    result["ratio_to_env"] = {k: v["steps_per_second"] / base for k, v in result["throughput"].items()}
+    result["breakdown"] = {d: breakdown(args, d) for d in ("trunk", "frames")}
+    result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", args.relabel_sizes),
+                                 "frames": relabel_seconds(args, "frames", args.frames_relabel_sizes)}
+    if args.concurrent:
+        result["concurrent"] = concurrent(args, args.concurrent)
+    result["load_average_after"] = os.getloadavg()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2))
+    t, r = result["throughput"], result["ratio_to_env"]
+    print("| run | steps/s | ratio to env |\n|---|---|---|")
+    for name in runs:
+        print(f"| {name} | {t[name]['steps_per_second']:.1f} | {r[name]:.2f} |")
+    print(json.dumps(result["breakdown"], indent=1))
+    print(json.dumps(result["relabel_seconds"], indent=1))
