@@ -157,11 +157,20 @@ def read_cells(results: Path, steps: int, tasks: list[str], methods: list[str], 
     return cells
 
 
+def at_budget(curve: list[dict], budget: int) -> list[dict]:
+    """The evaluations up to ``budget`` steps: what a run of ``budget`` steps reports (a longer run's prefix)."""
+    return [row for row in curve if row["timesteps"] <= budget]
+
+
 def report(args: argparse.Namespace) -> None:
+    budget = args.at or args.steps
     cells = read_cells(args.results, args.steps, args.tasks, args.methods, args.seeds)
+    cells = {key: [at_budget(c, budget) for c in curves] for key, curves in cells.items()}
     results = []
-    lines = [f"SAC from state, {args.steps} environment steps, 150-step episodes, 10 evaluation episodes from fixed "
-             "start states at the end of training. Mean ± std over seeds, per-seed values in brackets. "
+    prefix = "" if budget == args.steps else (f" (the evaluation at {budget} steps of runs of {args.steps}: no run "
+                                              "reaches a full replay buffer, so it is what a run of that length gives)")
+    lines = [f"SAC from state, {budget} environment steps{prefix}, 150-step episodes, 10 evaluation episodes from "
+             "fixed start states. Mean ± std over seeds, per-seed values in brackets. "
              "Success at any step is Meta-World's convention; the paper reports return. D's accuracies are those "
              "of its last update (training batches); corr is the Pearson correlation of learned and true return "
              "over each run's evaluations (mean over seeds).", "",
@@ -189,8 +198,8 @@ def report(args: argparse.Namespace) -> None:
                         "corr_learned_true": corr.tolist()})
     table = "\n".join(lines)
     print(table)
-    out = args.results.parent / f"metaworld_steps{args.steps}.json"
-    out.write_text(json.dumps({"steps": args.steps, "cells": results}, indent=2))
+    out = args.results.parent / f"metaworld_steps{args.steps}_at{budget}.json"
+    out.write_text(json.dumps({"run_steps": args.steps, "budget": budget, "cells": results}, indent=2))
     figures = [(task, plot_task(cells, task, args)) for task in args.tasks
                if any(cells[(task, m)] for m in args.methods)]
     block = table + "".join(f"\n\n![{task}](images/{name})" for task, name in figures)
@@ -310,6 +319,7 @@ if __name__ == "__main__":
     parser.add_argument("--shard", type=parse_shard, default=(0, 1), help="I/N: run every N-th cell from the I-th")
     parser.add_argument("--calibrate", action="store_true", help="run (or report) the budget's calibration")
     parser.add_argument("--report", action="store_true", help="only write the table and figures")
+    parser.add_argument("--at", type=int, help="report the evaluation at this many steps (default: --steps)")
     parser.add_argument("--prepare", action="store_true", help="only record the videos and fit the rankers")
     parser.add_argument("--root", type=Path, default=HOME, help="run folders, videos, rankers (outside the repo)")
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
