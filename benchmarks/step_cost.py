@@ -44,6 +44,7 @@ from sb3_rank2reward.training.run import TrainingRun
 from sb3_rank2reward.video.camera import CameraFrames
 
 TASK = "reach-v3"
+MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"
 
 
 def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "trunk") -> TrainConfig:
@@ -88,10 +89,16 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
             env.reset(seed=0)
             camera = CameraFrames.for_model(run.ranker)
             reward_fn = run.reward
-            render_ms = 1e3 * timed(lambda: env.env.render(), 200)  # Monitor -> Rank2RewardWrapper -> task env
-            task_env = env.env.env
+            task_env = env.env.env  # Monitor -> Rank2RewardWrapper -> the task env
+            render_ms = 1e3 * timed(task_env.render, 200)
+            frame = task_env.render()
             reward_input = camera(task_env, None)
-            reward_ms = 1e3 * timed(lambda: reward_fn(camera(task_env, None)[None]), 200) - render_ms
+
+            def reward_of_frame() -> None:  # what the wrapper does with a rendered frame
+                x = camera.preprocessing(frame)
+                reward_fn((x if camera.encoder is None else camera.encoder(x[None])[0])[None])
+
+            reward_ms = 1e3 * timed(reward_of_frame, 200)
             env_step_ms = 1e3 * timed(lambda: inner.step(inner.action_space.sample()), 200)
             model = run.model
             disc_callback = run._disc_callback()
@@ -154,7 +161,52 @@ def concurrent(args: argparse.Namespace, n: int) -> dict[str, float]:
     return {"processes": n, "steps_per_second_each": rates, "steps_per_second_total": float(sum(rates))}
 
 
-if __name__ == "__main__":
+def markdown(result: dict) -> str:
+    """The tables of docs/benchmarks.md."""
+    t, r, b = result["throughput"], result["ratio_to_env"], result["breakdown"]
+    load = result["load_average_before"][0], result["load_average_after"][0]
+    lines = [f"One process, one torch thread, reach-v3, {t['env']['steps']} SAC steps each (load average "
+             f"{load[0]:.1f} before, {load[1]:.1f} after, on 2 cores).",
+             "", "| run | steps/s | ratio to `env` |", "|---|---|---|"]
+    names = {"env": "`env` (SAC, the env's reward, no rendering)",
+             "rank2reward_trunk": "rank2reward, `--disc-input trunk`",
+             "rank2reward_frames": "rank2reward, `--disc-input frames`"}
+    lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} |" for k, v in t.items()]
+    lines += ["", "| per step | trunk | frames |", "|---|---|---|"]
+    rows = [("render (84x84, corner2)", "render_ms", "{:.1f} ms"), ("reward of a frame", "reward_ms", "{:.1f} ms"),
+            ("env step (physics)", "env_step_ms", "{:.2f} ms"), ("SAC gradient step", "sac_update_ms", "{:.1f} ms"),
+            ("D update (20 steps)", "disc_update_s", "{:.2f} s"),
+            ("D update per env step at k = 2000", "disc_update_ms_per_step_at_k2000", "{:.2f} ms"),
+            ("reward input stored per transition", "reward_input_bytes", "{:,} B")]
+    lines += [f"| {label} | {fmt.format(b['trunk'][key])} | {fmt.format(b['frames'][key])} |"
+              for label, key, fmt in rows]
+    relabel = result["relabel_seconds"]
+    sizes = sorted({int(n) for d in relabel.values() for n in d})
+    lines += ["", "| full relabel of | " + " | ".join(f"{n:,} transitions" for n in sizes) + " |",
+              "|---|" + "---|" * len(sizes)]
+    for d, values in relabel.items():
+        lines.append(f"| {d} | " + " | ".join(f"{values[str(n)]:.2f} s" if str(n) in values else "—"
+                                              for n in sizes) + " |")
+    if "concurrent" in result:
+        c = result["concurrent"]
+        lines += ["", f"{c['processes']} trunk runs at once, one per core: "
+                  + ", ".join(f"{v:.1f}" for v in c["steps_per_second_each"])
+                  + f" steps/s each, {c['steps_per_second_total']:.1f} in total."]
+    return "\n".join(lines)
+
+
+def write_docs(table: str) -> None:
+    docs = Path("docs/benchmarks.md")
+    text = docs.read_text()
+    block = f"{MARK_START}\n{table}\n{MARK_END}"
+    if MARK_START in text:
+        text = text[: text.index(MARK_START)] + block + text[text.index(MARK_END) + len(MARK_END):]
+    else:
+        text += f"\n## Cost of a camera-reward step\n\n{block}\n"
+    docs.write_text(text)
+
+
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--ranker", type=Path, required=True, help="a reach-v3 ranker fitted on 84x84 corner2 videos")
     parser.add_argument("--expert", type=Path, required=True, help="its training videos")
@@ -169,7 +221,7 @@ if __name__ == "__main__":
     torch.set_num_threads(1)
     if args.only_trunk_throughput:  # a worker of --concurrent
         print(json.dumps(throughput(args, "rank2reward", "trunk")))
-        raise SystemExit(0)
+        return
     load_before = os.getloadavg()
     result: dict = {"task": TASK, "torch_threads": 1, "load_average_before": load_before}
     runs = {"env": ("env", "trunk"), "rank2reward_trunk": ("rank2reward", "trunk"),
@@ -188,9 +240,11 @@ if __name__ == "__main__":
     result["load_average_after"] = os.getloadavg()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
-    t, r = result["throughput"], result["ratio_to_env"]
-    print("| run | steps/s | ratio to env |\n|---|---|---|")
-    for name in runs:
-        print(f"| {name} | {t[name]['steps_per_second']:.1f} | {r[name]:.2f} |")
-    print(json.dumps(result["breakdown"], indent=1))
-    print(json.dumps(result["relabel_seconds"], indent=1))
+    table = markdown(result)
+    print(table)
+    write_docs(table)
+
+
+
+if __name__ == "__main__":
+    main()

@@ -114,7 +114,9 @@ def relabel(
     if len(states) == 0:
         return None
     known = None if ranking is None or reward_fn.ranker is None else ranking.fill(states, reward_fn).reshape(-1)
-    terms = reward_fn(states.reshape(-1, *spec.input_shape), what="replay buffer next states", ranking=known)
+    # every stored input was validated when the wrapper scored it at collection time
+    terms = reward_fn(states.reshape(-1, *spec.input_shape), what="replay buffer next states", ranking=known,
+                      check=False)
     buffer.rewards[: len(states)] = terms.reward.reshape(len(states), buffer.n_envs)
     return terms
 

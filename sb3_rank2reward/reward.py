@@ -96,8 +96,8 @@ class LearnedReward:
         """Whether the reward comes from networks (every method but ``env``)."""
         return self.method != "env"
 
-    def __call__(self, next_states: np.ndarray, what: str = "states", ranking: np.ndarray | None = None
-                 ) -> RewardTerms:
+    def __call__(self, next_states: np.ndarray, what: str = "states", ranking: np.ndarray | None = None,
+                 check: bool = True) -> RewardTerms:
         """
         Reward of a batch of next states.
 
@@ -105,10 +105,12 @@ class LearnedReward:
         :param what: how to name the array in error messages
         :param ranking: the ranking terms of these states if known already (the ranker is frozen, so they never
             change); then only the discriminator is evaluated
+        :param check: validate the batch's shape, dtype and finiteness (skip only for inputs validated before,
+            e.g. a replay buffer's, each checked when its transition was collected)
         """
         assert self.is_learned, "the 'env' method passes the environment's reward through; there is nothing to compute"
         model = self.ranker if self.ranker is not None else self.disc
-        states = model.to_tensor(next_states, what=what)
+        states = model.to_tensor(next_states, what=what, check=check)
         if ranking is None:
             ranking = self.ranking_term(states)
         disc = self.disc_term(states)
