@@ -42,6 +42,7 @@ KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell 
 MARK_START, MARK_END = "<!-- metaworld-grid:start -->", "<!-- metaworld-grid:end -->"
 CAL_START, CAL_END = "<!-- metaworld-calibration:start -->", "<!-- metaworld-calibration:end -->"
 CALIBRATION_TASK, CALIBRATION_TARGET = "reach-v3", 0.8
+EPISODE_STEPS = 150  # Meta-World episodes in `train`
 HOME = Path.home() / "sb3-r2r-runs"
 # one thread each for torch, BLAS and Mesa's llvmpipe: two cells on two cores must not oversubscribe them
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "LP_NUM_THREADS": "1",
@@ -172,13 +173,15 @@ def report(args: argparse.Namespace) -> None:
     lines = [f"SAC from state, {budget} environment steps{prefix}, 150-step episodes, 10 evaluation episodes from "
              "fixed start states. Mean ± std over seeds, per-seed values in brackets. "
              "Success at any step is Meta-World's convention; the paper reports return. D's accuracies are those "
-             "of its last update (training batches); corr is the Pearson correlation of learned and true return "
-             "over each run's evaluations (mean over seeds).", "",
+             "of its last update (training batches); D term is the discriminator's part of the learned return "
+             "(learned minus ranking return) per step of the evaluation episodes, so a D that has gone flat "
+             "shows as 0; corr is the Pearson correlation of learned and true return over each run's "
+             "evaluations (mean over seeds).", "",
              "| task | method | seeds | success (any step) | success (final step) | true return | "
-             "D acc expert / policy | corr(learned, true) |", "|---|---|---|---|---|---|---|---|"]
+             "D acc expert / policy | D term | corr(learned, true) |", "|---|---|---|---|---|---|---|---|---|"]
     for (task, method), curves in cells.items():
         if not curves:
-            lines.append(f"| {task} | {method} | 0 | not run yet | | | | |")
+            lines.append(f"| {task} | {method} | 0 | not run yet | | | | | |")
             continue
         last = [c[-1] for c in curves]
         anyst = np.array([r["success_any"] for r in last])
@@ -189,12 +192,15 @@ def report(args: argparse.Namespace) -> None:
         corr = np.array([np.corrcoef([r["learned_return"] for r in c], [r["true_return"] for r in c])[0, 1]
                          if len(c) > 2 and method != "env" else np.nan for c in curves])
         disc = "—" if np.isnan(acc_e).all() else f"{np.nanmean(acc_e):.2f} / {np.nanmean(acc_p):.2f}"
+        d_term = np.array([(r["learned_return"] - r.get("ranking_return", 0.0)) / EPISODE_STEPS for r in last])
         lines.append(f"| {task} | {method} | {len(curves)} | {mean_std(anyst)} [{', '.join(f'{v:.1f}' for v in anyst)}]"
                      f" | {mean_std(final)} | {mean_std(ret, 0)} | {disc} | "
+                     f"{'—' if np.isnan(acc_e).all() else mean_std(d_term)} | "
                      f"{'—' if np.isnan(corr).all() else f'{np.nanmean(corr):.2f}'} |")
         results.append({"task": task, "method": method, "seeds": len(curves), "success_any": anyst.tolist(),
                         "success_final": final.tolist(), "true_return": ret.tolist(),
                         "disc_acc_expert": acc_e.tolist(), "disc_acc_policy": acc_p.tolist(),
+                        "disc_term_per_step": d_term.tolist(),
                         "corr_learned_true": corr.tolist()})
     table = "\n".join(lines)
     print(table)
