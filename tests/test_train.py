@@ -177,3 +177,16 @@ def test_video_ranker_on_a_gymnasium_env_reads_resized_camera_frames(tmp_path):
         assert info["r2r_reward_input"].shape == (24, 24, 3)
     finally:
         run.close()
+
+
+def test_a_run_started_before_a_setting_existed_resumes_with_its_default(state_ranker, tmp_path):
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY]
+    args[args.index("--steps") + 1] = "120"
+    assert main(args) == 0
+    config = json.loads((out / "config.json").read_text())
+    del config["disc_input"]  # as written by a version without the setting
+    (out / "config.json").write_text(json.dumps(config))
+    args[args.index("--steps") + 1] = "240"
+    assert main([*args, "--resume"]) == 0
+    assert main([*args, "--resume", "--disc-input", "frames"]) == 2, "a non-default value is still a change"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -218,6 +218,8 @@ class TrainingRun:
             if not resume:
                 raise ValueError(f"{self.out} holds a run already: pass --resume to continue it, or another --out")
             saved = json.loads(saved_file.read_text())
+            # a setting added after the run was started is absent from its config: it ran with the default
+            saved = {**{f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}, **saved}
             changed = {k for k in new if k not in RESUMABLE_CHANGES and saved.get(k) != new[k]}
             if changed:
                 raise ValueError(f"{self.out}: --resume with different settings: "
