@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -55,26 +56,52 @@ def _is_array_input(path: Path) -> bool:
     return path.suffix in ARRAY_SUFFIXES or (path.is_dir() and any(path.glob("*.npy")))
 
 
-def _preprocessing(args: argparse.Namespace):
-    from sb3_rank2reward.video import FramePreprocessing
+def _preprocessing(args: argparse.Namespace, path: Path | None = None):
+    """The frame preprocessing of the options; with no ``--size``, large frames get the default size."""
+    from sb3_rank2reward.video import FramePreprocessing, discover
+    from sb3_rank2reward.video.memory import DEFAULT_SIZE, LARGE_FRAME, output_size, probe
 
-    return FramePreprocessing(every=args.every, fps=args.fps, crop=tuple(args.crop) if args.crop else None,
-                              size=(args.size, args.size) if args.size else None, flip=args.flip)
+    preprocessing = FramePreprocessing(every=args.every, fps=args.fps, crop=tuple(args.crop) if args.crop else None,
+                                       size=(args.size, args.size) if args.size else None, flip=args.flip,
+                                       autorotate=not args.no_autorotate, trim_idle=args.trim_idle)
+    if args.size is None and path is not None and not getattr(args, "encoder", None):
+        width = height = 0
+        for source in discover(path)[0]:  # the first readable one; the bad ones are reported when read
+            try:
+                width, height = output_size(probe(source.path, source.kind, preprocessing.autorotate), preprocessing)
+                break
+            except VideoError:
+                continue
+        if max(width, height) > LARGE_FRAME:
+            preprocessing = FramePreprocessing(**{**preprocessing.to_json(), "size": (DEFAULT_SIZE, DEFAULT_SIZE)})
+            print(f"note: no --size given: frames of {width}x{height} pixels are resized to "
+                  f"{DEFAULT_SIZE}x{DEFAULT_SIZE} (the CNN is built for small frames; pass --size to choose)")
+    return preprocessing
 
 
-def _read_videos(path: Path, preprocessing, skip_bad: bool, encoder=None, cache_dir: str | None = None
-                 ) -> tuple[list[np.ndarray], list[str]]:
+def _read_videos(path: Path, preprocessing, skip_bad: bool, encoder=None, cache_dir: str | None = None,
+                 training_batch: int | None = None, memory_limit: float | None = None,
+                 reports: list[dict] | None = None) -> tuple[list[np.ndarray], list[str]]:
     from sb3_rank2reward.video import FeatureCache, read_trajectories
 
     cache = FeatureCache(cache_dir) if cache_dir and encoder is not None else None
+    limit = None if memory_limit is None else int(memory_limit * 1024**3)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=encoder,
-                                                      cache=cache)
+                                                      cache=cache, memory_limit=limit,
+                                                      training_batch=training_batch, reports=reports)
     for warning in caught:
         print(f"warning: {warning.message}", file=sys.stderr)
     if problems:
         print(f"skipped {len(problems)} bad file(s) of {len(problems) + len(frames)}", file=sys.stderr)
+    for report in reports or []:
+        done = [f"turned {report['rotation']} degrees (display matrix)"] if report.get("rotation") else []
+        if "trimmed" in report:
+            start, end = report["trimmed"]
+            done.append(f"trimmed {start} idle frames at the start, {end} at the end")
+        if done:
+            print(f"{report['name']}: {', '.join(done)}; {report['frames']} frames kept")
     return frames, [str(s.path) for s in sources]
 
 
@@ -154,17 +181,20 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
     preprocessing, encoder, recording = None, None, None
+    reports: list[dict] = []
     if _is_array_input(path):
         trajectories = load_trajectory_arrays(path)
         names = [f"{path}[{i}]" for i in range(len(trajectories))]
     else:
-        preprocessing = _preprocessing(args)
+        preprocessing = _preprocessing(args, path)
         if args.encoder:
             from sb3_rank2reward.video import FrozenEncoder
 
             encoder = FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean,
                                               std=args.encoder_std, architecture=json.loads(args.encoder_arch))
-        trajectories, names = _read_videos(path, preprocessing, args.skip_bad, encoder, args.cache)
+        trajectories, names = _read_videos(path, preprocessing, args.skip_bad, encoder, args.cache,
+                                           training_batch=args.batch_size, memory_limit=args.memory_limit,
+                                           reports=reports)
         recording = Recording.find(path)
     train_idx, val_idx = _split(len(trajectories), args.val_fraction, args.seed, names)
     checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
@@ -178,9 +208,14 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
         frame_preprocessing=None if preprocessing is None else preprocessing.to_json(),
         checkpoint_path=checkpoint, checkpoint_every=args.checkpoint_every)
     ranker.input_encoder = encoder
-    metrics["input"] = str(path.resolve())
+    # the training input, relative to the ranker directory (so that the two can move together), and as it was
+    metrics["input"] = os.path.relpath(path.resolve(), out.resolve())
+    metrics["input_absolute"] = str(path.resolve())
+    metrics["input_trajectories"] = len(trajectories)
     metrics["train_videos"] = [names[i] for i in train_idx]
     metrics["val_videos"] = [names[i] for i in val_idx]
+    if reports:
+        metrics["videos"] = {r["name"]: {k: v for k, v in r.items() if k != "name"} for r in reports}
     files: dict = {"metrics.json": metrics}
     if recording is not None:
         files[RECORDING_FILE] = recording.to_json()
@@ -188,7 +223,8 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
         curves = reward_curves(ranker, [trajectories[i] for i in val_idx], [names[i] for i in val_idx])
         files["val_curves.png"] = plot_reward_curves(curves, title="held-out videos")
     ranker.save(out, extra_files=files)
-    summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos", "input")}
+    summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos", "input",
+                                                             "input_absolute", "input_trajectories", "videos")}
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}")
     return 0
@@ -255,9 +291,15 @@ def _add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("frame preprocessing (videos only; saved with the ranker)")
     group.add_argument("--every", type=int, default=1, help="keep every n-th frame")
     group.add_argument("--fps", type=float, default=None, help="resample videos to this frame rate instead")
-    group.add_argument("--size", type=int, default=None, help="resize frames to SIZE x SIZE pixels")
+    group.add_argument("--size", type=int, default=None, help="resize frames to SIZE x SIZE pixels (default: "
+                       "84 for frames over 128 pixels on a side, with a note; smaller frames keep their size)")
     group.add_argument("--crop", type=int, nargs=4, metavar=("X", "Y", "W", "H"), help="crop before resizing")
     group.add_argument("--flip", action="store_true", help="flip frames on both axes")
+    group.add_argument("--trim-idle", type=float, default=None, metavar="LEVELS",
+                       help="drop still frames at the start and end of each video: those differing from the next "
+                       "by less than LEVELS grey levels (mean absolute difference, 0-255; try 1.0)")
+    group.add_argument("--no-autorotate", action="store_true",
+                       help="keep frames as stored, ignoring the display matrix (phone videos: rotation)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -307,6 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--seed", type=int, default=0)
     fit.add_argument("--threads", type=int, default=None,
                      help="torch threads (default: torch's choice; use 1 when other jobs share the cores)")
+    fit.add_argument("--memory-limit", type=float, default=None, metavar="GIB",
+                     help="refuse a corpus whose decoded frames and training would need more than this (default: "
+                     "80%% of the memory available)")
     _add_preprocessing_options(fit)
     enc = fit.add_argument_group("frozen pretrained encoder (default: a small CNN trained with the ranker)")
     enc.add_argument("--encoder", help="local file: a TorchScript module, or a state dict (see --encoder-kind)")

@@ -145,28 +145,56 @@ def _recording(config: TrainConfig) -> Recording:
                      frame_size=config.frame_size or (saved.frame_size if saved else None))
 
 
+def recorded_input(ranker_dir: str | Path) -> tuple[Path, int | None]:
+    """
+    The input a ranker was fitted on, as ``metrics.json`` records it: relative to the ranker directory (so that
+    a ranker and its videos can be copied together), else the absolute path it had.
+
+    :param ranker_dir: the ranker directory
+    :return: the path and the number of trajectories found there at fitting time (``None`` if not recorded)
+    :raises FileNotFoundError: neither path exists; the message names ``--expert``
+    """
+    ranker_dir = Path(ranker_dir)
+    metrics_file = ranker_dir / "metrics.json"
+    metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
+    recorded = [metrics[k] for k in ("input", "input_absolute") if metrics.get(k)]
+    if not recorded:
+        raise ValueError(f"{ranker_dir}: the ranker does not record its training input; pass --expert")
+    candidates = [ranker_dir / p if not Path(p).is_absolute() else Path(p) for p in recorded]
+    for candidate in candidates:
+        if candidate.exists():
+            return candidate, metrics.get("input_trajectories")
+    raise FileNotFoundError(
+        f"{ranker_dir}: the expert data it was fitted on is not here (looked for "
+        + " and ".join(str(c) for c in dict.fromkeys(candidates))
+        + "); pass --expert with the expert videos or arrays for the discriminator")
+
+
 def load_expert(config: TrainConfig, ranker: Ranker) -> list[np.ndarray]:
     """
     Expert trajectories for the discriminator's positives, read as the ranker's inputs were (its preprocessing
-    and encoder): ``config.expert``, or else the input the ranker was fitted on.
+    and encoder): ``config.expert``, or else the input the ranker was fitted on (see :func:`recorded_input`).
     """
+    import warnings
+
     from sb3_rank2reward.cli import _is_array_input, load_trajectory_arrays
     from sb3_rank2reward.video import FramePreprocessing, read_trajectories
 
-    source = config.expert
-    if source is None:
-        metrics_file = Path(config.ranker) / "metrics.json"
-        metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
-        source = metrics.get("input")
-        if source is None:
-            raise ValueError(f"{config.ranker}: the ranker does not record its training input; pass --expert")
-    path = Path(source)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: expert data for the discriminator not found")
+    expected = None
+    if config.expert is None:
+        path, expected = recorded_input(config.ranker)
+    else:
+        path = Path(config.expert)
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: expert data for the discriminator not found")
     if _is_array_input(path):
-        return load_trajectory_arrays(path)
-    preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
-    frames, _, _ = read_trajectories(path, preprocessing, encoder=ranker.input_encoder)
+        frames = load_trajectory_arrays(path)
+    else:
+        preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
+        frames, _, _ = read_trajectories(path, preprocessing, encoder=ranker.input_encoder)
+    if expected is not None and len(frames) != expected:
+        warnings.warn(f"{path}: {len(frames)} expert trajectories, but the ranker was fitted on {expected} from "
+                      "there; pass --expert if these are not the right ones", stacklevel=2)
     return frames
 
 

@@ -1,7 +1,8 @@
-"""Video input: finding and decoding trajectories, preprocessing frames, camera frames for the reward."""
+"""Video input: finding, sizing up and decoding trajectories, preprocessing frames, camera frames for the reward."""
 
 from sb3_rank2reward.video.camera import CameraFrames, uses_camera
 from sb3_rank2reward.video.encoders import EncoderConfig, FeatureCache, FrozenEncoder
+from sb3_rank2reward.video.memory import MemoryBudgetError
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 from sb3_rank2reward.video.reader import (
     TrajectorySource,
@@ -20,6 +21,7 @@ __all__ = [
     "FeatureCache",
     "FramePreprocessing",
     "FrozenEncoder",
+    "MemoryBudgetError",
     "Recording",
     "TrajectorySource",
     "VideoError",

@@ -1,4 +1,4 @@
-"""Frame preprocessing shared by training and the reward wrapper: subsampling, crop, resize."""
+"""Frame preprocessing shared by training and the reward wrapper: subsampling, orientation, trimming, crop, resize."""
 
 from __future__ import annotations
 
@@ -19,6 +19,12 @@ class FramePreprocessing:
     :param crop: ``(x, y, width, height)`` of the region to keep, in source pixels, applied before resizing
     :param size: ``(width, height)`` to resize to, or ``None`` to keep the (cropped) size
     :param flip: turn frames upside down and mirror them (both axes), e.g. for Meta-World's corner cameras
+    :param autorotate: videos only: turn frames as their display matrix says (phone videos), so that they are
+        upright as a player shows them; crop coordinates are then a player's coordinates. Live camera frames are
+        never rotated.
+    :param trim_idle: videos only: drop the still frames at the start and the end of each video, those whose
+        mean absolute difference to the next frame is below this many grey levels (0-255), measured on the
+        preprocessed frames; ``None`` keeps every frame
     """
 
     every: int = 1
@@ -26,12 +32,16 @@ class FramePreprocessing:
     crop: tuple[int, int, int, int] | None = None
     size: tuple[int, int] | None = None
     flip: bool = False
+    autorotate: bool = True
+    trim_idle: float | None = None
 
     def __post_init__(self) -> None:
         assert self.every >= 1, f"every must be >= 1, got {self.every}"
         assert self.fps is None or self.fps > 0, f"fps must be positive, got {self.fps}"
         assert self.crop is None or (len(self.crop) == 4 and min(self.crop[2:]) > 0), f"bad crop {self.crop}"
         assert self.size is None or (len(self.size) == 2 and min(self.size) > 0), f"bad size {self.size}"
+        if self.trim_idle is not None and not self.trim_idle > 0:
+            raise ValueError(f"trim_idle must be a positive number of grey levels, got {self.trim_idle}")
 
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         """Crop, resize and flip one ``(H, W, 3)`` uint8 frame."""
@@ -57,6 +67,8 @@ class FramePreprocessing:
     @classmethod
     def from_json(cls, data: dict[str, Any] | None) -> FramePreprocessing:
         """Rebuild the settings from :meth:`to_json`'s data (``None``: no preprocessing)."""
+        if data is not None and "autorotate" not in data:
+            data = {**data, "autorotate": False}  # saved before videos were turned upright: keep reading them so
         data = dict(data or {})
         for key in ("crop", "size"):
             if data.get(key) is not None:

@@ -13,7 +13,9 @@ import imageio.v3 as iio
 import numpy as np
 
 from sb3_rank2reward.video.encoders import FeatureCache, FrozenEncoder
+from sb3_rank2reward.video.memory import check_corpus_memory, display_rotation, estimate_corpus, probe
 from sb3_rank2reward.video.preprocess import FramePreprocessing
+from sb3_rank2reward.video.trim import frame_differences, idle_ends
 
 VIDEO_SUFFIXES = frozenset({".mp4", ".webm", ".mkv", ".avi", ".mov", ".gif"})
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg"})
@@ -84,7 +86,8 @@ def _walk(folder: Path, sources: list[TrajectorySource], problems: list[VideoErr
             problems.append(VideoError(f"{entry}: not a video or image file (suffix {entry.suffix or 'none'!r})"))
 
 
-def iter_video_frames(path: Path, every: int = 1, fps: float | None = None) -> Iterator[np.ndarray]:
+def iter_video_frames(path: Path, every: int = 1, fps: float | None = None, autorotate: bool = True,
+                      report: dict | None = None) -> Iterator[np.ndarray]:
     """
     Decode a video with PyAV, one RGB ``(H, W, 3)`` uint8 frame at a time, keeping every n-th frame or
     resampling to ``fps``; raises :class:`VideoError` on corrupt and truncated files.
@@ -92,6 +95,9 @@ def iter_video_frames(path: Path, every: int = 1, fps: float | None = None) -> I
     :param path: the video file
     :param every: keep every n-th frame
     :param fps: keep the frames closest to a clock of this rate instead (needs timestamps)
+    :param autorotate: turn each frame as the video's display matrix says (``VideoFrame.rotation``), so that it
+        is upright as a player shows it
+    :param report: if given, ``report["rotation"]`` is set to the counter-clockwise rotation applied, in degrees
     """
     try:
         container = av.open(str(path))
@@ -114,7 +120,11 @@ def iter_video_frames(path: Path, every: int = 1, fps: float | None = None) -> I
                     next_time += 1.0 / fps
                 elif index % every:
                     continue
-                yield frame.to_ndarray(format="rgb24")
+                image = frame.to_ndarray(format="rgb24")
+                rotation = display_rotation(getattr(frame, "rotation", 0)) if autorotate else 0
+                if report is not None:
+                    report["rotation"] = rotation
+                yield np.rot90(image, rotation // 90) if rotation else image
         except av.error.FFmpegError as error:
             raise VideoError(f"{path}: corrupt after {decoded} frames ({error})") from error
         # A truncated file whose index sits at the front decodes without an error, just with fewer frames.
@@ -145,17 +155,26 @@ def iter_image_frames(folder: Path, every: int = 1) -> Iterator[np.ndarray]:
         del i
 
 
-def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing | None = None) -> np.ndarray:
+def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing | None = None,
+                    report: dict | None = None) -> np.ndarray:
     """
     All frames of one trajectory, preprocessed, as ``(T, H, W, 3)`` uint8, checked for the usual defects.
 
+    Frames are decoded, turned upright, cropped and resized one at a time: a full-resolution frame is never
+    kept.
+
     :param source: the video or frame folder
-    :param preprocessing: subsampling, crop, resize, flip
+    :param preprocessing: subsampling, orientation, crop, resize, flip, trimming of idle ends
+    :param report: if given, filled with what was done: ``rotation`` (degrees, counter-clockwise), ``frames``
+        (kept), and with trimming ``trimmed`` (frames dropped at the start and at the end)
     :raises VideoError: corrupt, truncated, empty, one-frame or blank trajectories
     """
     preprocessing = preprocessing or FramePreprocessing()
+    report = {} if report is None else report
+    report["rotation"] = 0
     if source.kind == "video":
-        raw = iter_video_frames(source.path, preprocessing.every, preprocessing.fps)
+        raw = iter_video_frames(source.path, preprocessing.every, preprocessing.fps, preprocessing.autorotate,
+                                report)
     else:
         raw = iter_image_frames(source.path, preprocessing.every)
     try:
@@ -172,6 +191,15 @@ def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing 
     if blank:
         raise VideoError(f"{source.path}: frame {blank[0]} is blank (all black) - a truncated or damaged file "
                          f"({len(blank)} blank frames in all)")
+    if preprocessing.trim_idle is not None:
+        start, end = idle_ends(frames, preprocessing.trim_idle)
+        if start == end == 0 and not (frame_differences(frames) >= preprocessing.trim_idle).any():
+            raise VideoError(f"{source.path}: no two consecutive frames differ by the idle threshold of "
+                             f"{preprocessing.trim_idle} grey levels (the largest difference is "
+                             f"{frame_differences(frames).max():.2f}); lower it or leave trimming off")
+        frames = frames[start : len(frames) - end]
+        report["trimmed"] = [start, end]
+    report["frames"] = len(frames)
     return np.stack(frames)
 
 
@@ -181,40 +209,62 @@ def read_trajectories(
     skip_bad: bool = False,
     encoder: FrozenEncoder | None = None,
     cache: FeatureCache | None = None,
+    memory_limit: int | None = None,
+    training_batch: int | None = None,
+    reports: list[dict] | None = None,
 ) -> tuple[list[np.ndarray], list[TrajectorySource], list[VideoError]]:
     """
     Read every trajectory under ``root`` (see :func:`discover`), one at a time.
 
-    With an ``encoder``, each trajectory is encoded as soon as it is decoded and only its features are kept, so
-    a corpus larger than memory can be used; with a ``cache`` too, features already computed are not decoded
-    or encoded again.
+    Before anything is decoded, the size of the decoded corpus is estimated from the files' headers and checked
+    against ``memory_limit``; a corpus that would not fit is refused with the numbers. With an ``encoder``,
+    each trajectory is encoded as soon as it is decoded and only its features are kept, so a corpus larger than
+    memory can be used; with a ``cache`` too, features already computed are not decoded or encoded again.
 
     :param root: folder of videos and frame folders
     :param preprocessing: applied to every frame
     :param skip_bad: warn and pass over bad files instead of raising on the first one
     :param encoder: a frozen encoder turning frames into feature vectors
     :param cache: where encoder features are kept between runs
+    :param memory_limit: bytes the decoded corpus may take (default: 80% of the memory available)
+    :param training_batch: count the memory of training the default CNN with this many pairs per step too
+    :param reports: if given, one dict per trajectory kept is appended (see :func:`read_trajectory`)
     :return: the frame (or feature) arrays, their sources, and the problems passed over
+    :raises MemoryBudgetError: the decoded corpus would not fit (a ``ValueError``)
     """
     preprocessing = preprocessing or FramePreprocessing()
     sources, problems = discover(root)
     if problems and not skip_bad:
         raise problems[0]
+    infos = []
+    for source in list(sources):
+        try:
+            infos.append(probe(source.path, source.kind, preprocessing.autorotate))
+        except VideoError as error:
+            if not skip_bad:
+                raise
+            problems.append(error)
+            sources.remove(source)
+    estimate = estimate_corpus(infos, preprocessing, None if encoder is not None else training_batch)
+    check_corpus_memory(root, estimate, memory_limit, one_at_a_time=encoder is not None)
     frames, kept = [], []
     settings = preprocessing.to_json()
     for source in sources:
+        report: dict = {"name": source.name}
         try:
             cached = None if cache is None or encoder is None else cache.get(source.path, settings, encoder)
             if cached is not None:
                 frames.append(cached)
             elif encoder is not None:
-                features = encoder(read_trajectory(source, preprocessing))
+                features = encoder(read_trajectory(source, preprocessing, report))
                 if cache is not None:
                     cache.put(source.path, settings, encoder, features)
                 frames.append(features)
             else:
-                frames.append(read_trajectory(source, preprocessing))
+                frames.append(read_trajectory(source, preprocessing, report))
             kept.append(source)
+            if reports is not None:
+                reports.append(report)
         except VideoError as error:
             if not skip_bad:
                 raise
