@@ -277,7 +277,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         disc_batch_size=args.disc_batch_size, disc_input=args.disc_input,
         learning_starts=args.learning_starts, learning_rate=args.lr, batch_size=args.batch_size,
         buffer_size=args.buffer_size, net_arch=args.net_arch, camera=args.camera, frame_size=args.frame_size,
-        verbose=args.verbose)
+        verbose=args.verbose, fixed_horizon=args.fixed_horizon, vec_env=args.vec_env)
     result = train(config, resume=args.resume)
     final = result["final"]
     print(f"{args.env} {args.method} seed {args.seed}, {int(final['timesteps'])} steps: success at the final step "
@@ -385,7 +385,13 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--algo", choices=ALGOS, default="sac", help="tqc needs sb3-contrib")
     train.add_argument("--steps", type=int, default=50_000, help="total environment steps")
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--n-envs", type=int, default=1, help="sub-environments (DummyVecEnv)")
+    train.add_argument("--n-envs", type=int, default=1, help="sub-environments")
+    train.add_argument("--vec-env", choices=["dummy", "subproc"], default="dummy",
+                       help="run the sub-environments in this process (DummyVecEnv) or one process each "
+                       "(SubprocVecEnv; pays off for slow environments only)")
+    train.add_argument("--fixed-horizon", action="store_true",
+                       help="episodes last their full length even when the env terminates (the final state is "
+                       "scored until the time limit), so that ending early is not rewarded")
     train.add_argument("--out", required=True, help="run directory (eval.csv, learning_curve.png, tb/, checkpoints)")
     train.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
     train.add_argument("--alpha", type=float, default=1.0, help="weight of the discriminator term (rank2reward)")
@@ -424,10 +430,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: the arguments (default: ``sys.argv[1:]``)
     :return: the exit code
     """
+    from sb3_rank2reward.training.workers import EnvWorkerError
+
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError, VideoError) as error:
+    except (ValueError, FileNotFoundError, VideoError, EnvWorkerError) as error:
         print(f"sb3-r2r {args.command}: error: {error}", file=sys.stderr)
         return 2
 

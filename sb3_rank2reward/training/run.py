@@ -22,10 +22,12 @@ from sb3_rank2reward.callbacks import DiscriminatorCallback
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import METHODS, LearnedReward
+from sb3_rank2reward.termination import TerminationBiasCheck
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
 from sb3_rank2reward.training.envs import make_task_env, wrap_reward
 from sb3_rank2reward.training.evaluation import SuccessEvalCallback, plot_learning_curve
 from sb3_rank2reward.trunk import DISC_INPUTS, can_split, split_ranker
+from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
 from sb3_rank2reward.video import Recording, uses_camera
 
 ALGOS = ("sac", "td3", "tqc", "ppo")
@@ -37,7 +39,7 @@ CHECKPOINT_DIR = "checkpoint"
 FINAL_DIR = "final"
 EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never overlap with training ones
 # settings that may change between an interrupted run and its resumption
-RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq"}
+RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env"}
 
 
 @dataclass
@@ -53,7 +55,7 @@ class TrainConfig:
     :param algo: ``sac``, ``td3``, ``tqc`` (sb3-contrib) or ``ppo``
     :param steps: total environment steps
     :param seed: seeds the learner, the discriminator and the environments
-    :param n_envs: sub-environments (``DummyVecEnv``)
+    :param n_envs: sub-environments
     :param alpha: weight of the discriminator term of ``rank2reward``
     :param expert: expert videos or arrays for the discriminator's positives (default: the ranker's input)
     :param max_episode_steps: episode length (default: 150 for Meta-World, the env's own otherwise)
@@ -75,6 +77,11 @@ class TrainConfig:
     :param camera: override the recording's camera (Meta-World)
     :param frame_size: override the recording's frame size
     :param verbose: 1 prints evaluations and discriminator updates
+    :param fixed_horizon: episodes last their full length even when the env terminates (the final state is
+        kept and scored until the time limit), so that ending early is not rewarded; see
+        :class:`~sb3_rank2reward.termination.FixedHorizon`. Without it, a warning is given when episodes end early
+        while every reward is negative
+    :param vec_env: ``"dummy"`` runs the sub-environments in this process, ``"subproc"`` one process each
     """
 
     env: str
@@ -104,6 +111,8 @@ class TrainConfig:
     camera: str | None = None
     frame_size: int | None = None
     verbose: int = 0
+    fixed_horizon: bool = False
+    vec_env: str = "dummy"
 
     def __post_init__(self) -> None:
         assert self.method in METHODS, f"method must be one of {METHODS}, not {self.method!r}"
@@ -111,6 +120,7 @@ class TrainConfig:
         assert self.steps > 0 and self.n_envs > 0, "steps and n_envs must be positive"
         if self.disc_input not in DISC_INPUTS:
             raise ValueError(f"disc_input must be one of {DISC_INPUTS}, not {self.disc_input!r}")
+        assert self.vec_env in ("dummy", "subproc"), f"vec_env must be 'dummy' or 'subproc', not {self.vec_env!r}"
         if self.method != "env" and self.ranker is None:
             raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
 
@@ -226,15 +236,16 @@ class TrainingRun:
             def thunk():
                 env = make_task_env(config.env, seed=config.seed * 100 + rank, render=render,
                                     recording=self.recording, max_episode_steps=steps)
-                return Monitor(wrap_reward(env, self.reward, self.camera_model))
+                return Monitor(wrap_reward(env, self.reward, self.camera_model, config.fixed_horizon, steps))
             return thunk
 
-        self.env = DummyVecEnv([make(i) for i in range(config.n_envs)])
+        thunks = [make(i) for i in range(config.n_envs)]
+        self.env = CheckedSubprocVecEnv(thunks, name=config.env) if config.vec_env == "subproc" else DummyVecEnv(thunks)
         self.env.seed(config.seed)
         eval_reward = self._eval_reward()
         self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=render,
                                                   recording=self.recording, max_episode_steps=steps),
-                                    eval_reward, self.camera_model)
+                                    eval_reward, self.camera_model, config.fixed_horizon, steps)
         self.checkpoint = self.out / CHECKPOINT_DIR
         self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
         self.model = self._load_model() if self.resuming else self._new_model()
@@ -334,7 +345,8 @@ class TrainingRun:
         evaluation.keep_rows_until(self.model.num_timesteps)
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
                                      after_save=lambda _: self._write_progress(evaluation.rows))
-        callbacks = [c for c in (disc_callback, evaluation, checkpoint) if c is not None]
+        bias_check = None if config.fixed_horizon or not self.reward.is_learned else TerminationBiasCheck(verbose=0)
+        callbacks = [c for c in (disc_callback, evaluation, checkpoint, bias_check) if c is not None]
         remaining = config.steps - self.model.num_timesteps
         if remaining > 0:
             self.model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=not self.resuming,
