@@ -295,9 +295,9 @@ def _add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
                        "84 for frames over 128 pixels on a side, with a note; smaller frames keep their size)")
     group.add_argument("--crop", type=int, nargs=4, metavar=("X", "Y", "W", "H"), help="crop before resizing")
     group.add_argument("--flip", action="store_true", help="flip frames on both axes")
-    group.add_argument("--trim-idle", type=float, default=None, metavar="LEVELS",
-                       help="drop still frames at the start and end of each video: those differing from the next "
-                       "by less than LEVELS grey levels (mean absolute difference, 0-255; try 1.0)")
+    group.add_argument("--trim-idle", type=float, default=None, metavar="SHARE",
+                       help="drop still frames at the start and end of each video: those whose change to the next "
+                       "frame is below SHARE (0-1) of the video's largest change (try 0.1)")
     group.add_argument("--no-autorotate", action="store_true",
                        help="keep frames as stored, ignoring the display matrix (phone videos: rotation)")
 

@@ -1,37 +1,8 @@
-"""Phone-style test clips: H.264 with a display matrix (stored sideways, shown upright) and idle ends."""
+"""Phone-style test frames: upright portrait frames with a marked top and still ends."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import av
 import numpy as np
-
-
-def write_rotated_clip(path: Path, upright: np.ndarray, rotation: int = 90, fps: float = 30) -> Path:
-    """
-    Write frames that a player shows as ``upright``: stored turned by ``-rotation`` degrees, with a display
-    matrix that turns them back by ``rotation`` degrees counter-clockwise, as phones record portrait video.
-
-    :param path: the mp4 file
-    :param upright: ``(T, H, W, 3)`` uint8 frames as they should be seen
-    :param rotation: the display matrix's counter-clockwise rotation, in degrees (0, 90, 180, 270)
-    :param fps: frames per second
-    """
-    k = rotation // 90
-    stored = np.rot90(upright, -k, axes=(1, 2))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("libx264", rate=fps, options={"preset": "ultrafast"})
-        stream.width, stream.height, stream.pix_fmt = stored.shape[2], stored.shape[1], "yuv420p"
-        if rotation:
-            stream.set_display_rotation(rotation)
-        for frame in stored:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
-    return path
 
 
 def portrait_task(length: int, width: int = 54, height: int = 96, idle_start: int = 0, idle_end: int = 0,

@@ -8,16 +8,24 @@ import subprocess
 import sys
 from pathlib import Path
 
+import imageio.v3 as iio
 import numpy as np
 import pytest
 
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.experts import collect_pendulum_demos
-from sb3_rank2reward.video import CameraFrames, FramePreprocessing, MemoryBudgetError, VideoError, read_trajectories
+from sb3_rank2reward.video import (
+    CameraFrames,
+    FramePreprocessing,
+    MemoryBudgetError,
+    VideoError,
+    read_trajectories,
+    write_video,
+)
 from sb3_rank2reward.video import reader as reader_module
 from sb3_rank2reward.video.memory import available_memory
-from tests.phone_clips import portrait_task, write_rotated_clip
+from tests.phone_clips import portrait_task
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,7 +39,7 @@ def red_top(frame: np.ndarray) -> bool:
 @pytest.mark.parametrize("rotation", [90, 180, 270])
 def test_a_rotated_clip_gives_upright_frames(tmp_path, rotation):
     upright = portrait_task(8)
-    write_rotated_clip(tmp_path / "videos" / "phone.mp4", upright, rotation=rotation)
+    write_video(tmp_path / "videos" / "phone.mp4", upright, fps=30, rotation=rotation)
     reports = []
     (frames,), _, _ = read_trajectories(tmp_path / "videos", reports=reports)
     assert frames.shape == upright.shape, "portrait, as a player shows it"
@@ -46,7 +54,7 @@ def test_a_rotated_clip_gives_upright_frames(tmp_path, rotation):
 
 def test_crop_is_in_a_players_coordinates_and_live_frames_are_not_rotated(tmp_path):
     upright = portrait_task(6, width=54, height=96)
-    write_rotated_clip(tmp_path / "v" / "a.mp4", upright)
+    write_video(tmp_path / "v" / "a.mp4", upright, fps=30, rotation=90)
     crop = FramePreprocessing(crop=(0, 0, 54, 6))  # the red band, where a player shows it
     (frames,), _, _ = read_trajectories(tmp_path / "v", crop)
     assert frames.shape == (6, 6, 54, 3) and all(red_top(f) for f in frames)
@@ -61,27 +69,33 @@ def test_rankers_saved_before_autorotate_keep_reading_frames_as_stored():
 
 def test_idle_ends_are_trimmed_and_reported(tmp_path, capsys):
     for i in range(3):
-        write_rotated_clip(tmp_path / "v" / f"c{i}.mp4", portrait_task(22, idle_start=5, idle_end=7, offset=4 * i))
+        frames = portrait_task(22, idle_start=5, idle_end=7, offset=4 * i)
+        write_video(tmp_path / "v" / f"c{i}.mp4", frames, fps=30, rotation=90)
     reports = []
-    frames, _, _ = read_trajectories(tmp_path / "v", FramePreprocessing(trim_idle=1.0), reports=reports)
+    frames, _, _ = read_trajectories(tmp_path / "v", FramePreprocessing(trim_idle=0.1), reports=reports)
     assert [len(f) for f in frames] == [10, 10, 10]
     assert [r["trimmed"] for r in reports] == [[5, 7]] * 3
     untrimmed, _, _ = read_trajectories(tmp_path / "v")
     assert np.abs(frames[0].astype(int) - untrimmed[0][5:15]).max() == 0, "the moving part is kept as it was"
     out = tmp_path / "ranker"
     assert main(["fit-ranker", str(tmp_path / "v"), "--out", str(out), "--steps", "3", "--batch-size", "8",
-                 "--val-fraction", "0", "--trim-idle", "1"]) == 0
+                 "--val-fraction", "0", "--trim-idle", "0.1"]) == 0
     printed = capsys.readouterr().out
     assert "c1.mp4: turned 90 degrees (display matrix), trimmed 5 idle frames at the start, 7 at the end" in printed
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["videos"][str(tmp_path / "v" / "c0.mp4")] == {"rotation": 90, "trimmed": [5, 7], "frames": 10}
-    assert Ranker.load(out).frame_preprocessing["trim_idle"] == 1.0, "eval-ranker and D's data trim the same"
+    assert Ranker.load(out).frame_preprocessing["trim_idle"] == 0.1, "eval-ranker and D's data trim the same"
 
 
 def test_trimming_a_video_where_nothing_moves_names_it(tmp_path):
-    write_rotated_clip(tmp_path / "v" / "still.mp4", np.repeat(portrait_task(1), 6, axis=0))
-    with pytest.raises(VideoError, match=r"still.mp4: no two consecutive frames differ .* lower it"):
-        read_trajectories(tmp_path / "v", FramePreprocessing(trim_idle=2.0))
+    still = tmp_path / "v" / "still"
+    still.mkdir(parents=True)
+    for t in range(6):
+        iio.imwrite(still / f"{t}.png", portrait_task(1)[0])  # lossless: the frames are identical
+    with pytest.raises(VideoError, match=r"still: cannot trim idle ends, no two consecutive frames differ"):
+        read_trajectories(tmp_path / "v", FramePreprocessing(trim_idle=0.1))
+    with pytest.raises(ValueError, match="trim_idle must be a share between 0 and 1"):
+        FramePreprocessing(trim_idle=20)
 
 
 @pytest.fixture(scope="module")
@@ -89,8 +103,8 @@ def full_hd_clips(tmp_path_factory) -> Path:
     """Three 1-second 1080p portrait phone clips (30 fps, rotated 90 degrees), idle for 5 frames at each end."""
     folder = tmp_path_factory.mktemp("phone") / "clips"
     for i in range(3):
-        write_rotated_clip(folder / f"clip_{i}.mp4", portrait_task(30, 1080, 1920, idle_start=5, idle_end=5,
-                                                                   offset=100 * i))
+        frames = portrait_task(30, 1080, 1920, idle_start=5, idle_end=5, offset=100 * i)
+        write_video(folder / f"clip_{i}.mp4", frames, fps=30, rotation=90)
     return folder
 
 
@@ -105,7 +119,7 @@ def test_a_1080p_corpus_without_size_fits_in_4_gib(full_hd_clips, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     result = subprocess.run(
         [sys.executable, "-m", "sb3_rank2reward.cli", "fit-ranker", str(full_hd_clips), "--out", str(out),
-         "--steps", "3", "--batch-size", "8", "--val-fraction", "0", "--trim-idle", "1", "--threads", "1"],
+         "--steps", "3", "--batch-size", "8", "--val-fraction", "0", "--trim-idle", "0.1", "--threads", "1"],
         capture_output=True, text=True, env=env, timeout=120, preexec_fn=_limit_address_space(4))
     assert result.returncode == 0, result.stderr[-2000:]
     assert "note: no --size given: frames of 1080x1920 pixels are resized to 84x84" in result.stdout

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
+import os
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -32,6 +35,33 @@ class ResizeRender(gym.Wrapper):
         return self.resize(self.env.render())
 
 
+def import_env_module(env_id: str) -> None:
+    """
+    Import the module of a ``"module:Id"`` env id (which registers the id), from the Python path or else from
+    the current folder, so that ``sb3-r2r train --env my_task:MyTask-v0`` works beside ``my_task.py``.
+
+    :param env_id: a gymnasium id; ids without a module are left alone
+    :raises ValueError: the module cannot be found; the message says where it was looked for
+    """
+    if ":" not in env_id:
+        return
+    module = env_id.split(":")[0]
+    try:
+        importlib.import_module(module)
+    except ModuleNotFoundError as error:
+        if error.name != module.split(".")[0] or os.getcwd() in sys.path:
+            raise
+        sys.path.insert(0, os.getcwd())
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as again:
+            if again.name != module.split(".")[0]:
+                raise
+            raise ValueError(f"{env_id}: no module {module!r} on the Python path or in the current folder "
+                             f"({os.getcwd()}); run from the folder holding {module}.py or add it to PYTHONPATH"
+                             ) from again
+
+
 def make_task_env(
     env_id: str,
     seed: int = 0,
@@ -58,7 +88,11 @@ def make_task_env(
                                   max_episode_steps=max_episode_steps)
     if max_episode_steps is not None:
         make_kwargs["max_episode_steps"] = max_episode_steps
-    env = gym.make(env_id, render_mode="rgb_array" if render else None, **make_kwargs)
+    import_env_module(env_id)
+    try:
+        env = gym.make(env_id, render_mode="rgb_array" if render else None, **make_kwargs)
+    except gym.error.Error as error:  # unknown ids, versions and render modes
+        raise ValueError(f"{env_id}: {error}") from error
     if render and frame_size:
         env = ResizeRender(env, frame_size)
     return env

@@ -22,9 +22,9 @@ class FramePreprocessing:
     :param autorotate: videos only: turn frames as their display matrix says (phone videos), so that they are
         upright as a player shows them; crop coordinates are then a player's coordinates. Live camera frames are
         never rotated.
-    :param trim_idle: videos only: drop the still frames at the start and the end of each video, those whose
-        mean absolute difference to the next frame is below this many grey levels (0-255), measured on the
-        preprocessed frames; ``None`` keeps every frame
+    :param trim_idle: videos only: drop the still frames at the start and the end of each video: those whose
+        change to the next frame (mean absolute difference, on the preprocessed frames) is below this share
+        (0 to 1, e.g. 0.1) of the video's largest change; ``None`` keeps every frame
     """
 
     every: int = 1
@@ -40,8 +40,9 @@ class FramePreprocessing:
         assert self.fps is None or self.fps > 0, f"fps must be positive, got {self.fps}"
         assert self.crop is None or (len(self.crop) == 4 and min(self.crop[2:]) > 0), f"bad crop {self.crop}"
         assert self.size is None or (len(self.size) == 2 and min(self.size) > 0), f"bad size {self.size}"
-        if self.trim_idle is not None and not self.trim_idle > 0:
-            raise ValueError(f"trim_idle must be a positive number of grey levels, got {self.trim_idle}")
+        if self.trim_idle is not None and not 0 < self.trim_idle < 1:
+            raise ValueError(f"trim_idle must be a share between 0 and 1 of a video's largest frame-to-frame change, "
+                             f"got {self.trim_idle}")
 
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         """Crop, resize and flip one ``(H, W, 3)`` uint8 frame."""

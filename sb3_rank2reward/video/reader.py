@@ -15,7 +15,7 @@ import numpy as np
 from sb3_rank2reward.video.encoders import FeatureCache, FrozenEncoder
 from sb3_rank2reward.video.memory import check_corpus_memory, display_rotation, estimate_corpus, probe
 from sb3_rank2reward.video.preprocess import FramePreprocessing
-from sb3_rank2reward.video.trim import frame_differences, idle_ends
+from sb3_rank2reward.video.trim import idle_ends
 
 VIDEO_SUFFIXES = frozenset({".mp4", ".webm", ".mkv", ".avi", ".mov", ".gif"})
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg"})
@@ -192,11 +192,10 @@ def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing 
         raise VideoError(f"{source.path}: frame {blank[0]} is blank (all black) - a truncated or damaged file "
                          f"({len(blank)} blank frames in all)")
     if preprocessing.trim_idle is not None:
-        start, end = idle_ends(frames, preprocessing.trim_idle)
-        if start == end == 0 and not (frame_differences(frames) >= preprocessing.trim_idle).any():
-            raise VideoError(f"{source.path}: no two consecutive frames differ by the idle threshold of "
-                             f"{preprocessing.trim_idle} grey levels (the largest difference is "
-                             f"{frame_differences(frames).max():.2f}); lower it or leave trimming off")
+        try:
+            start, end = idle_ends(frames, preprocessing.trim_idle)
+        except ValueError as error:
+            raise VideoError(f"{source.path}: cannot trim idle ends, {error}") from error
         frames = frames[start : len(frames) - end]
         report["trimmed"] = [start, end]
     report["frames"] = len(frames)
