@@ -76,6 +76,9 @@ markdown_extensions:
   - pymdownx.details
   - pymdownx.highlight
   - pymdownx.inlinehilite
+  - pymdownx.snippets:
+      base_path: ["."]  # docs/changelog.md includes CHANGELOG.md from the repository root
+      check_paths: true
   - pymdownx.superfences:
       custom_fences:
         - name: mermaid
@@ -91,10 +94,13 @@ nav:
   - User guide: guide.md
   - From videos to a ranker: video.md
   - Training an agent: training.md
+  - Your own videos and environment: own-data.md
+  - Troubleshooting: troubleshooting.md
   - "Two-wall maze: the reward landscape": maze.md
   - rl-zoo3: zoo.md
   - CLI reference: cli.md
   - FAQ: faq.md
   - Deviations from the paper: deviations.md
   - Benchmarks: benchmarks.md
+  - Changelog and stability: changelog.md
   - API reference: api/index.md

@@ -310,8 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser("demo", help="the built-in default job: Pendulum demos -> ranker -> SAC, "
                                "compared with a random policy and the expert")
-    demo.add_argument("--methods", nargs="+", default=["rank2reward", "ranking_only"],
-                      help="rewards to train on (rank2reward, ranking_only, gail, airl, env)")
+    from sb3_rank2reward.reward import METHODS
+
+    demo.add_argument("--methods", nargs="+", default=["rank2reward", "ranking_only"], choices=METHODS,
+                      metavar="METHOD", help=f"rewards to train on ({', '.join(METHODS)})")
     demo.add_argument("--seeds", nargs="+", type=int, default=[0])
     demo.add_argument("--steps", type=int, default=8000, help="SAC environment steps")
     demo.add_argument("--demos", type=int, default=20, help="expert demos to learn the reward from")
@@ -371,7 +373,6 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--cache", help="folder for cached encoder features (rankers with --encoder)")
     evaluate.set_defaults(run=cmd_eval_ranker)
 
-    from sb3_rank2reward.reward import METHODS
     from sb3_rank2reward.training.run import ALGOS
     from sb3_rank2reward.trunk import DISC_INPUTS
 
