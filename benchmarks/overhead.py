@@ -3,14 +3,17 @@ Overhead of the learned reward: SAC with Rank2RewardWrapper + DiscriminatorCallb
 environment's reward, side by side in one run (alternating, so drift of the machine hits both), and the speed
 of a full relabel of a 1M-transition replay buffer of state vectors.
 
-    python benchmarks/overhead.py --steps 4000 --repeats 2
+    python benchmarks/overhead.py --steps 4000 --repeats 2   # writes benchmarks/results/overhead.json
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import platform
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -56,7 +59,12 @@ if __name__ == "__main__":
     parser.add_argument("--train-freq", type=int, default=2000, help="k: env steps between D updates (default)")
     parser.add_argument("--relabel-size", type=int, default=1_000_000)
     parser.add_argument("--relabel-only", action="store_true", help="skip the SAC measurement")
+    parser.add_argument("--out", default="benchmarks/results/overhead.json", help="result file (JSON)")
     args = parser.parse_args()
+    result: dict = {"command": "python benchmarks/overhead.py " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k in ("steps", "repeats", "train_freq")),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {torch.get_num_threads()} torch threads",
+        "torch": torch.__version__, "load_average_at_start": os.getloadavg()}
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}")
 
     demos = collect_pendulum_demos(20, seed=1000)
@@ -74,6 +82,8 @@ if __name__ == "__main__":
         ratio = np.mean(wrapped) / np.mean(plain)
         print(f"SAC on Pendulum-v1, {args.steps} steps x {args.repeats}: plain {np.mean(plain):.1f} steps/s, "
               f"with Rank2Reward {np.mean(wrapped):.1f} steps/s, ratio {ratio:.3f} (k = {args.train_freq})")
+        result["sac_steps_per_second"] = {"plain": plain, "rank2reward": wrapped, "ratio": float(ratio)}
+    result["relabel"] = []
 
     reward_fn = LearnedReward(ranker, Discriminator.like(ranker))
     for cached in (True, False):
@@ -82,3 +92,12 @@ if __name__ == "__main__":
             what = "ranking terms cached (the callback)" if cached else "both networks evaluated"
             print(f"full relabel of {args.relabel_size:,} state transitions, n_envs={n_envs}, {what}: "
                   f"{seconds:.3f} s, {args.relabel_size / seconds / 1e6:.2f} M transitions/s")
+            result["relabel"].append({"transitions": args.relabel_size, "n_envs": n_envs, "ranking_cached": cached,
+                                      "best_seconds_of_3": seconds})
+    result["load_average_at_end"] = os.getloadavg()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    tmp.replace(out)
+    print(f"wrote {out}")

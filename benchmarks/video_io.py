@@ -4,13 +4,14 @@ Video input throughput, side by side in one run on the same files:
   2. ranker training pairs per second (84x84 frames, default CNN encoder);
   3. peak memory when fitting a ranker on 100k frames (measured in a fresh subprocess).
 
-    python benchmarks/video_io.py --videos 1000 --frames 100
+    python benchmarks/video_io.py --videos 1000 --frames 100   # writes benchmarks/results/video_io.json
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -71,8 +72,12 @@ if __name__ == "__main__":
     parser.add_argument("--frames", type=int, default=100, help="frames per video")
     parser.add_argument("--decode-videos", type=int, default=200, help="videos used for the decoding comparison")
     parser.add_argument("--fit-steps", type=int, default=100)
+    parser.add_argument("--out", default="benchmarks/results/video_io.json", help="result file (JSON)")
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, PyAV {av.__version__}")
+    result: dict = {"command": f"python benchmarks/video_io.py --videos {args.videos} --frames {args.frames}",
+                    "machine": f"{platform.machine()}, {os.cpu_count()} cores", "pyav": av.__version__,
+                    "load_average_at_start": os.getloadavg()}
     with tempfile.TemporaryDirectory() as tmp:
         corpus = Path(tmp) / "corpus"
         start = time.perf_counter()
@@ -97,3 +102,12 @@ if __name__ == "__main__":
         print(f"fit_ranker on {memory['frames']:,} frames: peak RSS {memory['peak_rss_bytes'] / 2**30:.2f} GiB "
               f"(the uint8 frames alone: {memory['frame_bytes'] / 2**30:.2f} GiB); "
               f"{pairs:,.0f} training pairs/s ({memory['steps']} steps of 96 pairs)")
+    result.update({"decode_videos": len(files), "pyav_frames_per_second": results["pyav"],
+                   "reader_frames_per_second": results["reader"], "ratio_best": ours / pyav, "fit": memory,
+                   "load_average_at_end": os.getloadavg()})
+    out_file = Path(args.out)
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    tmp_file = out_file.with_name(f".{out_file.name}.tmp")
+    tmp_file.write_text(json.dumps(result, indent=2) + "\n")
+    tmp_file.replace(out_file)
+    print(f"wrote {out_file}")

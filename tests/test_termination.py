@@ -10,38 +10,9 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_rank2reward import Rank2RewardWrapper, fit_ranker
+from sb3_rank2reward.cli import main
 from sb3_rank2reward.termination import FixedHorizon, TerminationBiasCheck, TerminationBiasWarning
-
-HORIZON = 30
-
-
-class Ledge(gym.Env):
-    """A walk on a ledge: the position moves by 0.3 * action; stepping past +-1 ends the episode (a fall)."""
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
-
-    def __init__(self, render_mode=None) -> None:
-        self.render_mode = render_mode
-        self.observation_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.x = 0.0
-        return np.array([self.x], np.float32), {}
-
-    def step(self, action):
-        self.x += 0.3 * float(np.clip(action[0], -1, 1))
-        fell = abs(self.x) > 1
-        return np.array([self.x], np.float32), 1.0, fell, False, {"success": not fell}
-
-    def render(self):
-        frame = np.zeros((8, 8, 3), np.uint8)
-        frame[:, int(np.clip((self.x + 1) / 2 * 7, 0, 7))] = 255
-        return frame
-
-
-gym.register("Ledge-v0", entry_point=Ledge, max_episode_steps=HORIZON)
+from tests.ledge_env import HORIZON, Ledge
 
 
 def episode_return(env: gym.Env, action: float) -> tuple[float, int, bool]:
@@ -91,7 +62,7 @@ def ledge_ranker():
     trajs = [np.linspace(0, 0.9, 20, dtype=np.float32)[:, None] + rng.normal(0, 0.01, (20, 1)).astype(np.float32)
              for _ in range(6)]
     ranker, _ = fit_ranker(trajs, n_steps=200, hidden_sizes=(16,), progress_bar=False)
-    return ranker
+    return ranker, trajs
 
 
 def learn_and_catch(env_fn, steps: int = 256) -> list[warnings.WarningMessage]:
@@ -104,6 +75,7 @@ def learn_and_catch(env_fn, steps: int = 256) -> list[warnings.WarningMessage]:
 
 
 def test_the_check_warns_when_episodes_end_early_under_a_negative_reward(ledge_ranker):
+    ledge_ranker, _ = ledge_ranker
     caught = learn_and_catch(lambda: Rank2RewardWrapper(gym.make("Ledge-v0"), ledge_ranker, None,
                                                         method="ranking_only"))
     assert len(caught) == 1, "once"
@@ -111,3 +83,17 @@ def test_the_check_warns_when_episodes_end_early_under_a_negative_reward(ledge_r
     assert not learn_and_catch(lambda: Rank2RewardWrapper(FixedHorizon(gym.make("Ledge-v0")), ledge_ranker, None,
                                                           method="ranking_only")), "the remedy silences it"
     assert not learn_and_catch(lambda: gym.make("Ledge-v0")), "early ends under a positive reward are no trap"
+
+
+def test_train_warns_and_fixed_horizon_keeps_episodes_whole(ledge_ranker, tmp_path):
+    np.savez(tmp_path / "ledge.npz", *ledge_ranker[1])
+    assert main(["fit-ranker", str(tmp_path / "ledge.npz"), "--out", str(tmp_path / "r"), "--steps", "20",
+                 "--val-fraction", "0"]) == 0
+    tiny = ["--env", "tests.ledge_env:Ledge-v0", "--ranker", str(tmp_path / "r"), "--method", "ranking_only",
+            "--steps", "120", "--learning-starts", "60", "--eval-freq", "120", "--eval-episodes", "2",
+            "--batch-size", "16", "--net-arch", "8", "--verbose", "0"]
+    with pytest.warns(TerminationBiasWarning, match="ended by termination"):
+        assert main(["train", *tiny, "--out", str(tmp_path / "plain")]) == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TerminationBiasWarning)
+        assert main(["train", *tiny, "--out", str(tmp_path / "fixed"), "--fixed-horizon"]) == 0

@@ -26,6 +26,9 @@ class ReportErrors(gym.Wrapper):
     :param env: the sub-environment, with all its wrappers
     """
 
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+
     def _error(self, what: str, error: BaseException) -> dict[str, str]:
         frame = traceback.extract_tb(error.__traceback__)[-1]
         return {ERROR_KEY: f"raised {type(error).__name__}: {error} (in {what}, at {frame.filename}:{frame.lineno})"}
