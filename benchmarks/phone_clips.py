@@ -20,17 +20,25 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_rank2reward.video import write_video
-
+# VmHWM, not ru_maxrss: on Linux a child inherits its parent's ru_maxrss through fork and exec
 MEASURE = """
-import resource, runpy, sys, time
+import runpy, sys, time
 start = time.perf_counter()
 sys.argv = ["sb3-r2r", *sys.argv[1:]]
+code = 0
 try:
     runpy.run_module("sb3_rank2reward.cli", run_name="__main__")
 except SystemExit as done:
     code = done.code
-print("MEASURED", code, time.perf_counter() - start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+peak = next(int(line.split()[1]) * 1024 for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+print("MEASURED", code, time.perf_counter() - start, peak)
+"""
+WRITE = """
+import sys
+sys.path.insert(0, sys.argv[2])
+from phone_clips import phone_clip
+from sb3_rank2reward.video import write_video
+write_video(sys.argv[1], phone_clip(150, 30, int(sys.argv[3])), fps=30, rotation=90)
 """
 
 
@@ -53,7 +61,8 @@ def run(args: list[str]) -> dict:
     errors = [line for line in out.stderr.splitlines() if "error:" in line]
     notes = [line for line in out.stdout.splitlines() if line.startswith("note:") or "display matrix" in line]
     return {"command": "sb3-r2r " + " ".join(args), "exit_code": int(code), "seconds": float(seconds),
-            "peak_rss_gib": int(peak) / 2**30, "printed": notes, "error": errors[0] if errors else None}
+            "peak_rss_gib": int(peak) / 2**30, "peak_memory": "VmHWM of the fit-ranker process", "printed": notes,
+            "error": errors[0] if errors else None}
 
 
 if __name__ == "__main__":
@@ -62,17 +71,20 @@ if __name__ == "__main__":
     parser.add_argument("--steps", type=int, default=20)
     args = parser.parse_args()
     results: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "clips": "3 x 150 frames, "
-                     "1080x1920 portrait at 30 fps, rotated 90 degrees, 30 still frames at each end"}
+                     "1080x1920 portrait at 30 fps, rotated 90 degrees, 30 still frames at each end",
+                     "load_average_at_start": os.getloadavg()}
     with tempfile.TemporaryDirectory() as tmp:
         clips = Path(tmp) / "clips"
         start = time.perf_counter()
-        for i in range(3):
-            write_video(clips / f"clip_{i}.mp4", phone_clip(150, 30, 100 * i), fps=30, rotation=90)
+        for i in range(3):  # each in its own process, so that this one stays small
+            subprocess.run([sys.executable, "-c", WRITE, str(clips / f"clip_{i}.mp4"), str(Path(__file__).parent),
+                            str(100 * i)], check=True)
         print(f"wrote 3 clips in {time.perf_counter() - start:.0f} s")
         common = ["fit-ranker", str(clips), "--steps", str(args.steps), "--threads", "1", "--val-fraction", "0"]
         results["no_size"] = run([*common, "--out", str(Path(tmp) / "r1")])
         results["no_size_trimmed"] = run([*common, "--out", str(Path(tmp) / "r2"), "--trim-idle", "0.1"])
         results["size_1080"] = run([*common, "--out", str(Path(tmp) / "r3"), "--size", "1080"])
+    results["load_average_at_end"] = os.getloadavg()
     text = json.dumps(results, indent=2).replace(tmp, "TMP")
     print(text)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

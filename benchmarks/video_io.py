@@ -55,7 +55,7 @@ def reader_fps(folder: Path) -> float:
 
 
 PEAK_MEMORY_SCRIPT = """
-import json, resource, sys
+import json, sys
 from sb3_rank2reward import fit_ranker
 from sb3_rank2reward.video import read_trajectories
 frames, _, _ = read_trajectories(sys.argv[1])
@@ -63,7 +63,9 @@ n = sum(len(f) for f in frames)
 _, metrics = fit_ranker(frames, n_steps=int(sys.argv[2]), progress_bar=False)
 print(json.dumps({"frames": n, "frame_bytes": sum(f.nbytes for f in frames), "steps": int(sys.argv[2]),
                   "pairs_per_second": metrics["pairs_per_second"],
-                  "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+                  # VmHWM, not ru_maxrss, which a child inherits from its parent through fork and exec
+                  "peak_rss_bytes": next(int(line.split()[1]) * 1024 for line in open("/proc/self/status")
+                                         if line.startswith("VmHWM:"))}))
 """
 
 if __name__ == "__main__":

@@ -28,11 +28,9 @@ def main() -> None:
     for i in range(args.train + args.test):
         obs, _ = env.reset(seed=args.seed + i)
         frames = [env.render()] * idle  # the phone is recording, nothing happens yet
-        for _ in range(40):
-            obs, _, _, _, info = env.step(expert_action(obs, rng))
+        for _ in range(40):  # the whole episode: to the target, then staying on it
+            obs, _, _, _, _ = env.step(expert_action(obs, rng))
             frames.append(env.render())
-            if info["success"]:
-                break
         frames += [frames[-1]] * idle  # done; the recording goes on a little
         split = "train" if i < args.train else "test"
         # stored sideways with a display matrix, as a phone records portrait video
