@@ -24,11 +24,14 @@ TRAIN_EXTRA = ["--learning-starts", "20", "--eval-episodes", "1", "--max-episode
 def guide_commands() -> list[list[str]]:
     block = re.search(r"<!-- own-data:start -->(.*?)<!-- own-data:end -->", GUIDE.read_text(), re.S)
     assert block, "docs/own-data.md lost its example block"
-    commands = []
+    commands, pending = [], ""
     for line in block.group(1).splitlines():
         line = line.split("#")[0].strip()
-        if line and not line.startswith("```"):
-            commands.append(shlex.split(line))
+        if line.endswith("\\"):  # a command continued on the next line
+            pending += line[:-1] + " "
+        elif line and not line.startswith("```"):
+            commands.append(shlex.split(pending + line))
+            pending = ""
     return commands
 
 
@@ -68,7 +71,7 @@ def test_the_own_data_example_runs_from_phone_clips_to_an_agent(tmp_path, capsys
     assert "clips/train/clip_000.mp4: turned 90 degrees (display matrix), trimmed" in printed
     metrics = json.loads((work / "rankers/dot/metrics.json").read_text())
     assert all(v["rotation"] == 90 and v["trimmed"][0] >= 5 for v in metrics["videos"].values())
-    assert Ranker.load(work / "rankers/dot").spec.shape == (48, 48, 3)
+    assert Ranker.load(work / "rankers/dot").spec.shape == (24, 24, 3)
     assert (work / "rankers/dot/eval/curves.png").stat().st_size > 1000
     assert (work / "runs/dot/eval.csv").read_text().count("\n") >= 2
     assert json.loads((work / "runs/dot/config.json").read_text())["env"] == "dot_task:DotToTarget-v0"
