@@ -26,8 +26,8 @@ from sb3_rank2reward.termination import TerminationBiasCheck
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
 from sb3_rank2reward.training.envs import make_task_env, wrap_reward
 from sb3_rank2reward.training.evaluation import SuccessEvalCallback, plot_learning_curve
-from sb3_rank2reward.trunk import DISC_INPUTS, can_split, split_ranker
 from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
+from sb3_rank2reward.trunk import DISC_INPUTS, can_split, split_ranker
 from sb3_rank2reward.video import Recording, uses_camera
 
 ALGOS = ("sac", "td3", "tqc", "ppo")
