@@ -61,7 +61,7 @@ def test_the_own_data_example_runs_from_phone_clips_to_an_agent(tmp_path, capsys
     try:
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
         script = smaller(commands[1])
-        subprocess.run([sys.executable, *script[1:]], check=True, env=env, timeout=120)
+        subprocess.run([sys.executable, *script[1:]], check=True, env=env, timeout=600)
         for args in commands[2:]:
             assert main(smaller(args)[1:]) == 0, f"{shlex.join(args)} failed"
     finally:

@@ -54,8 +54,11 @@ class DotToTarget(gym.Env):
         w, h = self.width, self.height
         image = np.full((h, w, 3), 40, dtype=np.uint8)  # dark grey arena
         tx, ty = self._pixel(self.TARGET)
-        rows, cols = np.ogrid[:h, :w]
-        image[((cols - tx) / (w / 2)) ** 2 + ((rows - ty) / (h / 2)) ** 2 <= self.RADIUS**2] = (60, 200, 60)
+        ax, ay = int(self.RADIUS * w / 2) + 1, int(self.RADIUS * h / 2) + 1  # the target's half axes, in pixels
+        top, left = max(ty - ay, 0), max(tx - ax, 0)
+        rows, cols = np.ogrid[top : ty + ay + 1, left : tx + ax + 1]
+        disk = ((cols - tx) / (w / 2)) ** 2 + ((rows - ty) / (h / 2)) ** 2 <= self.RADIUS**2
+        image[top : ty + ay + 1, left : tx + ax + 1][disk] = (60, 200, 60)  # the green target
         dx, dy = self._pixel(self.pos)
         rx, ry = max(w // 20, 1), max(h // 40, 1)
         image[max(dy - ry, 0) : dy + ry + 1, max(dx - rx, 0) : dx + rx + 1] = (230, 50, 50)  # red dot

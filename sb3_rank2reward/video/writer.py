@@ -50,7 +50,8 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 20.0, 
 def _write_rotated(path: Path, frames: np.ndarray, fps: float, rotation: int) -> None:
     stored = np.rot90(frames, -(rotation // 90), axes=(1, 2))
     with av.open(str(path), "w", format=path.suffix.lower().lstrip(".")) as container:
-        stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
+        stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001),
+                                      options={"preset": "veryfast"})
         stream.width, stream.height, stream.pix_fmt = stored.shape[2], stored.shape[1], "yuv420p"
         stream.set_display_rotation(rotation)
         for frame in stored:
