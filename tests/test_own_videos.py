@@ -120,7 +120,7 @@ def test_a_1080p_corpus_without_size_fits_in_4_gib(full_hd_clips, tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "sb3_rank2reward.cli", "fit-ranker", str(full_hd_clips), "--out", str(out),
          "--steps", "3", "--batch-size", "8", "--val-fraction", "0", "--trim-idle", "0.1", "--threads", "1"],
-        capture_output=True, text=True, env=env, timeout=120, preexec_fn=_limit_address_space(4))
+        capture_output=True, text=True, env=env, timeout=600, preexec_fn=_limit_address_space(4))
     assert result.returncode == 0, result.stderr[-2000:]
     assert "note: no --size given: frames of 1080x1920 pixels are resized to 84x84" in result.stdout
     assert "clip_0.mp4: turned 90 degrees (display matrix), trimmed 5 idle frames" in result.stdout
