@@ -1,4 +1,5 @@
-"""The ``sb3-r2r`` command line: ``demo``, ``record-demos``, ``fit-ranker``, ``eval-ranker`` and ``train``."""
+"""The ``sb3-r2r`` command line: ``demo``, ``record-demos``, ``index-videos``, ``fit-ranker``, ``eval-ranker`` and
+``train``."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_rank2reward.distributed import DistributedError
 from sb3_rank2reward.video.reader import VideoError, natural_key
 from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
 
@@ -153,6 +155,14 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     path, out = Path(args.input), Path(args.out)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
+    from sb3_rank2reward.distributed import launched_by_torchrun
+    from sb3_rank2reward.store.commands import cmd_fit_ranker_store, is_store
+
+    if is_store(path):
+        return cmd_fit_ranker_store(args)
+    if launched_by_torchrun():
+        raise ValueError(f"{path}: data-parallel fit-ranker reads a frame store; make one first with "
+                         "sb3-r2r index-videos")
     preprocessing, encoder, recording = None, None, None
     if _is_array_input(path):
         trajectories = load_trajectory_arrays(path)
@@ -290,8 +300,22 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument("--save-states", action="store_true", help="also save each episode's states (.npy)")
     record.set_defaults(run=cmd_record_demos)
 
-    fit = commands.add_parser("fit-ranker", help="train a ranker on expert videos (or arrays)")
-    fit.add_argument("input", help="folder of videos / frame folders (nested), or .npz / .npy arrays")
+    from sb3_rank2reward.store.commands import cmd_index_videos
+    from sb3_rank2reward.store.indexing import DEFAULT_SHARD_MB
+
+    index = commands.add_parser("index-videos", help="decode and preprocess videos once into a frame store "
+                                "(shards on disk) that fit-ranker reads with bounded memory")
+    index.add_argument("videos", help="folder of videos / frame folders (nested)")
+    index.add_argument("--out", required=True, help="store folder; an interrupted run resumes, new videos are added")
+    index.add_argument("--skip-bad", action="store_true", help="warn about bad files and go on without them")
+    index.add_argument("--shard-mb", type=float, default=DEFAULT_SHARD_MB,
+                       help="close a shard once it holds this many MiB (whole trajectories)")
+    _add_preprocessing_options(index)
+    index.set_defaults(run=cmd_index_videos)
+
+    fit = commands.add_parser("fit-ranker", help="train a ranker on expert videos (or arrays, or a frame store; "
+                              "data-parallel under torchrun)")
+    fit.add_argument("input", help="folder of videos / frame folders (nested), .npz / .npy arrays, or a store")
     fit.add_argument("--out", required=True, help="ranker directory to write (config.json, weights.pt, metrics.json)")
     fit.add_argument("--loss", choices=["bce", "bt"], default="bce")
     fit.add_argument("--steps", type=int, default=5000)
@@ -308,6 +332,12 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--threads", type=int, default=None,
                      help="torch threads (default: torch's choice; use 1 when other jobs share the cores)")
     _add_preprocessing_options(fit)
+    scale = fit.add_argument_group("frame store and torchrun (input a store from index-videos)")
+    scale.add_argument("--workers", type=int, default=1, help="data-loader processes gathering pairs, per rank")
+    scale.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                       help="where to train (auto: the GPU of LOCAL_RANK if there is one; NCCL then, else gloo)")
+    scale.add_argument("--dist-timeout", type=float, default=300.0,
+                       help="seconds a rank waits for the others before stopping with an error")
     enc = fit.add_argument_group("frozen pretrained encoder (default: a small CNN trained with the ranker)")
     enc.add_argument("--encoder", help="local file: a TorchScript module, or a state dict (see --encoder-kind)")
     enc.add_argument("--encoder-kind", choices=["torchscript", "export", "small_cnn"], default="torchscript")
@@ -378,7 +408,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError, VideoError) as error:
+    except (ValueError, FileNotFoundError, VideoError, DistributedError) as error:
         print(f"sb3-r2r {args.command}: error: {error}", file=sys.stderr)
         return 2
 

@@ -115,8 +115,8 @@ def mixup(features: list[torch.Tensor], targets: torch.Tensor, generator: torch.
     :param generator: the random generator
     """
     batch = len(targets)
-    lam = torch.rand(batch, generator=generator)  # Beta(1, 1) is uniform
-    perm = torch.randperm(batch, generator=generator)
+    lam = torch.rand(batch, generator=generator).to(targets.device)  # Beta(1, 1) is uniform
+    perm = torch.randperm(batch, generator=generator).to(targets.device)
     mixed = [lam[:, None] * f + (1 - lam[:, None]) * f[perm] for f in features]
     return mixed, lam * targets + (1 - lam) * targets[perm]
 
@@ -138,13 +138,13 @@ def ranking_loss(
         correct = (net.head(f_late) > net.head(f_early)).float().mean()
     if ranker.loss == "bce":
         features = torch.cat([f_early, f_late])
-        targets = torch.cat([torch.zeros(len(f_early)), torch.ones(len(f_late))])
+        targets = torch.cat([torch.zeros(len(f_early)), torch.ones(len(f_late))]).to(f_early.device)
         if use_mixup:
             (features,), targets = mixup([features], targets, generator)
         loss = F.binary_cross_entropy_with_logits(net.head(features).squeeze(-1), targets)
     else:
         # Present each pair in a random order so that both labels occur, which makes mixup meaningful.
-        swap = torch.rand(len(f_early), generator=generator) < 0.5
+        swap = (torch.rand(len(f_early), generator=generator) < 0.5).to(f_early.device)
         first = torch.where(swap[:, None], f_late, f_early)
         second = torch.where(swap[:, None], f_early, f_late)
         targets = (~swap).float()  # 1 where the second frame is the later one

@@ -1,0 +1,115 @@
+"""The store's command-line steps: ``index-videos``, and ``fit-ranker STORE`` (alone or under ``torchrun``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from sb3_rank2reward.store.format import INDEX_FILE, FrameStore, LazyTrajectories, read_index
+from sb3_rank2reward.video.preprocess import FramePreprocessing
+from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
+
+
+def is_store(path: Path) -> bool:
+    """Whether ``path`` is a store folder (frames or features)."""
+    return path.is_dir() and (path / INDEX_FILE).is_file()
+
+
+def cmd_index_videos(args: argparse.Namespace) -> int:
+    """``sb3-r2r index-videos``: decode and preprocess a corpus once into a store."""
+    from sb3_rank2reward.cli import _preprocessing
+    from sb3_rank2reward.store.indexing import index_videos
+
+    report = index_videos(args.videos, args.out, _preprocessing(args), skip_bad=args.skip_bad,
+                          shard_mb=args.shard_mb)
+    recording = Recording.find(args.videos)
+    if recording is not None and not (Path(args.out) / RECORDING_FILE).exists():
+        recording.save(args.out)  # the camera settings travel with the store, as with a video folder
+    for problem in report.skipped:
+        print(f"warning: skipped: {problem}", file=sys.stderr)
+    store = FrameStore(args.out)
+    rate = report.new_frames / max(report.seconds, 1e-9)
+    print(f"{'resumed: ' if report.resumed else ''}added {report.new_trajectories} trajectories, "
+          f"{report.new_frames} frames ({rate:.0f} frames/s); {args.out} holds {len(store.trajectories)} "
+          f"trajectories, {store.n_frames} frames of {tuple(store.shape)} in {len(store.index['shards'])} shards")
+    return 0
+
+
+def _asked_preprocessing(args: argparse.Namespace) -> FramePreprocessing | None:
+    """The preprocessing the options ask for, or ``None`` where none was given (take the store's)."""
+    from sb3_rank2reward.cli import _preprocessing
+
+    asked = _preprocessing(args)
+    return None if asked == FramePreprocessing() else asked
+
+
+def _open_input(args: argparse.Namespace, info):
+    """The store to train on (frames, or the encoder's features, computed first if needed) and its encoder."""
+    from sb3_rank2reward.store.features import encode_store, features_path, load_store_encoder
+    from sb3_rank2reward.store.indexing import check_preprocessing
+
+    root = Path(args.input)
+    asked = _asked_preprocessing(args)
+    if asked is not None:
+        check_preprocessing(root, read_index(root).get("preprocessing"), asked.to_json())
+    if not args.encoder:
+        store = FrameStore(root)
+        return store, load_store_encoder(store)
+    from sb3_rank2reward.video import FrozenEncoder
+
+    encoder = FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean,
+                                      std=args.encoder_std, architecture=json.loads(args.encoder_arch))
+    features = features_path(root, encoder)
+    if not (is_store(features) and read_index(features).get("complete")):
+        features = encode_store(FrameStore(root), encoder, info)
+    return FrameStore(features), encoder
+
+
+def cmd_fit_ranker_store(args: argparse.Namespace) -> int:
+    """``sb3-r2r fit-ranker STORE``: train from a store; data-parallel when started by ``torchrun``."""
+    import torch
+
+    from sb3_rank2reward.cli import _split
+    from sb3_rank2reward.distributed import init_distributed, shutdown
+    from sb3_rank2reward.evaluation import plot_reward_curves, reward_curves
+    from sb3_rank2reward.store.fit import fit_ranker_from_store
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    info = init_distributed(args.dist_timeout, device=None if args.device == "auto" else args.device)
+    try:
+        store, encoder = _open_input(args, info)
+        out = Path(args.out)
+        names = store.sources
+        train_idx, val_idx = _split(len(store.trajectories), args.val_fraction, args.seed, names)
+        checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
+        if info.is_main and checkpoint.exists() and not args.resume:
+            print(f"note: discarding the checkpoint of an earlier run, {checkpoint} (use --resume to continue it)")
+            checkpoint.unlink()
+        ranker, metrics = fit_ranker_from_store(
+            store, train_idx, val_idx, loss=args.loss, use_mixup=not args.no_mixup, n_steps=args.steps,
+            batch_size=args.batch_size, learning_rate=args.lr, goal=args.goal, frame_preprocessing=store.preprocessing,
+            checkpoint_path=checkpoint, checkpoint_every=args.checkpoint_every, seed=args.seed, workers=args.workers,
+            info=info)
+        if not info.is_main:
+            return 0
+        ranker.input_encoder = encoder
+        metrics["input"] = str(Path(args.input).resolve())
+        metrics["train_videos"] = [names[i] for i in train_idx]
+        metrics["val_videos"] = [names[i] for i in val_idx]
+        files: dict = {"metrics.json": metrics}
+        recording = Recording.find(args.input)
+        if recording is not None:
+            files[RECORDING_FILE] = recording.to_json()
+        if val_idx:
+            curves = reward_curves(ranker, LazyTrajectories(store, val_idx), [names[i] for i in val_idx])
+            files["val_curves.png"] = plot_reward_curves(curves, title="held-out videos")
+        ranker.save(out, extra_files=files)  # rank 0 only, atomically
+        summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos", "input")}
+        print(json.dumps(summary, indent=2))
+        print(f"wrote {out}")
+        return 0
+    finally:
+        shutdown(info)

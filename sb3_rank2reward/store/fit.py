@@ -1,0 +1,245 @@
+"""Fitting a ranker from a store with bounded memory, alone or data-parallel (``torchrun``, DDP)."""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from sb3_rank2reward.distributed import DistInfo, barrier, broadcast_object, guarded, step_seed
+from sb3_rank2reward.networks import NetworkConfig
+from sb3_rank2reward.ranker import RANKING_LOSSES, Ranker, evaluate_ranker, ranking_loss
+from sb3_rank2reward.spaces import InputSpec
+from sb3_rank2reward.store.format import FrameStore, LazyTrajectories
+from sb3_rank2reward.store.pairs import PairBatches
+
+STATS_CHUNK = 65536  # feature vectors per chunk when computing standardisation statistics
+
+
+class PairLoss(nn.Module):
+    """
+    The ranking loss as a module's ``forward``, so that :class:`DistributedDataParallel` can wrap it.
+
+    :param ranker: the ranker being trained
+    :param use_mixup: mix examples in the head's input space
+    """
+
+    def __init__(self, ranker: Ranker, use_mixup: bool) -> None:
+        super().__init__()
+        self.ranker = ranker
+        self.use_mixup = use_mixup
+
+    def forward(self, earlier: torch.Tensor, later: torch.Tensor, generator: torch.Generator):
+        return ranking_loss(self.ranker, earlier, later, self.use_mixup, generator)
+
+
+def _feature_statistics(store: FrameStore, ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard deviation of feature vectors over trajectories, one trajectory in memory at a time."""
+    total, total_sq, n = 0.0, 0.0, 0
+    for array in store.iter_trajectories(ids):
+        flat = array.reshape(len(array), -1).astype(np.float64)
+        total = total + flat.sum(0)
+        total_sq = total_sq + (flat**2).sum(0)
+        n += len(flat)
+    mean = total / n
+    return mean, np.sqrt(np.maximum(total_sq / n - mean**2, 0.0))
+
+
+def _train_step(module: nn.Module, optimizer: torch.optim.Optimizer, earlier: torch.Tensor, later: torch.Tensor,
+                generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    loss_value, correct = module(earlier, later, generator)
+    optimizer.zero_grad()
+    loss_value.backward()  # DDP averages the gradients over ranks here
+    optimizer.step()
+    return loss_value, correct
+
+
+def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(state, tmp)
+    os.replace(tmp, path)  # a crash while saving leaves the previous checkpoint intact
+
+
+def _load_checkpoint(path: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as error:  # torch raises several types for corrupt files
+        raise ValueError(f"{path}: cannot resume from this checkpoint ({error})") from error
+    if state.get("settings") != settings:
+        old = state.get("settings", {})
+        changed = sorted(k for k in settings if old.get(k) != settings[k])
+        raise ValueError(f"{path} was written by a run with other settings or data ({', '.join(changed)}); "
+                         "delete it to start afresh")
+    return state
+
+
+def fit_ranker_from_store(
+    store: FrameStore,
+    train_ids: Sequence[int],
+    val_ids: Sequence[int] = (),
+    loss: str = "bce",
+    use_mixup: bool = True,
+    n_steps: int = 5000,
+    batch_size: int = 96,
+    learning_rate: float = 1e-4,
+    weight_decay: float = 1e-4,
+    hidden_sizes: tuple[int, ...] = (256, 256),
+    random_shift: int | None = None,
+    goal: str | None = None,
+    frame_preprocessing: dict[str, Any] | None = None,
+    checkpoint_path: str | os.PathLike | None = None,
+    checkpoint_every: int = 500,
+    seed: int = 0,
+    workers: int = 1,
+    eval_trajectories: int = 64,
+    progress_bar: bool = True,
+    log_every: int = 100,
+    info: DistInfo | None = None,
+) -> tuple[Ranker, dict[str, Any]]:
+    """
+    Train a ranker on a store's trajectories, reading frames as pairs are drawn (memory does not grow with the
+    store). Under ``torchrun`` every rank calls this with the same arguments: each draws ``batch_size /
+    world_size`` pairs per step from its own share of the training trajectories, seeded per rank and step, and
+    :class:`DistributedDataParallel` averages the gradients, so a step sees ``batch_size`` pairs whatever the
+    number of ranks. Only rank 0 writes the checkpoint; ``checkpoint_path`` may be resumed with any number of
+    ranks. The settings and defaults are those of :func:`~sb3_rank2reward.ranker.fit_ranker`.
+
+    :param store: the store (frames, or features from a frozen encoder)
+    :param train_ids: indices of the training trajectories in the store
+    :param val_ids: indices of held-out trajectories, evaluated by rank 0 at the end
+    :param loss: ``"bce"`` or ``"bt"``
+    :param use_mixup: mix examples (in the head's input space)
+    :param n_steps: gradient steps
+    :param batch_size: pairs per step over all ranks (a multiple of the number of ranks)
+    :param learning_rate: Adam learning rate
+    :param weight_decay: Adam weight decay
+    :param hidden_sizes: hidden layers of the head
+    :param random_shift: images only: random-shift augmentation in pixels (default 4 for images)
+    :param goal: ``"last-frame"`` to condition on each trajectory's last frame, or ``None``
+    :param frame_preprocessing: saved with the ranker (the store's preprocessing)
+    :param checkpoint_path: training state saved here every ``checkpoint_every`` steps and resumed from
+    :param checkpoint_every: steps between checkpoints
+    :param seed: seeds initialisation and sampling
+    :param workers: ``torch.utils.data`` worker processes gathering pairs per rank (0: in the training process)
+    :param eval_trajectories: training metrics use at most this many training trajectories (a seeded choice)
+    :param progress_bar: show a tqdm progress bar on rank 0
+    :param log_every: record the loss every this many steps
+    :param info: this process's place in a data-parallel run (see
+        :func:`~sb3_rank2reward.distributed.init_distributed`); ``None`` runs alone on the CPU
+    :return: the trained, frozen ranker (on the CPU, on every rank) and its metrics (evaluated on rank 0 only)
+    """
+    info = info or DistInfo()
+    if loss not in RANKING_LOSSES:
+        raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
+    if n_steps <= 0 or batch_size <= 0:
+        raise ValueError("n_steps and batch_size must be positive")
+    if batch_size % info.world_size:
+        raise ValueError(f"batch size {batch_size} does not split evenly over {info.world_size} ranks; use a "
+                         f"multiple of {info.world_size}")
+    if goal not in (None, "last-frame"):
+        raise ValueError(f"goal must be None or 'last-frame', not {goal!r}")
+    train_ids = [int(i) for i in train_ids]
+    val_ids = [int(i) for i in val_ids]
+    if any(store.trajectories[i].length < 2 for i in train_ids):
+        raise ValueError(f"{store.root}: a training trajectory has fewer than 2 frames")
+    example = store.gather(np.array([train_ids[0]]), np.array([0]))[0]
+    spec = InputSpec.from_example(example)
+    if goal is not None:
+        spec = spec.with_goal()
+    if random_shift is None:
+        random_shift = 4 if spec.kind == "image" else 0
+    settings = {"loss": loss, "use_mixup": use_mixup, "n_steps": n_steps, "batch_size": batch_size,
+                "learning_rate": learning_rate, "weight_decay": weight_decay, "hidden_sizes": list(hidden_sizes),
+                "random_shift": random_shift, "goal": goal, "seed": seed, "n_trajectories": len(train_ids),
+                "n_frames": int(sum(store.trajectories[i].length for i in train_ids)), "shape": list(spec.shape)}
+    device = torch.device(info.device)
+    config = NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes), random_shift=random_shift)
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        torch.manual_seed(seed)
+        ranker = Ranker(config, loss=loss, frame_preprocessing=frame_preprocessing)
+        if spec.kind == "vector":
+            mean, std = _feature_statistics(store, train_ids)
+            ranker.net.encoder.set_statistics(np.stack([mean - std, mean + std]))  # exactly this mean and std
+        ranker.to(device)
+        optimizer = torch.optim.Adam(ranker.parameters(), lr=learning_rate, weight_decay=weight_decay)
+        history: dict[str, list[float]] = {"step": [], "loss": [], "pair_accuracy": []}
+        checkpoint = None if checkpoint_path is None else Path(checkpoint_path)
+        state = _load_checkpoint(checkpoint, settings) if checkpoint is not None and info.is_main else None
+        state = broadcast_object(state, info, "loading the checkpoint")
+        first_step = 0
+        if state is not None:
+            ranker.load_state_dict(state["model"])
+            optimizer.load_state_dict(state["optimizer"])
+            first_step, history = int(state["step"]), state["history"]
+        module: nn.Module = PairLoss(ranker, use_mixup)
+        if info.distributed:
+            module = guarded(lambda: DistributedDataParallel(
+                module, device_ids=[device.index] if device.type == "cuda" else None), info, "start-up")
+        share = train_ids[info.rank :: info.world_size]
+        batches = PairBatches(store, share, batch_size // info.world_size, seed, info.rank, info.world_size,
+                              goal=spec.goal)
+        loader = DataLoader(batches, batch_size=None, sampler=range(first_step, n_steps), num_workers=workers,
+                            prefetch_factor=4 if workers else None, pin_memory=device.type == "cuda")
+        generator = torch.Generator()
+        ranker.train()
+        loop_start = time.perf_counter()
+        steps = tqdm(range(first_step, n_steps), desc="fit ranker", disable=not (progress_bar and info.is_main),
+                     initial=first_step, total=n_steps)
+        for step, batch in zip(steps, loader, strict=False):
+            seed_now = step_seed(seed, info, step)
+            torch.manual_seed(seed_now)  # random shifts
+            generator.manual_seed(seed_now + 1)  # mixup and pair order
+            earlier = batch["earlier"].to(device, non_blocking=True)
+            later = batch["later"].to(device, non_blocking=True)
+            loss_value, correct = guarded(partial(_train_step, module, optimizer, earlier, later, generator), info,
+                                          f"step {step}")
+            if step % log_every == 0 or step == n_steps - 1:
+                history["step"].append(step)
+                history["loss"].append(loss_value.item())
+                history["pair_accuracy"].append(correct.item())
+                steps.set_postfix(loss=f"{loss_value.item():.4f}", acc=f"{correct.item():.3f}")
+            done = step + 1
+            if checkpoint is not None and info.is_main and done % checkpoint_every == 0 and done < n_steps:
+                _save_checkpoint(checkpoint, {"settings": settings, "step": done, "history": history,
+                                              "model": ranker.state_dict(), "optimizer": optimizer.state_dict()})
+        steps.close()
+        train_seconds = time.perf_counter() - loop_start
+        barrier(info)
+    ranker.cpu().eval()
+    ranker.requires_grad_(False)
+    if loss == "bt":
+        starts = np.stack([store.gather(np.array([i, i]), np.array([0, store.trajectories[i].length - 1]))
+                           if spec.goal else store.gather(np.array([i]), np.array([0]))[0] for i in train_ids])
+        ranker.offset.fill_(ranker.score(starts).mean())
+    pairs = (n_steps - first_step) * batch_size
+    metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
+                               "pairs_per_second": pairs / max(train_seconds, 1e-9), "world_size": info.world_size,
+                               "first_step": first_step, "workers": workers}
+    if not info.is_main:
+        return ranker, metrics
+    rng = np.random.default_rng(seed)
+    chosen = sorted(rng.choice(train_ids, size=min(eval_trajectories, len(train_ids)), replace=False).tolist())
+    metrics["train_eval_trajectories"] = len(chosen)
+    metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, chosen), prefix="train_"))
+    if metrics["train_score_std"] < 1e-4:
+        warnings.warn("the ranker gives every training frame the same score: it learned nothing. Try a lower "
+                      "learning rate, more steps or larger frames", stacklevel=2)
+    if val_ids:
+        metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, val_ids), prefix="val_"))
+    if checkpoint is not None:
+        checkpoint.unlink(missing_ok=True)
+    return ranker, metrics
