@@ -198,12 +198,13 @@ class FrameStore:
             fd = self._fds[shard] = os.open(self._shard_path(shard), os.O_RDONLY)
         return fd
 
-    def _read_rows(self, shard: int, row: int, count: int) -> np.ndarray:
-        nbytes = count * self.frame_bytes
-        data = os.pread(self._fd(shard), nbytes, self._offsets[shard] + row * self.frame_bytes)
-        if len(data) != nbytes:
-            raise StoreError(f"{self._shard_path(shard)}: truncated shard: rows {row}..{row + count} cannot be read")
-        return np.frombuffer(data, dtype=self.dtype).reshape(count, *self.shape)
+    def _read_rows(self, shard: int, row: int, out: np.ndarray) -> None:
+        """Read ``len(out)`` consecutive rows of a shard into ``out`` (one system call, no extra copy)."""
+        nbytes = out.nbytes
+        read = os.preadv(self._fd(shard), [out.reshape(-1).view(np.uint8)], self._offsets[shard] + row * self.frame_bytes)
+        if read != nbytes:
+            raise StoreError(f"{self._shard_path(shard)}: truncated shard: rows {row}..{row + len(out)} cannot be "
+                             "read")
 
     def gather(self, trajectories: np.ndarray, times: np.ndarray) -> np.ndarray:
         """
@@ -216,13 +217,17 @@ class FrameStore:
         out = np.empty((len(trajectories), *self.shape), dtype=self.dtype)
         for k, (i, t) in enumerate(zip(trajectories, times, strict=True)):
             entry = self.trajectories[int(i)]
-            out[k] = self._read_rows(entry.shard, entry.start + int(t), 1)[0]
+            if not 0 <= t < entry.length:
+                raise IndexError(f"frame {t} of trajectory {i}, which has {entry.length}")
+            self._read_rows(entry.shard, entry.start + int(t), out[k : k + 1])
         return out
 
     def trajectory(self, i: int) -> np.ndarray:
         """All frames of trajectory ``i``, read in one go, ``(T, *shape)``."""
         entry = self.trajectories[i]
-        return self._read_rows(entry.shard, entry.start, entry.length)
+        out = np.empty((entry.length, *self.shape), dtype=self.dtype)
+        self._read_rows(entry.shard, entry.start, out)
+        return out
 
     def iter_trajectories(self, ids: Sequence[int] | None = None) -> Iterator[np.ndarray]:
         """Trajectories one at a time (all, or those in ``ids``), so that memory holds one at a time."""
