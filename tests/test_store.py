@@ -14,16 +14,15 @@ import pytest
 import torch
 
 from sb3_rank2reward.cli import main
-from sb3_rank2reward.distributed import DistInfo, DistributedError
-from sb3_rank2reward.networks import NetworkConfig
+from sb3_rank2reward.distributed import DistInfo
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.spaces import InputSpec
-from sb3_rank2reward.store import FrameStore, StoreError, index_videos
+from sb3_rank2reward.store import FrameStore, StoreError, index_videos, indexing
 from sb3_rank2reward.store import fit as store_fit
-from sb3_rank2reward.store import indexing
 from sb3_rank2reward.store.fit import PairLoss, fit_ranker_from_store
 from sb3_rank2reward.store.pairs import PairBatches
 from sb3_rank2reward.video import FramePreprocessing, discover, read_trajectory, write_video
+from tests.dist_workers import _ddp_step_worker, _dying_rank_worker, _pairs, _tiny_ranker
 from tests.test_video import moving_square
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -170,35 +169,6 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
-def _tiny_ranker() -> Ranker:
-    torch.manual_seed(0)
-    spec = InputSpec((16, 16, 3), "image", "hwc")
-    return Ranker(NetworkConfig(spec, hidden_sizes=(8,), random_shift=0, cnn_features=16))
-
-
-def _pairs(n: int = 8) -> tuple[torch.Tensor, torch.Tensor]:
-    rng = np.random.default_rng(0)
-    earlier = torch.from_numpy(rng.integers(0, 255, (n, 16, 16, 3), dtype=np.uint8))
-    later = torch.from_numpy(rng.integers(0, 255, (n, 16, 16, 3), dtype=np.uint8))
-    return earlier, later
-
-
-def _ddp_step_worker(rank: int, port: int, out: str) -> None:
-    torch.set_num_threads(1)
-    torch.distributed.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
-    ranker = _tiny_ranker()
-    module = torch.nn.parallel.DistributedDataParallel(PairLoss(ranker, use_mixup=False))
-    optimizer = torch.optim.Adam(ranker.parameters(), lr=1e-3)
-    earlier, later = _pairs()
-    half = slice(rank * 4, rank * 4 + 4)
-    loss, _ = module(earlier[half], later[half], torch.Generator().manual_seed(0))
-    loss.backward()
-    optimizer.step()
-    if rank == 0:
-        torch.save(ranker.state_dict(), out)
-    torch.distributed.destroy_process_group()
-
-
 def test_one_ddp_step_on_two_halves_equals_one_step_on_the_whole_batch(tmp_path):
     out = str(tmp_path / "ddp.pt")
     port = _free_port()
@@ -220,23 +190,6 @@ def test_one_ddp_step_on_two_halves_equals_one_step_on_the_whole_batch(tmp_path)
     for name, value in ranker.state_dict().items():
         assert (value - ddp[name]).abs().max() <= 1e-6, name
     assert any((initial[k] - ddp[k]).abs().max() > 1e-4 for k in initial), "the step changed the parameters"
-
-
-def _dying_rank_worker(rank: int, port: int, store: str, out: str) -> None:
-    torch.set_num_threads(1)
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE="2",
-                      LOCAL_RANK=str(rank))
-    from sb3_rank2reward.distributed import init_distributed
-
-    info = init_distributed(timeout_s=20, device="cpu")
-    if rank == 1:
-        os._exit(3)  # dies before training starts
-    try:
-        fit_ranker_from_store(FrameStore(store), [0, 1, 2, 3], n_steps=50, batch_size=8, hidden_sizes=(8,),
-                              workers=0, progress_bar=False, info=info)
-        Path(out).write_text("finished without noticing")
-    except DistributedError as error:
-        Path(out).write_text(f"DistributedError: {error}")
 
 
 def test_a_dead_rank_stops_the_others_with_a_message(store, tmp_path):

@@ -201,7 +201,8 @@ class FrameStore:
     def _read_rows(self, shard: int, row: int, out: np.ndarray) -> None:
         """Read ``len(out)`` consecutive rows of a shard into ``out`` (one system call, no extra copy)."""
         nbytes = out.nbytes
-        read = os.preadv(self._fd(shard), [out.reshape(-1).view(np.uint8)], self._offsets[shard] + row * self.frame_bytes)
+        offset = self._offsets[shard] + row * self.frame_bytes
+        read = os.preadv(self._fd(shard), [out.reshape(-1).view(np.uint8)], offset)
         if read != nbytes:
             raise StoreError(f"{self._shard_path(shard)}: truncated shard: rows {row}..{row + len(out)} cannot be "
                              "read")
