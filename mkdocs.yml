@@ -91,6 +91,7 @@ nav:
   - User guide: guide.md
   - From videos to a ranker: video.md
   - Training an agent: training.md
+  - Scaling up: scaling.md
   - "Two-wall maze: the reward landscape": maze.md
   - rl-zoo3: zoo.md
   - CLI reference: cli.md

@@ -274,3 +274,8 @@ def test_data_parallel_needs_a_store(tmp_path, monkeypatch, capsys):
 def test_batch_must_split_over_ranks(store):
     with pytest.raises(ValueError, match="does not split evenly over 4 ranks"):
         fit_ranker_from_store(FrameStore(store), [0, 1], batch_size=6, info=DistInfo(rank=0, world_size=4))
+
+
+def test_the_slurm_example_in_the_docs_is_the_one_in_examples():
+    script = (ROOT / "examples" / "slurm" / "fit_ranker.sbatch").read_text()
+    assert f"```bash\n{script}```" in (ROOT / "docs" / "scaling.md").read_text()

@@ -41,6 +41,7 @@ class PairLoss(nn.Module):
         self.use_mixup = use_mixup
 
     def forward(self, earlier: torch.Tensor, later: torch.Tensor, generator: torch.Generator):
+        """:return: the loss of a batch of pairs and the share ranked in the right order (see ``ranking_loss``)"""
         return ranking_loss(self.ranker, earlier, later, self.use_mixup, generator)
 
 
