@@ -210,7 +210,7 @@ def test_a_dead_rank_stops_the_others_with_a_message(store, tmp_path):
 def test_resume_one_rank_run_with_two_ranks_under_torchrun(store, tmp_path, monkeypatch, capsys):
     ranker_dir = tmp_path / "ranker"
     args = ["fit-ranker", str(store), "--out", str(ranker_dir), "--steps", "8", "--checkpoint-every", "4",
-            "--batch-size", "8", "--workers", "0", "--threads", "1", "--lr", "1e-3", "--val-fraction", "0.2"]
+            "--batch-size", "8", "--workers", "1", "--threads", "1", "--lr", "1e-3", "--val-fraction", "0.2"]
     original = store_fit._save_checkpoint
 
     def save_then_stop(path, state):

@@ -134,14 +134,22 @@ class FrameStore:
         if not self.index.get("complete", False):
             raise StoreError(f"{self.root}: indexing did not finish; run the same index-videos command again to "
                              "resume it")
-        self.kind: str = self.index["kind"]
-        self.shape: tuple[int, ...] = tuple(self.index["shape"])
-        self.dtype = np.dtype(self.index["dtype"])
+        try:
+            self.kind: str = self.index["kind"]
+            self.shape: tuple[int, ...] = tuple(self.index["shape"])
+            self.dtype = np.dtype(self.index["dtype"])
+            self.trajectories = [TrajectoryEntry(**t) for t in self.index["trajectories"]]
+            shards = [(s["file"], int(s["n_frames"]), int(s["bytes"])) for s in self.index["shards"]]
+        except (KeyError, TypeError, ValueError) as error:
+            raise StoreError(f"{self.root / INDEX_FILE}: damaged store index "
+                             f"({type(error).__name__}: {error})") from error
         self.frame_bytes = int(np.prod(self.shape)) * self.dtype.itemsize
-        self.trajectories = [TrajectoryEntry(**t) for t in self.index["trajectories"]]
         self._offsets: list[int] = []
         for i, shard in enumerate(self.index["shards"]):
             self._offsets.append(self._check_shard(i, shard))
+        for i, entry in enumerate(self.trajectories):
+            if not (0 <= entry.shard < len(shards) and entry.start + entry.length <= shards[entry.shard][1]):
+                raise StoreError(f"{self.root / INDEX_FILE}: trajectory {i} ({entry.source}) lies outside its shard")
         if verify:
             self.verify()
         self._fds: dict[int, int] = {}
