@@ -21,6 +21,7 @@ import platform
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -187,15 +188,17 @@ def _tree_rss_kib(pid: int) -> int:
 def run_measured(command: list[str]) -> dict:
     """Run a command, polling the resident memory of its process tree; :return: exit code, peaks, seconds."""
     start = time.perf_counter()
-    process = subprocess.Popen(command, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    peak = 0
-    while process.poll() is None:
-        peak = max(peak, _tree_rss_kib(process.pid))
-        time.sleep(0.2)
-    out, err = process.communicate()
-    if process.returncode != 0:
-        raise RuntimeError(f"{command} failed:\n{err[-3000:]}")
-    return {"peak_rss_tree_gib": peak / 2**20, "seconds": time.perf_counter() - start, "stdout": out}
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:  # a pipe could fill and block
+        process = subprocess.Popen(command, env=ENV, stdout=out, stderr=err, text=True)
+        peak = 0
+        while process.poll() is None:
+            peak = max(peak, _tree_rss_kib(process.pid))
+            time.sleep(0.2)
+        out.seek(0)
+        err.seek(0)
+        if process.returncode != 0:
+            raise RuntimeError(f"{command} failed:\n{err.read()[-3000:]}")
+        return {"peak_rss_tree_gib": peak / 2**20, "seconds": time.perf_counter() - start, "stdout": out.read()}
 
 
 def fit_command(store: Path, out: Path, steps: int, nproc: int = 0, extra: tuple[str, ...] = ()) -> list[str]:
@@ -229,23 +232,30 @@ def bench_rss(scratch: Path, sizes: list[int], steps: int) -> dict:
     return {"rows": rows, "note": "peak RSS summed over fit-ranker and its data-loader worker (one)"}
 
 
-def bench_ddp(scratch: Path, steps: int, n_frames: int = 40_000) -> dict:
+def bench_ddp(scratch: Path, steps: int, n_frames: int = 40_000, repeats: int = 2) -> dict:
     store = scratch / "ddp-store"
     write_synthetic_store(store, n_frames)
     rows = []
-    for nproc in (1, 2, 1, 2):  # alternate, so that a change in the background load hits both
+    for nproc in (1, 2) * repeats:  # alternate, so that a change in the background load hits both
         out = scratch / f"ddp-{nproc}"
         before = uptime()
         run_measured(fit_command(store, out, steps, nproc, ("--val-fraction", "0", "--workers", "0")))
         metrics = json.loads((out / "metrics.json").read_text())
-        rows.append({"nproc": nproc, "pairs_per_second": metrics["pairs_per_second"], "uptime_before": before,
-                     "uptime_after": uptime()})
+        pairs = steps * 96
+        rows.append({"nproc": nproc, "pairs_per_second": metrics["pairs_per_second"],
+                     "train_seconds": metrics["train_seconds"], "rank0_cpu_seconds": metrics["train_cpu_seconds"],
+                     # CPU time the ranks got (rank 0's, times the ranks): the pairs each CPU-second buys
+                     "pairs_per_cpu_second": pairs / (nproc * metrics["train_cpu_seconds"]),
+                     "uptime_before": before, "uptime_after": uptime()})
         print(rows[-1], flush=True)
         shutil.rmtree(out)
     shutil.rmtree(store)
     best = {n: max(r["pairs_per_second"] for r in rows if r["nproc"] == n) for n in (1, 2)}
+    per_cpu = {n: max(r["pairs_per_cpu_second"] for r in rows if r["nproc"] == n) for n in (1, 2)}
     return {"steps": steps, "batch_size": 96, "rows": rows, "best_pairs_per_second": best,
-            "speedup_2_vs_1": best[2] / best[1]}
+            "speedup_2_vs_1": best[2] / best[1], "best_pairs_per_cpu_second": per_cpu,
+            # what 2 ranks would reach with a free core each, if each got a whole core
+            "parallel_efficiency": per_cpu[2] / per_cpu[1]}
 
 
 # ---------------------------------------------------------------- voc

@@ -210,7 +210,7 @@ def test_a_dead_rank_stops_the_others_with_a_message(store, tmp_path):
 def test_resume_one_rank_run_with_two_ranks_under_torchrun(store, tmp_path, monkeypatch, capsys):
     ranker_dir = tmp_path / "ranker"
     args = ["fit-ranker", str(store), "--out", str(ranker_dir), "--steps", "8", "--checkpoint-every", "4",
-            "--batch-size", "8", "--workers", "1", "--threads", "1", "--lr", "1e-3", "--val-fraction", "0.2"]
+            "--batch-size", "8", "--workers", "0", "--threads", "1", "--lr", "1e-3", "--val-fraction", "0.2"]
     original = store_fit._save_checkpoint
 
     def save_then_stop(path, state):
@@ -279,3 +279,30 @@ def test_batch_must_split_over_ranks(store):
 def test_the_slurm_example_in_the_docs_is_the_one_in_examples():
     script = (ROOT / "examples" / "slurm" / "fit_ranker.sbatch").read_text()
     assert f"```bash\n{script}```" in (ROOT / "docs" / "scaling.md").read_text()
+
+
+def test_two_ranks_split_the_encoding_and_the_features_are_right(tmp_path):
+    from sb3_rank2reward.networks import ImageEncoder
+    from sb3_rank2reward.video import FrozenEncoder
+
+    store = tmp_path / "store"
+    index_videos(frame_folders(tmp_path / "videos", n=5), store, FramePreprocessing(size=(16, 16)), shard_mb=0.001,
+                 progress=False)
+    torch.manual_seed(0)
+    encoder_file = tmp_path / "enc.pt"
+    torch.save(ImageEncoder(InputSpec((16, 16, 3), "image", "hwc"), (8, 8, 8), 12).state_dict(), encoder_file)
+    arch = {"shape": [16, 16, 3], "channels": [8, 8, 8], "features": 12}
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    result = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2",
+                             "--master-port", str(_free_port()), "-m", "sb3_rank2reward.cli", "fit-ranker", str(store),
+                             "--out", str(tmp_path / "r"), "--steps", "4", "--batch-size", "8", "--workers", "0",
+                             "--threads", "1", "--encoder", str(encoder_file), "--encoder-kind", "small_cnn",
+                             "--encoder-arch", json.dumps(arch)],
+                            env=env, capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    encoder = FrozenEncoder.from_file(encoder_file, kind="small_cnn", architecture=arch)
+    frames, features = FrameStore(store), FrameStore(store / "features" / encoder.fingerprint, verify=True)
+    assert len(features.index["shards"]) == len(frames.index["shards"]) == 5
+    for i in range(len(frames.trajectories)):
+        np.testing.assert_allclose(features.trajectory(i), encoder(frames.trajectory(i)), atol=1e-5)
+    assert Ranker.load(tmp_path / "r").input_encoder.fingerprint == encoder.fingerprint

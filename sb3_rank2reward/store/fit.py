@@ -197,7 +197,7 @@ def fit_ranker_from_store(
                             prefetch_factor=4 if workers else None, pin_memory=device.type == "cuda")
         generator = torch.Generator()
         ranker.train()
-        loop_start = time.perf_counter()
+        loop_start, cpu_start = time.perf_counter(), time.process_time()
         steps = tqdm(range(first_step, n_steps), desc="fit ranker", disable=not (progress_bar and info.is_main),
                      initial=first_step, total=n_steps)
         for step, batch in zip(steps, loader, strict=False):
@@ -219,6 +219,7 @@ def fit_ranker_from_store(
                                               "model": ranker.state_dict(), "optimizer": optimizer.state_dict()})
         steps.close()
         train_seconds = time.perf_counter() - loop_start
+        train_cpu_seconds = time.process_time() - cpu_start  # this rank's own CPU time (with workers=0: all)
         barrier(info)
     ranker.cpu().eval()
     ranker.requires_grad_(False)
@@ -229,6 +230,7 @@ def fit_ranker_from_store(
     pairs = (n_steps - first_step) * batch_size
     metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
                                "pairs_per_second": pairs / max(train_seconds, 1e-9), "world_size": info.world_size,
+                               "train_cpu_seconds": train_cpu_seconds,
                                "first_step": first_step, "workers": workers}
     if not info.is_main:
         return ranker, metrics
