@@ -15,6 +15,7 @@ Every part records ``uptime`` beside its numbers: the machine may be shared, and
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -267,20 +268,28 @@ def bench_voc(scratch: Path, steps: int, root: Path) -> dict:
                         "--out", str(videos)], env=ENV, check=True)
     store = root / "store" / "reach-v3"
     subprocess.run([*cli, "index-videos", str(videos / "train"), "--out", str(store)], env=ENV, check=True)
+    # Both fits run at once: their reward quality does not depend on speed, and on a shared machine two
+    # processes at a time get done sooner. Their pairs/s are therefore not a speed measurement (see "ddp").
+    before = uptime()
+    rankers = {n: root / "rankers" / f"reach-v3-{n}proc" for n in (1, 2)}
+    with contextlib.ExitStack() as stack:
+        logs = {n: stack.enter_context(open(root / f"fit-{n}proc.log", "w")) for n in (1, 2)}
+        extra = ("--val-fraction", "0.1", "--workers", "0")
+        fits = {n: subprocess.Popen(fit_command(store, rankers[n], steps, n, extra), env=ENV, stdout=logs[n],
+                                    stderr=subprocess.STDOUT) for n in (1, 2)}
+        for n, process in fits.items():
+            if process.wait() != 0:
+                raise RuntimeError(f"fit with {n} processes failed, see {logs[n].name}")
     rows = []
-    for nproc in (1, 2):
-        ranker = root / "rankers" / f"reach-v3-{nproc}proc"
-        before = uptime()
-        fit = run_measured(fit_command(store, ranker, steps, nproc, ("--val-fraction", "0.1", "--workers", "0")))
+    for nproc, ranker in rankers.items():
         subprocess.run([*cli, "eval-ranker", str(ranker), str(videos / "test")], env=ENV, check=True,
                        capture_output=True)
         summary = json.loads((ranker / "eval" / "summary.json").read_text())["summary"]
         metrics = json.loads((ranker / "metrics.json").read_text())
-        rows.append({"nproc": nproc, "steps": steps, "batch_size": 96, "test_voc_mean": summary["voc_mean"],
-                     "test_voc_std": summary["voc_std"], "val_voc_mean": metrics.get("val_voc_mean"),
-                     "n_test_videos": summary["n_videos"], "fit_seconds": fit["seconds"],
-                     "pairs_per_second": metrics["pairs_per_second"], "uptime_before": before,
-                     "uptime_after": uptime()})
+        rows.append({"nproc": nproc, "steps": steps, "batch_size": 96, "total_pairs": steps * 96,
+                     "test_voc_mean": summary["voc_mean"], "test_voc_std": summary["voc_std"],
+                     "val_voc_mean": metrics.get("val_voc_mean"), "n_test_videos": summary["n_videos"],
+                     "uptime_before": before, "uptime_after": uptime()})
         print(rows[-1], flush=True)
     return {"rows": rows, "voc_difference": abs(rows[1]["test_voc_mean"] - rows[0]["test_voc_mean"])}
 

@@ -113,6 +113,8 @@ def test_other_preprocessing_is_refused(store, tmp_path, capsys):
     assert "preprocessed with other settings" in err and "size: store (16, 16), asked (32, 32)" in err
     assert main(["index-videos", str(tmp_path / "videos"), "--out", str(store), "--size", "20"]) == 2
     assert "preprocessed with other settings" in capsys.readouterr().err
+    assert main(["index-videos", str(tmp_path / "videos"), "--out", str(tmp_path / "videos")]) == 2
+    assert "exists and is not a store" in capsys.readouterr().err
 
 
 def test_bad_videos_stop_indexing_or_are_skipped(tmp_path, capsys):

@@ -31,7 +31,8 @@ def cmd_index_videos(args: argparse.Namespace) -> int:
         print(f"warning: skipped: {problem}", file=sys.stderr)
     store = FrameStore(args.out)
     rate = report.new_frames / max(report.seconds, 1e-9)
-    print(f"{'resumed: ' if report.resumed else ''}added {report.new_trajectories} trajectories, "
+    status = ("up to date: " if not report.new_trajectories else "resumed: ") if report.resumed else ""
+    print(f"{status}added {report.new_trajectories} trajectories, "
           f"{report.new_frames} frames ({rate:.0f} frames/s); {args.out} holds {len(store.trajectories)} "
           f"trajectories, {store.n_frames} frames of {tuple(store.shape)} in {len(store.index['shards'])} shards")
     return 0

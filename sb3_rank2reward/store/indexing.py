@@ -123,6 +123,8 @@ def index_videos(
         check_preprocessing(out, index["preprocessing"], settings)
         report.resumed = bool(index["trajectories"])
     else:
+        if out.is_dir() and any(out.iterdir()):
+            raise StoreError(f"{out}: exists and is not a store (no {INDEX_FILE}); give a new or empty folder")
         index = {"format": STORE_FORMAT, "version": STORE_VERSION, "kind": "frames", "shape": None, "dtype": "uint8",
                  "preprocessing": settings, "source_root": str(Path(root).resolve()), "shards": [],
                  "trajectories": [], "skipped": [], "complete": False}
