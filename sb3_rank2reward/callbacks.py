@@ -139,6 +139,7 @@ class DiscriminatorCallback(BaseCallback):
         self.rng = np.random.default_rng(seed)
         self.n_updates = 0
         self.last_update_step = 0
+        self.last_stats: dict[str, float] = {}  # D's loss and accuracies, averaged over its last update
         self.link: RewardLink | None = None
         self.trainer: DiscriminatorTrainer | None = None
         self.side: RewardInputBuffer | None = None
@@ -168,10 +169,13 @@ class DiscriminatorCallback(BaseCallback):
         self.expert = ExpertSampler(self.expert_source, spec, final_frames=final)
         self.trainer = DiscriminatorTrainer(reward_fn.disc, **self.trainer_kwargs)
         if self.off_policy and not link.inputs_are_observations:
-            if self.model.replay_buffer.pos > 0 or self.model.replay_buffer.full:
+            buffer = self.model.replay_buffer
+            # a resumed run restores the inputs from its checkpoint (below); any other filled buffer lacks them
+            if self.resume_from is None and (buffer.pos > 0 or buffer.full):
                 raise ValueError("the replay buffer already holds transitions whose reward inputs were not recorded; "
                                  "start with an empty buffer")
-            self.side = RewardInputBuffer(self.model.replay_buffer, spec)
+            model = reward_fn.ranker if reward_fn.ranker is not None else reward_fn.disc
+            self.side = RewardInputBuffer(self.model.replay_buffer, spec, dtype=model.input_dtype)
         if self.off_policy and reward_fn.ranker is not None:
             self.ranking = RankingCache(self.model.replay_buffer)
         if self.resume_from is not None:
@@ -189,7 +193,7 @@ class DiscriminatorCallback(BaseCallback):
         """
         folder = Path(folder)
         meta = {"n_updates": self.n_updates, "last_update_step": self.last_update_step,
-                "rng": self.rng.bit_generator.state}
+                "rng": self.rng.bit_generator.state, "last_stats": self.last_stats}
         (folder / "callback.json").write_text(json.dumps(meta))
         if self.trainer is None:
             return
@@ -207,6 +211,7 @@ class DiscriminatorCallback(BaseCallback):
         meta = json.loads((folder / "callback.json").read_text())
         self.n_updates, self.last_update_step = int(meta["n_updates"]), int(meta["last_update_step"])
         self.rng.bit_generator.state = meta["rng"]
+        self.last_stats = dict(meta.get("last_stats", {}))
         if self.trainer is None:
             return
         self.trainer.optimizer.load_state_dict(torch.load(folder / "disc_optimizer.pt", weights_only=True))
@@ -271,8 +276,9 @@ class DiscriminatorCallback(BaseCallback):
         self.link.push_disc()
         self.n_updates += 1
         self.last_update_step = self.num_timesteps
-        for name in history[0]:
-            self.logger.record(f"r2r/disc_{name}", float(np.mean([h[name] for h in history])))
+        self.last_stats = {name: float(np.mean([h[name] for h in history])) for name in history[0]}
+        for name, value in self.last_stats.items():
+            self.logger.record(f"r2r/disc_{name}", value)
         self.logger.record("r2r/disc_updates", self.n_updates)
         if self.off_policy:
             start = time.perf_counter()
