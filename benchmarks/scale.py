@@ -314,7 +314,9 @@ if __name__ == "__main__":
              "voc": lambda: bench_voc(args.scratch, args.voc_steps, args.root)}
     for name in args.only:
         print(f"== {name}  ({uptime()})", flush=True)
-        results[name] = parts[name]()
+        part = parts[name]()
+        results = json.loads(args.out.read_text()) if args.out.exists() else results  # another run may have added
+        results[name] = part
         tmp = args.out.with_name(f".{args.out.name}.tmp")
         tmp.write_text(json.dumps(results, indent=2))
         os.replace(tmp, args.out)  # a result file is there complete or not at all

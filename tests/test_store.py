@@ -155,7 +155,7 @@ def test_pair_batches_are_seeded_per_rank_and_step(tmp_path):
         assert len(set(earlier[:, 0, 0, 0])) == 3, "all of the rank's trajectories are drawn"
 
 
-def test_fit_from_store_matches_in_memory_metrics(store, tmp_path, capsys):
+def test_fit_ranker_from_a_store_writes_a_ranker(store, tmp_path, capsys):
     code = main(["fit-ranker", str(store), "--out", str(tmp_path / "r"), "--steps", "30", "--batch-size", "16",
                  "--lr", "1e-3", "--workers", "1", "--threads", "1"])
     assert code == 0, capsys.readouterr().err

@@ -29,7 +29,7 @@ STATS_CHUNK = 65536  # feature vectors per chunk when computing standardisation 
 
 class PairLoss(nn.Module):
     """
-    The ranking loss as a module's ``forward``, so that :class:`DistributedDataParallel` can wrap it.
+    The ranking loss as a module's ``forward``, so that ``DistributedDataParallel`` can wrap it.
 
     :param ranker: the ranker being trained
     :param use_mixup: mix examples in the head's input space
@@ -115,7 +115,7 @@ def fit_ranker_from_store(
     Train a ranker on a store's trajectories, reading frames as pairs are drawn (memory does not grow with the
     store). Under ``torchrun`` every rank calls this with the same arguments: each draws ``batch_size /
     world_size`` pairs per step from its own share of the training trajectories, seeded per rank and step, and
-    :class:`DistributedDataParallel` averages the gradients, so a step sees ``batch_size`` pairs whatever the
+    ``DistributedDataParallel`` averages the gradients, so a step sees ``batch_size`` pairs whatever the
     number of ranks. Only rank 0 writes the checkpoint; ``checkpoint_path`` may be resumed with any number of
     ranks. The settings and defaults are those of :func:`~sb3_rank2reward.ranker.fit_ranker`.
 
