@@ -301,6 +301,7 @@ if __name__ == "__main__":
     parser.add_argument("--rss-sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     parser.add_argument("--rss-steps", type=int, default=200)
     parser.add_argument("--ddp-steps", type=int, default=150)
+    parser.add_argument("--ddp-repeats", type=int, default=2, help="alternating 1- and 2-process runs")
     parser.add_argument("--voc-steps", type=int, default=1000)
     parser.add_argument("--root", type=Path, default=Path("runs/scale"), help="reach-v3 videos, store and rankers")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/scale.json"))
@@ -310,7 +311,7 @@ if __name__ == "__main__":
     results["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
     parts = {"format": lambda: bench_format(args.scratch), "index": lambda: bench_index(args.scratch),
              "rss": lambda: bench_rss(args.scratch, args.rss_sizes, args.rss_steps),
-             "ddp": lambda: bench_ddp(args.scratch, args.ddp_steps),
+             "ddp": lambda: bench_ddp(args.scratch, args.ddp_steps, repeats=args.ddp_repeats),
              "voc": lambda: bench_voc(args.scratch, args.voc_steps, args.root)}
     for name in args.only:
         print(f"== {name}  ({uptime()})", flush=True)
