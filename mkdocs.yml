@@ -96,6 +96,7 @@ nav:
   - Training an agent: training.md
   - Your own videos and environment: own-data.md
   - Troubleshooting: troubleshooting.md
+  - Scaling up: scaling.md
   - "Two-wall maze: the reward landscape": maze.md
   - rl-zoo3: zoo.md
   - CLI reference: cli.md
