@@ -235,8 +235,9 @@ def check_corpus_memory(root: str | Path, estimate: CorpusEstimate, limit: int |
         fix = (f"The CNN's memory grows with the frame size: make the frames smaller with --size (e.g. --size "
                f"{DEFAULT_SIZE}) or --crop, or train on fewer pairs a step with --batch-size")
     else:
-        fix = (f"Make the frames smaller with --size (e.g. --size {DEFAULT_SIZE}) or --crop, or keep fewer with "
-               "--every N or --fps F")
+        fix = (f"Make the frames smaller with --size (e.g. --size {DEFAULT_SIZE}) or --crop, keep fewer with "
+               "--every N or --fps F, or decode them once into an on-disk frame store (sb3-r2r index-videos "
+               "VIDEOS --out STORE) and fit from it with bounded memory")
     raise MemoryBudgetError(
         f"{root}: {estimate.n_trajectories} trajectories, {estimate.n_frames} frames of {width}x{height} pixels "
         f"would need about {_gib(need)} ({parts}), but {have}. {fix}")
