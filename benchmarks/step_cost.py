@@ -34,6 +34,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "1")
 
+import mujoco
 import numpy as np
 import torch
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -91,6 +92,12 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
             reward_fn = run.reward
             task_env = env.env.env  # Monitor -> Rank2RewardWrapper -> the task env
             render_ms = 1e3 * timed(task_env.render, 200)
+            flags = inner.mujoco_renderer._get_viewer("rgb_array").scn.flags
+            frame_without = task_env.render()
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 1  # what the frame costs with MuJoCo's reflection pass
+            render_reflection_ms = 1e3 * timed(task_env.render, 200)
+            reflection_change = float(np.abs(task_env.render().astype(np.float32) - frame_without).mean())
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             frame = task_env.render()
             reward_input = camera(task_env, None)
 
@@ -109,7 +116,9 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
             run.close()
             del run
             gc.collect()
-    return {"render_ms": render_ms, "reward_ms": reward_ms, "env_step_ms": env_step_ms, "sac_update_ms": sac_ms,
+    return {"render_ms": render_ms, "render_with_reflection_ms": render_reflection_ms,
+            "reflection_mean_abs_pixel_change": reflection_change, "reward_ms": reward_ms,
+            "env_step_ms": env_step_ms, "sac_update_ms": sac_ms,
             "disc_update_s": update_s, "disc_update_ms_per_step_at_k2000": 1e3 * update_s / 2000,
             "reward_input_bytes": int(np.asarray(reward_input).nbytes)}
 
@@ -173,7 +182,10 @@ def markdown(result: dict) -> str:
              "rank2reward_frames": "rank2reward, `--disc-input frames`"}
     lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} |" for k, v in t.items()]
     lines += ["", "| per step | trunk | frames |", "|---|---|---|"]
-    rows = [("render (84x84, corner2)", "render_ms", "{:.1f} ms"), ("reward of a frame", "reward_ms", "{:.1f} ms"),
+    rows = [("render (84x84, corner2)", "render_ms", "{:.1f} ms"),
+            ("render with MuJoCo's reflection pass (off in this package)", "render_with_reflection_ms", "{:.1f} ms"),
+            ("mean absolute pixel change of the reflection pass", "reflection_mean_abs_pixel_change", "{:.3f}"),
+            ("reward of a frame", "reward_ms", "{:.1f} ms"),
             ("env step (physics)", "env_step_ms", "{:.2f} ms"), ("SAC gradient step", "sac_update_ms", "{:.1f} ms"),
             ("D update (20 steps)", "disc_update_s", "{:.2f} s"),
             ("D update per env step at k = 2000", "disc_update_ms_per_step_at_k2000", "{:.2f} ms"),
