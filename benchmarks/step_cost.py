@@ -228,11 +228,19 @@ def main() -> None:
     parser.add_argument("--frames-relabel-sizes", type=int, nargs="+", default=[10_000, 100_000])
     parser.add_argument("--concurrent", type=int, default=0, help="also run this many trunk runs at once")
     parser.add_argument("--only-trunk-throughput", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--relabel-only", action="store_true",
+                        help="only measure the trunk relabel again, into the existing --out file")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/step_cost.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.only_trunk_throughput:  # a worker of --concurrent
         print(json.dumps(throughput(args, "rank2reward", "trunk")))
+        return
+    if args.relabel_only:  # measure the relabel again into an existing result file
+        result = json.loads(args.out.read_text())
+        result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes)
+        args.out.write_text(json.dumps(result, indent=2))
+        write_docs(markdown(result))
         return
     load_before = os.getloadavg()
     result: dict = {"task": TASK, "torch_threads": 1, "load_average_before": load_before}

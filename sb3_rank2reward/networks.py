@@ -159,9 +159,11 @@ class VectorEncoder(nn.Module):
         self.std.copy_(flat.std(0, unbiased=False).clamp_min(MIN_STD))
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
-        flat = states.reshape(states.shape[0], -1).float()
-        standardised = (flat - self.mean) / self.std
-        return standardised if self.clip is None else standardised.clamp(-self.clip, self.clip)
+        flat = states.reshape(states.shape[0], -1)
+        # one new tensor, then in place: wide inputs (a conv trunk's features) are memory-bound here
+        standardised = flat.float().sub_(self.mean) if flat.dtype != torch.float32 else flat - self.mean
+        standardised.div_(self.std)
+        return standardised if self.clip is None else standardised.clamp_(-self.clip, self.clip)
 
 
 class ScoreNetwork(nn.Module):
