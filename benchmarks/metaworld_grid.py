@@ -37,7 +37,12 @@ import numpy as np
 
 TASKS = ["reach-v3", "button-press-v3", "drawer-open-v3", "push-v3"]
 METHODS = ["rank2reward", "gail", "ranking_only", "env"]
-VARIANTS = {"frames": ["--disc-input", "frames"]}  # method+variant -> extra train options
+VARIANTS = {  # method+variant -> extra train options
+    "frames": ["--disc-input", "frames"],
+    "alpha0.1": ["--alpha", "0.1"],
+    "alpha0.3": ["--alpha", "0.3"],
+    "mixup": ["--disc-mixup"],
+}
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 MARK_START, MARK_END = "<!-- metaworld-grid:start -->", "<!-- metaworld-grid:end -->"
 CAL_START, CAL_END = "<!-- metaworld-calibration:start -->", "<!-- metaworld-calibration:end -->"

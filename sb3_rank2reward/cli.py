@@ -284,7 +284,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         max_episode_steps=args.max_episode_steps, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
         checkpoint_freq=args.checkpoint_freq, disc_train_freq=args.disc_train_freq,
         disc_gradient_steps=args.disc_gradient_steps, disc_learning_starts=args.disc_learning_starts,
-        disc_batch_size=args.disc_batch_size, disc_input=args.disc_input,
+        disc_batch_size=args.disc_batch_size, disc_input=args.disc_input, disc_mixup=args.disc_mixup,
         learning_starts=args.learning_starts, learning_rate=args.lr, batch_size=args.batch_size,
         buffer_size=args.buffer_size, net_arch=args.net_arch, camera=args.camera, frame_size=args.frame_size,
         verbose=args.verbose, fixed_horizon=args.fixed_horizon, vec_env=args.vec_env)
@@ -439,6 +439,8 @@ def build_parser() -> argparse.ArgumentParser:
     disc.add_argument("--disc-input", choices=DISC_INPUTS, default="trunk",
                       help="rankers of camera frames: D reads the ranker's cached conv features (trunk) or has a "
                       "CNN of its own on the frames (frames)")
+    disc.add_argument("--disc-mixup", action="store_true",
+                      help="train D on mixup of expert and policy states, so its logits stay graded")
     learner = train.add_argument_group("learner")
     learner.add_argument("--learning-starts", type=int, default=1000, help="off-policy: random steps first")
     learner.add_argument("--lr", type=float, default=3e-4, help="learning rate")

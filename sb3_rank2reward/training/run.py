@@ -69,6 +69,8 @@ class TrainConfig:
     :param disc_input: for rankers of camera frames: ``"trunk"``, the ranker is split at its convolutional
         trunk and D is an MLP on the trunk's cached features (one CNN pass per frame, cheap updates and
         relabelling); ``"frames"``, D has a CNN of its own on the frames
+    :param disc_mixup: train D on mixup of expert and policy states (``lam ~ Beta(1, 1)``), which keeps its
+        logits graded instead of saturated
     :param learning_starts: off-policy learners: random steps before learning
     :param learning_rate: the learner's learning rate
     :param batch_size: the learner's batch size
@@ -103,6 +105,7 @@ class TrainConfig:
     disc_learning_starts: int = 0
     disc_batch_size: int = 256
     disc_input: str = "trunk"
+    disc_mixup: bool = False
     learning_starts: int = 1000
     learning_rate: float = 3e-4
     batch_size: int = 256
@@ -324,7 +327,7 @@ class TrainingRun:
         return DiscriminatorCallback(
             load_expert(config, self.ranker), train_freq=config.disc_train_freq,
             gradient_steps=config.disc_gradient_steps, batch_size=config.disc_batch_size,
-            learning_starts=config.disc_learning_starts, seed=config.seed,
+            learning_starts=config.disc_learning_starts, use_mixup=config.disc_mixup, seed=config.seed,
             resume_from=self.checkpoint / CALLBACK_DIR if self.resuming else None, verbose=config.verbose)
 
     def _write_progress(self, rows: list[dict[str, float]]) -> None:
