@@ -28,8 +28,14 @@ import torch
 from stable_baselines3 import SAC
 
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardWrapper, Ranker, fit_ranker
+from sb3_rank2reward.analysis.maze_landscape import (
+    Panel,
+    landscape_figure,
+    maze_landscapes,
+    save_png,
+    visited_positions,
+)
 from sb3_rank2reward.envs import MAZE_ID
-from sb3_rank2reward.envs.maze_landscape import Panel, landscape_figure, maze_landscapes, save_png, visited_positions
 from sb3_rank2reward.experts import collect_maze_demos
 
 DEMO_SEED = 1_000  # expert demos start from these reset seeds...

@@ -153,7 +153,7 @@ def mean_std(values: np.ndarray, digits: int = 2) -> str:
 
 
 def read_cells(results: Path, steps: int, tasks: list[str], methods: list[str], seeds: list[int]) -> dict:
-    from sb3_rank2reward.training.evaluation import read_eval_csv
+    from sb3_rank2reward.training.policy_eval import read_eval_csv
 
     cells = {}
     for task in tasks:
@@ -263,7 +263,7 @@ def calibration(args: argparse.Namespace) -> None:
         with ThreadPoolExecutor(args.workers) as pool:
             for future in [pool.submit(run_calibration_seed, name / f"seed{s}", s, args) for s in args.seeds]:
                 future.result()
-    from sb3_rank2reward.training.evaluation import read_eval_csv
+    from sb3_rank2reward.training.policy_eval import read_eval_csv
 
     curves = [read_eval_csv(args.results / name / f"seed{s}" / "eval.csv") for s in args.seeds]
     curves = [c for c in curves if c]

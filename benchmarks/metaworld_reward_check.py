@@ -39,7 +39,7 @@ if __name__ == "__main__":
     for task in args.tasks:
         ranker = Ranker.load(args.rankers_root / f"{task}-bce")
         env = wrap_reward(make_task_env(task, seed=123, render=True, recording=Recording(task, "corner2", 84),
-                                        max_episode_steps=150), LearnedReward(ranker, None, "ranking_only"), ranker)
+                                        max_episode_steps=150), LearnedReward(ranker, None, "ranking_only"))
         expert = expert_policy(task)
         for name in POLICIES:
             returns, successes = [], []

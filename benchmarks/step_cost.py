@@ -40,9 +40,9 @@ import torch
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, relabel
+from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.run import TrainingRun
-from sb3_rank2reward.video.camera import CameraFrames
 
 TASK = "reach-v3"
 MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"

@@ -51,17 +51,17 @@ class RewardInputBuffer:
         self.states[pos] = np.stack(reward_inputs)
 
 
-def stored_reward_inputs(buffer: ReplayBuffer, spec: InputSpec, side: RewardInputBuffer | None) -> np.ndarray:
+def stored_reward_inputs(buffer: ReplayBuffer, spec: InputSpec, reward_inputs: RewardInputBuffer | None) -> np.ndarray:
     """
     The reward inputs of all stored transitions, shape ``(n_stored, n_envs, *spec.input_shape)`` (a view, no copy).
 
     :param buffer: the replay buffer
     :param spec: the reward's input (its Dict key, if any, picks the observation part)
-    :param side: where the inputs are kept when they are not the next observations
+    :param reward_inputs: where the inputs are kept when they are not the next observations
     """
     n = n_stored(buffer)
-    if side is not None:
-        return side.states[:n]
+    if reward_inputs is not None:
+        return reward_inputs.states[:n]
     next_obs = buffer.next_observations
     return (next_obs[spec.key] if spec.key is not None else next_obs)[:n]
 
@@ -97,7 +97,7 @@ class RankingCache:
 def relabel(
     buffer: ReplayBuffer,
     reward_fn: LearnedReward,
-    side: RewardInputBuffer | None = None,
+    reward_inputs: RewardInputBuffer | None = None,
     ranking: RankingCache | None = None,
 ) -> RewardTerms | None:
     """
@@ -105,12 +105,12 @@ def relabel(
 
     :param buffer: the replay buffer (rewritten in place)
     :param reward_fn: the current reward
-    :param side: the reward inputs, when they are not the next observations
+    :param reward_inputs: the reward inputs, when they are not the next observations
     :param ranking: cached ranking terms (then only the discriminator is evaluated)
     :return: the new reward terms, flat, or ``None`` if the buffer is empty
     """
     spec = reward_fn.spec
-    states = stored_reward_inputs(buffer, spec, side)
+    states = stored_reward_inputs(buffer, spec, reward_inputs)
     if len(states) == 0:
         return None
     known = None if ranking is None or reward_fn.ranker is None else ranking.fill(states, reward_fn).reshape(-1)
@@ -122,9 +122,9 @@ def relabel(
 
 
 def sample_reward_inputs(
-    buffer: ReplayBuffer, spec: InputSpec, side: RewardInputBuffer | None, n: int, rng: np.random.Generator
+    buffer: ReplayBuffer, spec: InputSpec, reward_inputs: RewardInputBuffer | None, n: int, rng: np.random.Generator
 ) -> np.ndarray:
     """``n`` reward inputs drawn uniformly from all stored transitions, shape ``(n, *spec.input_shape)``."""
-    states = stored_reward_inputs(buffer, spec, side)
+    states = stored_reward_inputs(buffer, spec, reward_inputs)
     flat = states.reshape(-1, *spec.input_shape)
     return flat[rng.integers(0, len(flat), size=n)]

@@ -34,9 +34,11 @@ class RewardLink:
     (sub-environments of a ``SubprocVecEnv``, or wrappers given distinct discriminators).
 
     :param env: the learner's vectorised environment
+    :param reward_fn: the main-process reward to train (default: the first sub-environment's; with a
+        ``SubprocVecEnv`` that is a copy, so pass the one other parts of the program use, e.g. an evaluation env)
     """
 
-    def __init__(self, env: VecEnv) -> None:
+    def __init__(self, env: VecEnv, reward_fn: LearnedReward | None = None) -> None:
         self.vec_wrapper = _find_vec_wrapper(env)
         if self.vec_wrapper is not None:
             if any(env.env_is_wrapped(Rank2RewardWrapper)):
@@ -49,8 +51,8 @@ class RewardLink:
             raise ValueError("the learner's environment computes no learned reward: wrap every sub-environment in "
                              "Rank2RewardWrapper, or the VecEnv in Rank2RewardVecWrapper")
         copies = env.get_attr("reward_fn")  # the objects themselves in-process, unpickled copies from subprocesses
-        self.reward_fn = copies[0]
-        for other in copies[1:]:
+        self.reward_fn = copies[0] if reward_fn is None else reward_fn
+        for other in copies:
             if (other.method, other.alpha) != (self.reward_fn.method, self.reward_fn.alpha):
                 raise ValueError("sub-environments use different reward methods or alphas: "
                                  f"{(self.reward_fn.method, self.reward_fn.alpha)} vs {(other.method, other.alpha)}")
@@ -103,6 +105,8 @@ class DiscriminatorCallback(BaseCallback):
     :param vice_final_frames: ``method="vice"`` only: positives are the last this many frames of each expert
         trajectory
     :param seed: seeds the sampling of batches
+    :param reward_fn: the learned reward to train, if the training environment's is a copy of it (see
+        :class:`RewardLink`); by default the training environment's own
     :param resume_from: a folder written by :meth:`save_state`: the optimiser, counters, sampling state and
         stored reward inputs of an interrupted run are restored when training starts (the discriminator's own
         weights and the replay buffer are restored by the caller)
@@ -122,11 +126,15 @@ class DiscriminatorCallback(BaseCallback):
         policy_window: int = 100_000,
         vice_final_frames: int = 5,
         seed: int = 0,
+        reward_fn: LearnedReward | None = None,
         resume_from: str | Path | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        assert train_freq > 0 and gradient_steps > 0 and batch_size > 0, "frequencies and sizes must be positive"
+        if min(train_freq, gradient_steps, batch_size) <= 0:
+            raise ValueError("train_freq, gradient_steps and batch_size must be positive, not "
+                             f"{train_freq}, {gradient_steps} and {batch_size}")
+        self.given_reward_fn = reward_fn
         self.expert_source = expert
         self.train_freq = train_freq
         self.gradient_steps = gradient_steps
@@ -142,7 +150,7 @@ class DiscriminatorCallback(BaseCallback):
         self.last_stats: dict[str, float] = {}  # D's loss and accuracies, averaged over its last update
         self.link: RewardLink | None = None
         self.trainer: DiscriminatorTrainer | None = None
-        self.side: RewardInputBuffer | None = None
+        self.reward_inputs: RewardInputBuffer | None = None
         self.ranking: RankingCache | None = None
         self.recent: deque[np.ndarray] = deque(maxlen=policy_window)
         self.resume_from = None if resume_from is None else Path(resume_from)
@@ -150,11 +158,12 @@ class DiscriminatorCallback(BaseCallback):
     @property
     def reward_fn(self) -> LearnedReward:
         """The learned reward the learner's environment computes (main-process copy)."""
-        assert self.link is not None, "the callback is not initialised yet: call model.learn(callback=...)"
+        if self.link is None:
+            raise RuntimeError("the callback is not initialised yet: call model.learn(callback=...)")
         return self.link.reward_fn
 
     def _init_callback(self) -> None:
-        link = RewardLink(self.training_env)
+        link = RewardLink(self.training_env, self.given_reward_fn)
         if self.link is not None and self.trainer is not None and link.reward_fn.disc is self.reward_fn.disc:
             return  # a further learn() call: keep the optimiser and the stored reward inputs
         self.link = link
@@ -174,15 +183,16 @@ class DiscriminatorCallback(BaseCallback):
             if self.resume_from is None and (buffer.pos > 0 or buffer.full):
                 raise ValueError("the replay buffer already holds transitions whose reward inputs were not recorded; "
                                  "start with an empty buffer")
-            model = reward_fn.ranker if reward_fn.ranker is not None else reward_fn.disc
-            self.side = RewardInputBuffer(self.model.replay_buffer, spec, dtype=model.input_dtype)
+            model = reward_fn.input_model
+            assert model is not None  # the reward has a discriminator
+            self.reward_inputs = RewardInputBuffer(self.model.replay_buffer, spec, dtype=model.input_dtype)
         if self.off_policy and reward_fn.ranker is not None:
             self.ranking = RankingCache(self.model.replay_buffer)
         if self.resume_from is not None:
             self._load_state(self.resume_from)
             self.resume_from = None
             if self.off_policy:  # the buffer's rewards are recomputed with the restored D before any gradient step
-                relabel(self.model.replay_buffer, self.reward_fn, self.side, self.ranking)
+                relabel(self.model.replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
 
     def save_state(self, folder: str | Path) -> None:
         """
@@ -199,8 +209,8 @@ class DiscriminatorCallback(BaseCallback):
             return
         torch.save(self.trainer.optimizer.state_dict(), folder / "disc_optimizer.pt")
         arrays: dict[str, np.ndarray] = {}
-        if self.side is not None:
-            arrays["side_states"] = self.side.states
+        if self.reward_inputs is not None:
+            arrays["reward_inputs"] = self.reward_inputs.states
         if self.ranking is not None:
             arrays["ranking_terms"], arrays["ranking_known"] = self.ranking.terms, self.ranking.known
         if self.recent:
@@ -216,10 +226,12 @@ class DiscriminatorCallback(BaseCallback):
             return
         self.trainer.optimizer.load_state_dict(torch.load(folder / "disc_optimizer.pt", weights_only=True))
         with np.load(folder / "callback_arrays.npz", allow_pickle=False) as arrays:
-            for name, target in (("side_states", self.side and self.side.states),
+            for name, target in (("reward_inputs", self.reward_inputs and self.reward_inputs.states),
                                  ("ranking_terms", self.ranking and self.ranking.terms),
                                  ("ranking_known", self.ranking and self.ranking.known)):
                 if target is not None:
+                    if name == "reward_inputs" and name not in arrays and "side_states" in arrays:
+                        name = "side_states"  # checkpoints of version 0.1.0 use the older name
                     if arrays[name].shape != target.shape:
                         raise ValueError(f"{folder}: saved {name} have shape {arrays[name].shape}, this run's "
                                          f"buffer needs {target.shape} (was buffer_size or n_envs changed?)")
@@ -234,8 +246,8 @@ class DiscriminatorCallback(BaseCallback):
             self.logger.record_mean("r2r/disc_term", float(np.mean([info[DISC_KEY] for info in infos])))
         if self.trainer is None:
             return True
-        if self.side is not None:
-            self.side.add(self.model.replay_buffer.pos, [info[REWARD_INPUT_KEY] for info in infos])
+        if self.reward_inputs is not None:
+            self.reward_inputs.add(self.model.replay_buffer.pos, [info[REWARD_INPUT_KEY] for info in infos])
         if self.ranking is not None:
             self.ranking.add(self.model.replay_buffer.pos, [info[RANKING_KEY] for info in infos])
         elif not self.off_policy:
@@ -257,14 +269,14 @@ class DiscriminatorCallback(BaseCallback):
 
     def _sample_policy_states(self) -> np.ndarray:
         if self.off_policy:
-            return sample_reward_inputs(self.model.replay_buffer, self.reward_fn.spec, self.side, self.batch_size,
-                                        self.rng)
+            return sample_reward_inputs(self.model.replay_buffer, self.reward_fn.spec, self.reward_inputs,
+                                        self.batch_size, self.rng)
         index = self.rng.integers(0, len(self.recent), size=self.batch_size)
         return np.stack([self.recent[i] for i in index])
 
     def update_discriminator(self) -> None:
         """Take ``gradient_steps`` steps on D, push it to every copy, and relabel the replay buffer."""
-        assert self.trainer is not None, "no discriminator to train"
+        assert self.trainer is not None  # only called for rewards with a discriminator
         history = []
         for _ in range(self.gradient_steps):
             expert = self.expert.positives(self.batch_size, self.rng)
@@ -282,7 +294,7 @@ class DiscriminatorCallback(BaseCallback):
         self.logger.record("r2r/disc_updates", self.n_updates)
         if self.off_policy:
             start = time.perf_counter()
-            terms = relabel(self.model.replay_buffer, self.reward_fn, self.side, self.ranking)
+            terms = relabel(self.model.replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
             self.logger.record("r2r/relabel_seconds", time.perf_counter() - start)
             if terms is not None:
                 self.logger.record("r2r/reward", float(terms.reward.mean()))

@@ -1,13 +1,19 @@
-"""Expert trajectories given as arrays: validation with clear errors, and flattening into a set of frames."""
+"""Expert trajectories: loading them (arrays or videos), checking them with clear errors, splitting them."""
 
 from __future__ import annotations
 
+import json
+import os
+import warnings
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
+from sb3_rank2reward.video import FramePreprocessing, natural_key, read_trajectories
 
 Trajectories = Sequence[np.ndarray] | Sequence[Mapping[str, np.ndarray]]
 
@@ -73,3 +79,128 @@ def _select(trajectory: Any, key: str | None, name: str) -> np.ndarray:
 def stack_frames(trajectories: Sequence[np.ndarray]) -> np.ndarray:
     """All frames of all trajectories, as one array ``(sum T_i, *state_shape)``."""
     return np.concatenate(list(trajectories), axis=0)
+
+
+ARRAY_SUFFIXES = (".npz", ".npy")
+
+
+def load_trajectory_arrays(path: Path) -> list[np.ndarray]:
+    """
+    Trajectories stored as arrays: an ``.npz`` file (one array per trajectory, in natural key order, or one
+    stacked array ``(N, T, ...)``), an ``.npy`` file, or a folder of ``.npy`` files (one per trajectory).
+
+    :param path: the file or folder
+    """
+    if path.is_dir():
+        files = sorted(path.glob("*.npy"), key=lambda p: natural_key(p.name))
+        if not files:
+            raise ValueError(f"{path}: no .npy files in this folder")
+        return [_load_npy(file) for file in files]
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    if path.suffix == ".npy":
+        array = _load_npy(path)
+        return list(array) if array.ndim >= 3 else [array]
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            arrays = [archive[k] for k in sorted(archive.files, key=natural_key)]
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: cannot be read as an .npz archive ({error})") from error
+    if len(arrays) == 1 and arrays[0].ndim >= 3:
+        return list(arrays[0])
+    return arrays
+
+
+def _load_npy(path: Path) -> np.ndarray:
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: cannot be read as an .npy array ({error})") from error
+
+
+def is_array_input(path: Path) -> bool:
+    """Whether ``path`` holds trajectories as arrays (``.npz``, ``.npy``, or a folder of ``.npy`` files), not videos."""
+    return path.suffix in ARRAY_SUFFIXES or (path.is_dir() and any(path.glob("*.npy")))
+
+
+def split_trajectories(n: int, fraction: float, seed: int, names: Sequence[str]) -> tuple[list[int], list[int]]:
+    """
+    Indices of a seeded train / validation split of ``n`` trajectories (at least one of each where ``fraction > 0``).
+
+    :param n: the number of trajectories
+    :param fraction: share held out for validation (0: none)
+    :param seed: seeds the split
+    :param names: the trajectories' names, for messages
+    :return: sorted train indices and validation indices
+    """
+    if fraction <= 0:
+        return list(range(n)), []
+    if n < 2:
+        raise ValueError(f"{names[0]}: only one trajectory; a validation split needs two (or --val-fraction 0)")
+    order = np.random.default_rng(seed).permutation(n)
+    n_val = min(max(1, round(fraction * n)), n - 1)
+    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
+
+
+def recorded_input(ranker_dir: str | Path) -> tuple[Path, int | None]:
+    """
+    The input a ranker was fitted on, as ``metrics.json`` records it: relative to the ranker directory (so that
+    a ranker and its videos can be copied together), else the absolute path it had.
+
+    :param ranker_dir: the ranker directory
+    :return: the path and the number of trajectories found there at fitting time (``None`` if not recorded)
+    :raises FileNotFoundError: neither path exists; the message names ``--expert``
+    """
+    ranker_dir = Path(ranker_dir)
+    metrics_file = ranker_dir / "metrics.json"
+    metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
+    recorded = [metrics[k] for k in ("input", "input_absolute") if metrics.get(k)]
+    if not recorded:
+        raise ValueError(f"{ranker_dir}: the ranker does not record its training input; pass --expert")
+    candidates = [ranker_dir / p if not Path(p).is_absolute() else Path(p) for p in recorded]
+    for candidate in candidates:
+        if candidate.exists():
+            return candidate, metrics.get("input_trajectories")
+    raise FileNotFoundError(
+        f"{ranker_dir}: the expert data it was fitted on is not here (looked for "
+        + " and ".join(str(c) for c in dict.fromkeys(candidates))
+        + "); pass --expert with the expert videos or arrays for the discriminator")
+
+
+def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = False) -> list[np.ndarray]:
+    """
+    Expert trajectories as ``model`` takes them: arrays as they are; videos decoded with the model's saved
+    preprocessing and encoded by its frozen encoder, if it has one.
+
+    :param path: arrays (see :func:`load_trajectory_arrays`) or a folder of videos
+    :param model: the network the trajectories are for (a ranker or a discriminator)
+    :param skip_bad: videos only: warn about bad files and go on without them
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: expert data not found")
+    if is_array_input(path):
+        return load_trajectory_arrays(path)
+    preprocessing = FramePreprocessing.from_json(model.frame_preprocessing)
+    frames, _, _ = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=model.input_encoder)
+    return frames
+
+
+def read_ranker_expert(ranker_dir: str | os.PathLike, ranker: RewardModel, expert: str | None = None
+                       ) -> list[np.ndarray]:
+    """
+    Expert trajectories for a discriminator beside a ranker: ``expert`` if given, else the input the ranker was
+    fitted on (:func:`recorded_input`), read as the ranker reads its input (:func:`read_expert`).
+
+    :param ranker_dir: the ranker's directory
+    :param ranker: the loaded ranker (or the head of its split)
+    :param expert: expert videos or arrays to use instead
+    """
+    if expert is not None:
+        return read_expert(expert, ranker)
+    path, expected = recorded_input(ranker_dir)
+    frames = read_expert(path, ranker)
+    if expected is not None and len(frames) != expected:
+        warnings.warn(f"{path}: {len(frames)} expert trajectories, but the ranker was fitted on {expected} from "
+                      "there; pass --expert if these are not the right ones", stacklevel=2)
+    return frames

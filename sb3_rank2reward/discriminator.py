@@ -6,10 +6,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from sb3_rank2reward.base import RewardModel
 from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
 from sb3_rank2reward.networks import NetworkConfig
 from sb3_rank2reward.ranker import Ranker, mixup
+from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
 
 
@@ -89,7 +89,8 @@ class ExpertSampler:
     """
 
     def __init__(self, expert: Trajectories | np.ndarray, spec: InputSpec, final_frames: int | None = None) -> None:
-        assert final_frames is None or final_frames > 0, f"final_frames must be positive, not {final_frames}"
+        if not (final_frames is None or final_frames > 0):
+            raise ValueError(f"final_frames must be positive, not {final_frames}")
         if isinstance(expert, np.ndarray) and expert.shape[1:] == spec.shape and not spec.goal:
             spec.check_batch(expert, what="expert states")
             trajs = [expert]
@@ -126,7 +127,8 @@ class ExpertSampler:
 
     def counterfactuals(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` expert frames paired with the goal of another, random trajectory."""
-        assert self.spec.goal, "counterfactual goals exist only for goal-conditioned discriminators"
+        if not (self.spec.goal):
+            raise ValueError("counterfactual goals exist only for goal-conditioned discriminators")
         index = rng.integers(0, len(self.frames), size=n)
         n_trajs = len(self.goal_index)
         other = (self.trajectory_of[index] + rng.integers(1, n_trajs, size=n)) % n_trajs

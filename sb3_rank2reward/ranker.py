@@ -13,10 +13,10 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm  # not tqdm.auto: it warns in notebooks without ipywidgets
 
-from sb3_rank2reward.base import RewardModel
 from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
 from sb3_rank2reward.metrics import value_order_correlation
 from sb3_rank2reward.networks import NetworkConfig
+from sb3_rank2reward.reward_model import RewardModel
 
 RANKING_LOSSES = ("bce", "bt")
 
@@ -30,7 +30,7 @@ class Ranker(RewardModel):
 
     :param config: the network's architecture
     :param loss: the loss it was (or will be) trained with, ``"bce"`` or ``"bt"``
-    :param frame_preprocessing: see :class:`~sb3_rank2reward.base.RewardModel`
+    :param frame_preprocessing: see :class:`~sb3_rank2reward.reward_model.RewardModel`
     """
 
     kind = "ranker"
@@ -39,7 +39,8 @@ class Ranker(RewardModel):
         self, config: NetworkConfig, loss: str = "bce", frame_preprocessing: dict[str, Any] | None = None
     ) -> None:
         super().__init__(config, frame_preprocessing)
-        assert loss in RANKING_LOSSES, f"loss must be one of {RANKING_LOSSES}, not {loss!r}"
+        if loss not in RANKING_LOSSES:
+            raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
         self.loss = loss
         self.register_buffer("offset", torch.zeros(()))
 
@@ -206,9 +207,12 @@ def fit_ranker(
     :param log_every: record the loss every this many steps
     :return: the trained, frozen ranker and a dict of training metrics
     """
-    assert loss in RANKING_LOSSES, f"loss must be one of {RANKING_LOSSES}, not {loss!r}"
-    assert n_steps > 0 and batch_size > 0, "n_steps and batch_size must be positive"
-    assert goal in (None, "last-frame"), f"goal must be None or 'last-frame', not {goal!r}"
+    if loss not in RANKING_LOSSES:
+        raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
+    if not (n_steps > 0 and batch_size > 0):
+        raise ValueError("n_steps and batch_size must be positive")
+    if goal not in (None, "last-frame"):
+        raise ValueError(f"goal must be None or 'last-frame', not {goal!r}")
     trajs, spec = as_trajectories(trajectories, key=key)
     if goal is not None:
         spec = spec.with_goal()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,6 +12,7 @@ import torch.nn.functional as F
 
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
 
 # p_RF and D are clipped to [EPS, 1 - EPS] as in the authors' code, so every term stays finite.
@@ -28,13 +30,25 @@ class RewardTerms:
     The reward of a batch of states and its parts (float32 arrays of shape ``(batch,)``).
 
     :param reward: the total reward
-    :param ranking: ``log p_RF(s')``, or zeros where the method has no ranking term
-    :param disc: the discriminator term (``logit D`` or ``D``), or zeros where the method has none
+    :param ranking_term: ``log p_RF(s')``, or zeros where the method has no ranking term
+    :param disc_term: the discriminator term (``logit D`` or ``D``), or zeros where the method has none
     """
 
     reward: np.ndarray
-    ranking: np.ndarray
-    disc: np.ndarray
+    ranking_term: np.ndarray
+    disc_term: np.ndarray
+
+    @property
+    def ranking(self) -> np.ndarray:
+        """Deprecated name of :attr:`ranking_term`."""
+        warnings.warn("RewardTerms.ranking is deprecated: use ranking_term", DeprecationWarning, stacklevel=2)
+        return self.ranking_term
+
+    @property
+    def disc(self) -> np.ndarray:
+        """Deprecated name of :attr:`disc_term` (``LearnedReward.disc`` is the network)."""
+        warnings.warn("RewardTerms.disc is deprecated: use disc_term", DeprecationWarning, stacklevel=2)
+        return self.disc_term
 
 
 class LearnedReward:
@@ -71,7 +85,8 @@ class LearnedReward:
         method: str = "rank2reward",
         alpha: float = 1.0,
     ) -> None:
-        assert method in METHODS, f"method must be one of {METHODS}, not {method!r}"
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, not {method!r}")
         self.method = method
         self.alpha = float(alpha)
         self.uses_ranker = method in ("rank2reward", "ranking_only")
@@ -86,10 +101,21 @@ class LearnedReward:
             raise ValueError(f"ranker takes {self.ranker.spec} but the discriminator takes {self.disc.spec}")
 
     @property
+    def input_model(self) -> RewardModel | None:
+        """The network whose input is the reward's input (the ranker, else the discriminator; ``None`` for ``env``)."""
+        return self.ranker if self.ranker is not None else self.disc
+
+    @property
     def spec(self) -> InputSpec | None:
         """What the reward takes as input (``None`` for ``env``)."""
-        model = self.ranker if self.ranker is not None else self.disc
+        model = self.input_model
         return None if model is None else model.spec
+
+    @property
+    def reads_camera(self) -> bool:
+        """Whether the reward is computed from camera frames (networks fitted on video), not the observation."""
+        model = self.input_model
+        return model is not None and model.reads_frames
 
     @property
     def is_learned(self) -> bool:
@@ -108,15 +134,17 @@ class LearnedReward:
         :param check: validate the batch's shape, dtype and finiteness (skip only for inputs validated before,
             e.g. a replay buffer's, each checked when its transition was collected)
         """
-        assert self.is_learned, "the 'env' method passes the environment's reward through; there is nothing to compute"
-        model = self.ranker if self.ranker is not None else self.disc
+        if not self.is_learned:
+            raise ValueError("the 'env' method passes the environment's reward through; there is nothing to compute")
+        model = self.input_model
+        assert model is not None  # a learned reward has a network
         states = model.to_tensor(next_states, what=what, check=check)
         if ranking is None:
             ranking = self.ranking_term(states)
         disc = self.disc_term(states)
         # for the baselines exactly one of the two terms is non-zero
         weight = np.float32(self.alpha) if self.method == "rank2reward" else np.float32(1.0)
-        return RewardTerms(reward=(ranking + weight * disc).astype(np.float32), ranking=ranking, disc=disc)
+        return RewardTerms(reward=(ranking + weight * disc).astype(np.float32), ranking_term=ranking, disc_term=disc)
 
     def ranking_term(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
         """``log p_RF(s')`` (zeros for methods without it)."""

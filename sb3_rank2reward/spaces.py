@@ -30,10 +30,13 @@ class InputSpec:
     goal: bool = False
 
     def __post_init__(self) -> None:
-        assert self.kind in ("vector", "image"), f"kind must be 'vector' or 'image', not {self.kind!r}"
+        if self.kind not in ("vector", "image"):
+            raise ValueError(f"kind must be 'vector' or 'image', not {self.kind!r}")
         if self.kind == "image":
-            assert self.layout in ("hwc", "chw"), f"an image needs layout 'hwc' or 'chw', not {self.layout!r}"
-            assert len(self.shape) == 3, f"an image state has 3 dimensions, got shape {self.shape}"
+            if self.layout not in ("hwc", "chw"):
+                raise ValueError(f"an image needs layout 'hwc' or 'chw', not {self.layout!r}")
+            if not (len(self.shape) == 3):
+                raise ValueError(f"an image state has 3 dimensions, got shape {self.shape}")
 
     @property
     def input_shape(self) -> tuple[int, ...]:
@@ -47,7 +50,8 @@ class InputSpec:
     @property
     def channels_first_shape(self) -> tuple[int, int, int]:
         """Image shape as (C, H, W)."""
-        assert self.kind == "image", "only images have channels"
+        if not (self.kind == "image"):
+            raise ValueError("only images have channels")
         h_w_c = self.shape if self.layout == "hwc" else (self.shape[1], self.shape[2], self.shape[0])
         return (h_w_c[2], h_w_c[0], h_w_c[1])
 

@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
-from sb3_rank2reward.video.camera import CameraFrames, uses_camera
+from sb3_rank2reward.reward_input import CameraFrames
 
 # info keys set on every step
 ENV_REWARD_KEY = "env_reward"  # the environment's own reward
@@ -28,7 +28,8 @@ def _make_reward(
     ranker: Ranker | None, disc: Discriminator | None, method: str, alpha: float, reward: LearnedReward | None
 ) -> LearnedReward:
     if reward is not None:
-        assert ranker is None and disc is None, "pass either reward= or ranker/disc, not both"
+        if ranker is not None or disc is not None:
+            raise ValueError("pass either reward= or ranker/disc, not both")
         return reward
     return LearnedReward(ranker, disc, method=method, alpha=alpha)
 
@@ -40,7 +41,7 @@ class Rank2RewardWrapper(gym.Wrapper):
 
     The reward's input is the observation (or its ``ranker.spec.key`` for Dict observations) unless
     ``reward_input_fn`` computes it otherwise: ``"camera"`` renders the environment and preprocesses the frame
-    as the ranker's training frames were (:class:`~sb3_rank2reward.video.camera.CameraFrames`), for a policy that
+    as the ranker's training frames were (:class:`~sb3_rank2reward.reward_input.CameraFrames`), for a policy that
     sees states while the reward sees video; any ``f(env, next_obs)`` works too.
     ``info`` gets ``"env_reward"``, ``"r2r_ranking"``, ``"r2r_disc"`` and ``"r2r_reward_input"``.
 
@@ -80,9 +81,10 @@ class Rank2RewardWrapper(gym.Wrapper):
         super().__init__(env)
         self.reward_fn = _make_reward(ranker, disc, method, alpha, reward)
         if isinstance(reward_input_fn, str):
-            assert reward_input_fn == "camera", f"reward_input_fn: a function, 'camera' or None: {reward_input_fn!r}"
-            model = self.reward_fn.ranker if self.reward_fn.ranker is not None else self.reward_fn.disc
-            if not uses_camera(model):
+            if reward_input_fn != "camera":
+                raise ValueError(f"reward_input_fn must be a function, 'camera' or None, not {reward_input_fn!r}")
+            model = self.reward_fn.input_model
+            if model is None or not self.reward_fn.reads_camera:
                 raise ValueError("reward_input_fn='camera' needs a ranker or discriminator fitted on video frames; "
                                  "this one was fitted on arrays, so its input is the observation")
             reward_input_fn, reward_input_space = CameraFrames.for_model(model), CameraFrames.space(model)
@@ -108,7 +110,8 @@ class Rank2RewardWrapper(gym.Wrapper):
         """Set the goal that goal-conditioned networks are given from the next step on."""
         goal = np.asarray(goal)
         spec = self.reward_fn.spec
-        assert spec is not None and spec.goal, "the networks are not goal-conditioned"
+        if not (spec is not None and spec.goal):
+            raise ValueError("the networks are not goal-conditioned")
         spec.check_batch(np.stack([goal, goal])[None], what="goal")
         self.goal = goal
 
@@ -124,13 +127,14 @@ class Rank2RewardWrapper(gym.Wrapper):
         if self.goal is not None:
             reward_input = np.stack([reward_input, self.goal])
         terms = self.reward_fn(reward_input[None], what="reward input")
-        info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking[0]), float(terms.disc[0])
+        info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking_term[0]), float(terms.disc_term[0])
         info[REWARD_INPUT_KEY] = reward_input
         return obs, float(terms.reward[0]), terminated, truncated, info
 
     def load_discriminator_state(self, state_dict: dict) -> None:
         """Copy new discriminator weights in (how the callback updates copies in subprocesses)."""
-        assert self.reward_fn.disc is not None, "this reward has no discriminator"
+        if not (self.reward_fn.disc is not None):
+            raise ValueError("this reward has no discriminator")
         self.reward_fn.disc.load_state_dict(state_dict)
 
 
@@ -191,6 +195,6 @@ class Rank2RewardVecWrapper(VecEnvWrapper):
                 next_states[i] = spec.select(infos[i]["terminal_observation"])
         terms = self.reward_fn(next_states, what="observations")
         for i, info in enumerate(infos):
-            info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking[i]), float(terms.disc[i])
+            info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking_term[i]), float(terms.disc_term[i])
             info[REWARD_INPUT_KEY] = next_states[i]
         return obs, terms.reward, dones, infos

@@ -31,10 +31,10 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_rank2reward.callbacks import DiscriminatorCallback, RewardLink
+from sb3_rank2reward.data import is_array_input, load_trajectory_arrays, read_expert
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
-from sb3_rank2reward.video import uses_camera
 from sb3_rank2reward.wrappers import Rank2RewardWrapper
 
 
@@ -64,7 +64,7 @@ class Rank2RewardZooWrapper(Rank2RewardWrapper):
         >>> env = Rank2RewardZooWrapper(gym.make("Pendulum-v1"), ranker_dir="runs/ranker")  # doctest: +SKIP
 
     :param env: the environment (rl-zoo3 passes each sub-environment, already inside its ``Monitor``)
-    :param ranker_dir: a directory written by :meth:`~sb3_rank2reward.base.RewardModel.save` of a ranker;
+    :param ranker_dir: a directory written by :meth:`~sb3_rank2reward.reward_model.RewardModel.save` of a ranker;
         ``None`` for rewards without a ranking term (``gail``, ``airl``), which then need ``disc_dir``
     :param disc_dir: a saved discriminator to start from; ``None`` for a fresh one
     :param method: which reward (see :data:`~sb3_rank2reward.reward.METHODS`)
@@ -93,8 +93,7 @@ class Rank2RewardZooWrapper(Rank2RewardWrapper):
         if ranker is None and disc is None and method != "env":
             raise ValueError(f"method {method!r} needs ranker_dir (a saved ranker) or disc_dir (a saved discriminator)")
         reward = LearnedReward(ranker, disc, method=method, alpha=alpha)
-        camera = reward.is_learned and uses_camera(ranker if ranker is not None else disc)
-        super().__init__(env, reward=reward, reward_input_fn="camera" if camera else None)
+        super().__init__(env, reward=reward, reward_input_fn="camera" if reward.reads_camera else None)
 
 
 class ZooDiscriminatorCallback(DiscriminatorCallback):
@@ -119,13 +118,11 @@ class ZooDiscriminatorCallback(DiscriminatorCallback):
     """
 
     def __init__(self, expert: str, save_dir: str | None = None, skip_bad: bool = False, **kwargs: Any) -> None:
-        from sb3_rank2reward.cli import _is_array_input, load_trajectory_arrays
-
         self.expert_path = expand_path(expert)
         if not self.expert_path.exists():
             raise FileNotFoundError(f"{self.expert_path}: expert data for the discriminator not found")
         self.skip_bad = skip_bad
-        arrays = load_trajectory_arrays(self.expert_path) if _is_array_input(self.expert_path) else None
+        arrays = load_trajectory_arrays(self.expert_path) if is_array_input(self.expert_path) else None
         super().__init__(arrays, **kwargs)
         self.save_dir = None if save_dir is None else expand_path(save_dir)
 
@@ -135,15 +132,9 @@ class ZooDiscriminatorCallback(DiscriminatorCallback):
         super()._init_callback()
 
     def _read_videos(self, reward: LearnedReward) -> list[np.ndarray]:
-        from sb3_rank2reward.video import FramePreprocessing, read_trajectories
-
-        model = reward.ranker if reward.ranker is not None else reward.disc
-        if model is None:
+        if reward.input_model is None:
             return []  # method "env": nothing to train
-        preprocessing = FramePreprocessing.from_json(model.frame_preprocessing)
-        frames, _, _ = read_trajectories(self.expert_path, preprocessing, skip_bad=self.skip_bad,
-                                         encoder=model.input_encoder)
-        return frames
+        return read_expert(self.expert_path, reward.input_model, skip_bad=self.skip_bad)
 
     def _on_training_end(self) -> None:
         if self.save_dir is not None and self.link is not None and self.reward_fn.disc is not None:

@@ -10,8 +10,9 @@ import sb3_rank2reward.video.reader as reader
 from sb3_rank2reward import Discriminator, LearnedReward, Rank2RewardWrapper, Ranker
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.networks import ImageEncoder
+from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.spaces import InputSpec
-from sb3_rank2reward.video import CameraFrames, FrozenEncoder, write_video
+from sb3_rank2reward.video import FrozenEncoder, write_video
 from tests.test_video import moving_square
 
 

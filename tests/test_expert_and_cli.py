@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from sb3_rank2reward import Ranker
-from sb3_rank2reward.cli import load_trajectory_arrays, main
+from sb3_rank2reward.cli import main
+from sb3_rank2reward.data import load_trajectory_arrays
 from sb3_rank2reward.demo import reference_returns
 from sb3_rank2reward.experts import collect_pendulum_demos
 

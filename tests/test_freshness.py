@@ -25,7 +25,7 @@ def assert_fresh(model, callback: DiscriminatorCallback) -> int:
     """Compare every stored reward with the current reward function of its stored next state."""
     buffer = model.replay_buffer
     reward_fn = callback.reward_fn
-    states = stored_reward_inputs(buffer, reward_fn.spec, callback.side)
+    states = stored_reward_inputs(buffer, reward_fn.spec, callback.reward_inputs)
     expected = reward_fn(states.reshape(-1, *reward_fn.spec.input_shape)).reward.reshape(len(states), buffer.n_envs)
     np.testing.assert_allclose(buffer.rewards[: len(states)], expected, atol=1e-5, rtol=0)
     return len(states)
@@ -146,10 +146,10 @@ def test_reward_from_frames_while_policy_sees_states(pendulum_demos):
     callback = DiscriminatorCallback(frames, train_freq=40, gradient_steps=2, batch_size=32)
     check_before_every_gradient_step(model, callback)
     model.learn(300, callback=callback)
-    assert callback.side is not None and model.replay_buffer.full
+    assert callback.reward_inputs is not None and model.replay_buffer.full
     # the side buffer holds the frames of the stored next states, slot for slot
     next_obs = model.replay_buffer.next_observations
-    np.testing.assert_array_equal(callback.side.states[7, 1], angle_image(next_obs[7, 1]))
+    np.testing.assert_array_equal(callback.reward_inputs.states[7, 1], angle_image(next_obs[7, 1]))
     assert_fresh(model, callback)
 
 

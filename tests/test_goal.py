@@ -9,9 +9,9 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardVecWrapper, Rank2RewardWrapper, fit_ranker
+from sb3_rank2reward.analysis.reward_curves import reward_curves
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.discriminator import ExpertSampler
-from sb3_rank2reward.evaluation import reward_curves
 from sb3_rank2reward.ranker import with_goal
 from sb3_rank2reward.video import write_video
 from tests.test_freshness import assert_fresh, check_before_every_gradient_step, tiny
@@ -74,8 +74,8 @@ def test_goal_conditioned_rank2reward_stays_fresh(pendulum_demos):
     callback = DiscriminatorCallback(trajs, train_freq=40, gradient_steps=2, batch_size=32)
     check_before_every_gradient_step(model, callback)
     model.learn(300, callback=callback)
-    assert callback.side is not None and callback.n_updates >= 3
-    np.testing.assert_array_equal(callback.side.states[5, 0, 1], upright), "the goal is stored with each state"
+    assert callback.reward_inputs is not None and callback.n_updates >= 3
+    np.testing.assert_array_equal(callback.reward_inputs.states[5, 0, 1], upright), "the goal is stored with each state"
     assert_fresh(model, callback)
 
 

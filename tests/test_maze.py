@@ -9,8 +9,7 @@ import torch
 from stable_baselines3 import SAC
 
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardWrapper, fit_ranker
-from sb3_rank2reward.envs import GOAL, MAZE_ID, START, TwoWallMazeEnv
-from sb3_rank2reward.envs.maze_landscape import (
+from sb3_rank2reward.analysis.maze_landscape import (
     Panel,
     evaluate_on_grid,
     figure_png,
@@ -19,6 +18,7 @@ from sb3_rank2reward.envs.maze_landscape import (
     position_grid,
     visited_positions,
 )
+from sb3_rank2reward.envs import GOAL, MAZE_ID, START, TwoWallMazeEnv
 from sb3_rank2reward.experts import MazeExpert, collect_maze_demos, run_episode
 
 
@@ -113,7 +113,7 @@ def test_opening_lets_the_point_pass():
 def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match="goal"):
         TwoWallMazeEnv(goal=(0.33, 0.5))  # inside the left wall
-    with pytest.raises(AssertionError, match="max_step"):
+    with pytest.raises(ValueError, match="max_step"):
         TwoWallMazeEnv(max_step=0.0)
     with pytest.raises(ValueError, match="finite"):
         env = TwoWallMazeEnv()

@@ -6,7 +6,8 @@ import pytest
 pytest.importorskip("metaworld")
 
 from sb3_rank2reward.cli import main
-from sb3_rank2reward.experts.metaworld import needs_flip, record_metaworld_demos
+from sb3_rank2reward.envs.metaworld import needs_flip
+from sb3_rank2reward.experts.metaworld import record_metaworld_demos
 from sb3_rank2reward.video import read_trajectories
 
 
@@ -56,7 +57,7 @@ def test_reward_during_rl_sees_frames_preprocessed_as_the_rankers_training_frame
 
     # the environment as `sb3-r2r train` builds it, replaying the recorded episode (same seed, same expert)
     env = wrap_reward(make_task_env("reach-v3", seed=7, render=True, recording=recording, max_episode_steps=151),
-                      LearnedReward(ranker, None, method="ranking_only"), ranker)
+                      LearnedReward(ranker, None, method="ranking_only"))
     policy = expert_policy("reach-v3")
     obs, _ = env.reset()
     live = []

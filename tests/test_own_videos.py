@@ -15,8 +15,8 @@ import pytest
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.experts import collect_pendulum_demos
+from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.video import (
-    CameraFrames,
     FramePreprocessing,
     MemoryBudgetError,
     VideoError,

@@ -23,8 +23,8 @@ def test_rank2reward_formula(pendulum_ranker, pendulum_disc, states, alpha):
     log_p, logit_d, _ = expected_parts(pendulum_ranker, pendulum_disc, states)
     terms = LearnedReward(pendulum_ranker, pendulum_disc, alpha=alpha)(states)
     np.testing.assert_allclose(terms.reward, log_p + alpha * logit_d, atol=1e-6)
-    np.testing.assert_allclose(terms.ranking, log_p, atol=1e-6)
-    np.testing.assert_allclose(terms.disc, logit_d, atol=1e-6)
+    np.testing.assert_allclose(terms.ranking_term, log_p, atol=1e-6)
+    np.testing.assert_allclose(terms.disc_term, logit_d, atol=1e-6)
     assert terms.reward.dtype == np.float32 and terms.reward.shape == (len(states),)
 
 
@@ -41,7 +41,7 @@ def test_missing_networks_and_unknown_method(pendulum_ranker, pendulum_disc):
         LearnedReward(None, pendulum_disc, "rank2reward")
     with pytest.raises(ValueError, match="needs a discriminator"):
         LearnedReward(pendulum_ranker, None, "airl")
-    with pytest.raises(AssertionError, match="method must be one of"):
+    with pytest.raises(ValueError, match="method must be one of"):
         LearnedReward(pendulum_ranker, pendulum_disc, "vail")
     other = Discriminator.from_expert([np.zeros((4, 5), np.float32)])
     with pytest.raises(ValueError, match="discriminator takes"):
@@ -57,8 +57,8 @@ def test_terms_are_clipped(pendulum_ranker, pendulum_disc):
         terms = LearnedReward(pendulum_ranker, pendulum_disc)(np.zeros((3, 3), np.float32))
     finally:
         pendulum_ranker.offset.copy_(pendulum_ranker_offset)
-    np.testing.assert_allclose(terms.disc, LOGIT_CLIP, rtol=1e-6)
-    np.testing.assert_allclose(terms.ranking, np.log(1e-5), rtol=1e-4)
+    np.testing.assert_allclose(terms.disc_term, LOGIT_CLIP, rtol=1e-6)
+    np.testing.assert_allclose(terms.ranking_term, np.log(1e-5), rtol=1e-4)
     assert np.isfinite(terms.reward).all()
 
 

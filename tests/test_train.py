@@ -12,7 +12,7 @@ from sb3_rank2reward.discriminator import ExpertSampler
 from sb3_rank2reward.experts import collect_pendulum_demos
 from sb3_rank2reward.reward import METHODS
 from sb3_rank2reward.training import TrainConfig
-from sb3_rank2reward.training.evaluation import SuccessEvalCallback
+from sb3_rank2reward.training.policy_eval import SuccessEvalCallback
 from sb3_rank2reward.training.run import TrainingRun
 
 TINY = ["--steps", "240", "--learning-starts", "60", "--eval-freq", "120", "--eval-episodes", "1",

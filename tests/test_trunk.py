@@ -64,7 +64,7 @@ def test_cached_features_keep_every_reward_fresh_after_wraparound(frames_and_ran
     counter = check_before_every_gradient_step(model, callback)
     model.learn(400, callback=callback)
     assert model.replay_buffer.full and callback.n_updates >= 5 and counter["train_calls"] > 50
-    side = callback.side
+    side = callback.reward_inputs
     assert side is not None and side.states.dtype == np.float16
     # the cached features are the trunk's features of each stored next state's frame, slot for slot
     next_obs = model.replay_buffer.next_observations
@@ -97,14 +97,14 @@ def test_training_run_splits_the_ranker_and_resumes_with_the_same_cached_feature
         assert first.reward.disc.spec.kind == "vector", "D reads the trunk's features"
         first.train()
         saved = first.model.replay_buffer.pos
-        cached = np.load(tmp_path / "run" / "checkpoint" / "callback" / "callback_arrays.npz")["side_states"]
+        cached = np.load(tmp_path / "run" / "checkpoint" / "callback" / "callback_arrays.npz")["reward_inputs"]
     finally:
         first.close()
     assert cached.dtype == np.float16 and np.abs(cached[:saved]).sum() > 0
     run = TrainingRun(TrainConfig(steps=140, **base), resume=True)
     try:
         run.train()
-        callback_side = np.load(tmp_path / "run" / "checkpoint" / "callback" / "callback_arrays.npz")["side_states"]
+        callback_side = np.load(tmp_path / "run" / "checkpoint" / "callback" / "callback_arrays.npz")["reward_inputs"]
         np.testing.assert_array_equal(callback_side[:saved], cached[:saved])
         # and the features written after resuming come from the same trunk: recompute one from its frame
         env = run.env.envs[0]
@@ -136,7 +136,7 @@ def test_metaworld_renders_without_reflections():
     pytest.importorskip("metaworld")
     import mujoco
 
-    from sb3_rank2reward.experts.metaworld import make_metaworld_env
+    from sb3_rank2reward.envs.metaworld import make_metaworld_env
 
     env = make_metaworld_env("reach-v3", size=32)
     try:

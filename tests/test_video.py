@@ -11,8 +11,8 @@ import pytest
 
 from sb3_rank2reward import Discriminator, Rank2RewardWrapper, Ranker, fit_ranker
 from sb3_rank2reward.cli import main
+from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.video import (
-    CameraFrames,
     FramePreprocessing,
     VideoError,
     discover,

@@ -14,8 +14,8 @@ def test_wrapper_reward_and_info(pendulum_ranker, pendulum_disc):
     obs, reward, _, _, info = env.step(env.action_space.sample())
     terms = LearnedReward(pendulum_ranker, pendulum_disc, alpha=0.5)(obs[None])
     assert reward == pytest.approx(float(terms.reward[0]), abs=1e-6)
-    assert info["r2r_ranking"] == pytest.approx(float(terms.ranking[0]), abs=1e-6)
-    assert info["r2r_disc"] == pytest.approx(float(terms.disc[0]), abs=1e-6)
+    assert info["r2r_ranking"] == pytest.approx(float(terms.ranking_term[0]), abs=1e-6)
+    assert info["r2r_disc"] == pytest.approx(float(terms.disc_term[0]), abs=1e-6)
     assert info["env_reward"] <= 0.0
     np.testing.assert_array_equal(info["r2r_reward_input"], obs)
 

@@ -98,10 +98,14 @@ class TwoWallMazeEnv(gym.Env):
         render_mode: str | None = None,
         image_size: int = 64,
     ) -> None:
-        assert max_step > 0, f"max_step must be positive, not {max_step}"
-        assert goal_radius > 0, f"goal_radius must be positive, not {goal_radius}"
-        assert render_mode in (None, "rgb_array"), f"render_mode must be None or 'rgb_array', not {render_mode!r}"
-        assert image_size >= 8, f"image_size must be at least 8 pixels, not {image_size}"
+        if not (max_step > 0):
+            raise ValueError(f"max_step must be positive, not {max_step}")
+        if not (goal_radius > 0):
+            raise ValueError(f"goal_radius must be positive, not {goal_radius}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
+        if not (image_size >= 8):
+            raise ValueError(f"image_size must be at least 8 pixels, not {image_size}")
         self.max_step = float(max_step)
         self.start = np.array(start, dtype=np.float64)
         self.goal = np.array(goal, dtype=np.float64)

@@ -88,7 +88,8 @@ def collect_maze_demos(
     :return: ``{"states": [(T + 1, 2) float32], "returns": [float], "successes": [bool],
         "frames": [(T + 1, 64, 64, 3) uint8]}`` (``frames`` only when rendering); states include the initial one
     """
-    assert n_episodes > 0, f"n_episodes must be positive, not {n_episodes}"
+    if not (n_episodes > 0):
+        raise ValueError(f"n_episodes must be positive, not {n_episodes}")
     env = gym.make(MAZE_ID, render_mode="rgb_array" if render else None, max_episode_steps=max_episode_steps)
     expert = MazeExpert(env.unwrapped, noise=noise, seed=seed)
     kept: list[Episode] = []

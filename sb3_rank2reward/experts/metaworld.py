@@ -1,121 +1,12 @@
-"""Meta-World v3 tasks with fast, correctly oriented rendering, and their scripted experts as demo recorders."""
+"""The scripted experts of Meta-World v3 tasks, as recorders of demonstration videos."""
 
 from __future__ import annotations
 
 import gc
-import os
 
-import gymnasium as gym
 import numpy as np
 
-DEFAULT_CAMERA = "corner2"
-
-
-def needs_flip(camera: str) -> bool:
-    """Meta-World's corner cameras render upside down and mirrored (both axes flipped)."""
-    return camera.startswith("corner")
-
-
-def is_metaworld_task(name: str) -> bool:
-    """Whether ``name`` is a Meta-World v3 task (``"reach-v3"``...), not a gymnasium id."""
-    if not name.endswith("-v3") or "/" in name or ":" in name:
-        return False
-    try:
-        from metaworld.env_dict import ALL_V3_ENVIRONMENTS
-    except ImportError:
-        return False
-    return name in ALL_V3_ENVIRONMENTS
-
-
-class UprightRender(gym.Wrapper):
-    """
-    ``render()`` returns frames the right way up (corner cameras flipped on both axes), and checks they are not
-    blank. Expert videos are recorded through it and the reward's camera frames during RL come through it, so
-    both see the same picture.
-
-    :param env: a Meta-World env with ``render_mode="rgb_array"``
-    :param camera: its camera name
-    """
-
-    def __init__(self, env: gym.Env, camera: str) -> None:
-        super().__init__(env)
-        self.camera = camera
-        self.flip = needs_flip(camera)
-
-    def render(self) -> np.ndarray:
-        frame = self.env.render()
-        if not frame.any():
-            raise RuntimeError("the renderer returned a blank frame: an old rendering env was garbage-collected after "
-                               "this one started rendering; close and collect old envs (env.close(); gc.collect()) "
-                               "before making new ones")
-        return np.ascontiguousarray(frame[::-1, ::-1]) if self.flip else frame
-
-
-class MetaWorldTask(gym.Wrapper):
-    """
-    A Meta-World task whose goal and object positions are drawn afresh at every reset from the env's own seeded
-    generator ("random initial states", as in the paper), with the goal visible in the observation.
-    ``reset(seed=s)`` reseeds that generator (Meta-World itself ignores the argument), so evaluation episodes
-    can start from the same states every time.
-
-    :param env: a raw Meta-World v3 env on which ``set_task`` was called once
-    :param seed: seeds the positions drawn at each reset
-    """
-
-    def __init__(self, env: gym.Env, seed: int) -> None:
-        super().__init__(env)
-        base = env.unwrapped
-        base._partially_observable = False  # the policy sees the goal (Meta-World's "goal-observable" variant)
-        base.__dict__.pop("sawyer_observation_space", None)  # a cached property: recomputed with the goal bounds
-        base.observation_space = base.sawyer_observation_space
-        self.observation_space = base.observation_space
-        base._freeze_rand_vec = False
-        base.seeded_rand_vec = True
-        base.seed(seed)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
-            self.env.unwrapped.seed(seed)
-        return self.env.reset(options=options)
-
-
-def make_metaworld_env(
-    task: str, seed: int = 0, camera: str = DEFAULT_CAMERA, size: int = 84, max_episode_steps: int | None = None
-) -> gym.Env:
-    """
-    A single Meta-World v3 task (``"reach-v3"``...): goal and object positions drawn at each reset
-    (:class:`MetaWorldTask`), upright ``size`` x ``size`` RGB frames from ``camera`` (:class:`UprightRender`).
-
-    Shadows, multisampling and reflections are turned off before the first render: about 7 ms a frame instead
-    of 60-77 ms. Without reflections the frames differ by 0.05 mean absolute pixel value (of 255); the other
-    passes (skybox, fog, haze) change the picture and stay on. Expert videos and the reward's camera frames
-    both come from here, so both have the same settings. The software renderer gets one thread per process
-    (``LP_NUM_THREADS``, unless set), so that parallel workers do not oversubscribe the cores.
-
-    :param task: the task name
-    :param seed: seeds the positions drawn at each reset
-    :param camera: the camera name
-    :param size: frame width and height
-    :param max_episode_steps: episode length (default 500, Meta-World's own)
-    """
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("LP_NUM_THREADS", "1")  # Mesa's llvmpipe; read when the first GL context is made
-    import metaworld
-    import mujoco
-    from metaworld.env_dict import ALL_V3_ENVIRONMENTS
-
-    if not is_metaworld_task(task):
-        raise ValueError(f"{task!r} is not a Meta-World v3 task (e.g. 'reach-v3')")
-    env = ALL_V3_ENVIRONMENTS[task](render_mode="rgb_array", camera_name=camera, width=size, height=size)
-    env.set_task(metaworld.MT1(task, seed=seed).train_tasks[0])  # Meta-World refuses to reset before a set_task
-    quality = env.model.vis.quality
-    quality.shadowsize = 0
-    quality.offsamples = 0
-    # the scene exists once the off-screen viewer does; creating it now puts the flag in place before any frame
-    viewer = env.mujoco_renderer._get_viewer("rgb_array")
-    viewer.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-    limit = min(max_episode_steps or env.max_path_length, env.max_path_length)
-    return UprightRender(gym.wrappers.TimeLimit(MetaWorldTask(env, seed), limit), camera)
+from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, make_metaworld_env
 
 
 def expert_policy(task: str):

@@ -23,7 +23,8 @@ from sb3_rank2reward.store.format import (
     write_index,
 )
 from sb3_rank2reward.video.preprocess import FramePreprocessing
-from sb3_rank2reward.video.reader import VideoError, discover, read_trajectory
+from sb3_rank2reward.video.reader import read_trajectory
+from sb3_rank2reward.video.sources import VideoError, discover
 
 DEFAULT_SHARD_MB = 256.0
 

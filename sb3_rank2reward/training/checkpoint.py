@@ -55,7 +55,8 @@ class CheckpointEvery(BaseCallback):
     def __init__(self, folder: str | Path, save_freq: int, disc_callback: DiscriminatorCallback | None = None,
                  after_save: Callable[[int], None] | None = None) -> None:
         super().__init__()
-        assert save_freq > 0, "save_freq must be positive"
+        if not (save_freq > 0):
+            raise ValueError("save_freq must be positive")
         self.folder = Path(folder)
         self.save_freq = save_freq
         self.disc_callback = disc_callback

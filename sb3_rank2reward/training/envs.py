@@ -10,11 +10,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_rank2reward.base import RewardModel
-from sb3_rank2reward.experts.metaworld import DEFAULT_CAMERA, is_metaworld_task, make_metaworld_env
+from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, is_metaworld_task, make_metaworld_env
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.termination import FixedHorizon
-from sb3_rank2reward.video import FramePreprocessing, Recording, uses_camera
+from sb3_rank2reward.video import FramePreprocessing, Recording
 from sb3_rank2reward.wrappers import Rank2RewardWrapper
 
 
@@ -98,20 +97,18 @@ def make_task_env(
     return env
 
 
-def wrap_reward(env: gym.Env, reward: LearnedReward, model: RewardModel | None, fixed_horizon: bool = False,
+def wrap_reward(env: gym.Env, reward: LearnedReward, fixed_horizon: bool = False,
                 horizon: int | None = None) -> Rank2RewardWrapper:
     """
-    Put the learned reward on ``env``: from camera frames (preprocessed as ``model``'s training frames were) for
-    models trained on video, from the observation otherwise.
+    Put the learned reward on ``env``: from camera frames (preprocessed as the networks' training frames were)
+    for networks fitted on video, from the observation otherwise (:attr:`LearnedReward.reads_camera`).
 
     :param env: the task environment (rendering, for camera rewards)
     :param reward: the learned reward (or ``method="env"``)
-    :param model: the ranker or the discriminator (where the preprocessing is saved)
     :param fixed_horizon: episodes last ``horizon`` steps even when the env terminates (see
         :class:`~sb3_rank2reward.termination.FixedHorizon`), so that ending early is not rewarded
     :param horizon: the episode length for ``fixed_horizon`` (default: the env's time limit)
     """
-    camera = reward.is_learned and uses_camera(model)
     if fixed_horizon:
         env = FixedHorizon(env, horizon)
-    return Rank2RewardWrapper(env, reward=reward, reward_input_fn="camera" if camera else None)
+    return Rank2RewardWrapper(env, reward=reward, reward_input_fn="camera" if reward.reads_camera else None)

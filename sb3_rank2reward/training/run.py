@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, fields
 from pathlib import Path
 from typing import Any
 
@@ -19,18 +19,20 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_rank2reward.callbacks import DiscriminatorCallback
+from sb3_rank2reward.data import read_ranker_expert
 from sb3_rank2reward.discriminator import Discriminator
+from sb3_rank2reward.envs.metaworld import is_metaworld_task
 from sb3_rank2reward.ranker import Ranker
-from sb3_rank2reward.reward import METHODS, LearnedReward
+from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.termination import TerminationBiasCheck
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
+from sb3_rank2reward.training.config import TrainConfig
 from sb3_rank2reward.training.envs import make_task_env, wrap_reward
-from sb3_rank2reward.training.evaluation import SuccessEvalCallback, plot_learning_curve
+from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, plot_learning_curve
 from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
-from sb3_rank2reward.trunk import DISC_INPUTS, can_split, split_ranker
-from sb3_rank2reward.video import Recording, uses_camera
+from sb3_rank2reward.trunk import can_split, split_ranker
+from sb3_rank2reward.video import Recording
 
-ALGOS = ("sac", "td3", "tqc", "ppo")
 CONFIG_FILE = "config.json"
 RESULT_FILE = "result.json"
 EVAL_FILE = "eval.csv"
@@ -40,98 +42,6 @@ FINAL_DIR = "final"
 EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never overlap with training ones
 # settings that may change between an interrupted run and its resumption
 RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env"}
-
-
-@dataclass
-class TrainConfig:
-    """
-    Everything that defines a training run (saved as ``RUN_DIR/config.json``).
-
-    :param env: a Meta-World v3 task (``"reach-v3"``) or a gymnasium id
-    :param out: the run directory
-    :param ranker: the ranker directory (needed by every method but ``env``; its input defines the reward's
-        input: camera frames for rankers trained on video, the observation otherwise)
-    :param method: the reward, one of :data:`~sb3_rank2reward.reward.METHODS`
-    :param algo: ``sac``, ``td3``, ``tqc`` (sb3-contrib) or ``ppo``
-    :param steps: total environment steps
-    :param seed: seeds the learner, the discriminator and the environments
-    :param n_envs: sub-environments
-    :param alpha: weight of the discriminator term of ``rank2reward``
-    :param expert: expert videos or arrays for the discriminator's positives (default: the ranker's input)
-    :param max_episode_steps: episode length (default: 150 for Meta-World, the env's own otherwise)
-    :param eval_freq: environment steps between evaluations
-    :param eval_episodes: episodes per evaluation
-    :param checkpoint_freq: environment steps between checkpoints
-    :param disc_train_freq: environment steps between discriminator updates
-    :param disc_gradient_steps: gradient steps per discriminator update
-    :param disc_learning_starts: no discriminator update before this many steps
-    :param disc_batch_size: expert and policy states per discriminator gradient step (each)
-    :param disc_input: for rankers of camera frames: ``"trunk"``, the ranker is split at its convolutional
-        trunk and D is an MLP on the trunk's cached features (one CNN pass per frame, cheap updates and
-        relabelling); ``"frames"``, D has a CNN of its own on the frames
-    :param disc_mixup: train D on mixup of expert and policy states (``lam ~ Beta(1, 1)``), which keeps its
-        logits graded instead of saturated
-    :param learning_starts: off-policy learners: random steps before learning
-    :param learning_rate: the learner's learning rate
-    :param batch_size: the learner's batch size
-    :param buffer_size: replay buffer size (default: ``min(steps, 1_000_000)``)
-    :param net_arch: hidden layers of the policy and value networks
-    :param camera: override the recording's camera (Meta-World)
-    :param frame_size: override the recording's frame size
-    :param verbose: 1 prints evaluations and discriminator updates
-    :param fixed_horizon: episodes last their full length even when the env terminates (the final state is
-        kept and scored until the time limit), so that ending early is not rewarded; see
-        :class:`~sb3_rank2reward.termination.FixedHorizon`. Without it, a warning is given when episodes end early
-        while every reward is negative
-    :param vec_env: ``"dummy"`` runs the sub-environments in this process, ``"subproc"`` one process each
-    """
-
-    env: str
-    out: str
-    ranker: str | None = None
-    method: str = "rank2reward"
-    algo: str = "sac"
-    steps: int = 50_000
-    seed: int = 0
-    n_envs: int = 1
-    alpha: float = 1.0
-    expert: str | None = None
-    max_episode_steps: int | None = None
-    eval_freq: int = 5000
-    eval_episodes: int = 10
-    checkpoint_freq: int = 10_000
-    disc_train_freq: int = 2000
-    disc_gradient_steps: int = 20
-    disc_learning_starts: int = 0
-    disc_batch_size: int = 256
-    disc_input: str = "trunk"
-    disc_mixup: bool = False
-    learning_starts: int = 1000
-    learning_rate: float = 3e-4
-    batch_size: int = 256
-    buffer_size: int | None = None
-    net_arch: list[int] = field(default_factory=lambda: [256, 256])
-    camera: str | None = None
-    frame_size: int | None = None
-    verbose: int = 0
-    fixed_horizon: bool = False
-    vec_env: str = "dummy"
-
-    def __post_init__(self) -> None:
-        assert self.method in METHODS, f"method must be one of {METHODS}, not {self.method!r}"
-        assert self.algo in ALGOS, f"algo must be one of {ALGOS}, not {self.algo!r}"
-        assert self.steps > 0 and self.n_envs > 0, "steps and n_envs must be positive"
-        if self.disc_input not in DISC_INPUTS:
-            raise ValueError(f"disc_input must be one of {DISC_INPUTS}, not {self.disc_input!r}")
-        assert self.vec_env in ("dummy", "subproc"), f"vec_env must be 'dummy' or 'subproc', not {self.vec_env!r}"
-        if self.method != "env" and self.ranker is None:
-            raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
-
-    @classmethod
-    def from_json(cls, data: dict[str, Any]) -> TrainConfig:
-        """Rebuild from ``asdict`` output, ignoring unknown keys."""
-        names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names})
 
 
 def _learner_class(algo: str) -> type[BaseAlgorithm]:
@@ -145,8 +55,6 @@ def _learner_class(algo: str) -> type[BaseAlgorithm]:
 
 
 def _max_episode_steps(config: TrainConfig) -> int | None:
-    from sb3_rank2reward.experts.metaworld import is_metaworld_task
-
     if config.max_episode_steps is None and is_metaworld_task(config.env):
         return 150  # the expert videos end 10 steps after success (36-118 steps in); Meta-World's 500 wastes budget
     return config.max_episode_steps
@@ -156,59 +64,6 @@ def _recording(config: TrainConfig) -> Recording:
     saved = Recording.load(config.ranker) if config.ranker else None
     return Recording(env=config.env, camera=config.camera or (saved.camera if saved else None),
                      frame_size=config.frame_size or (saved.frame_size if saved else None))
-
-
-def recorded_input(ranker_dir: str | Path) -> tuple[Path, int | None]:
-    """
-    The input a ranker was fitted on, as ``metrics.json`` records it: relative to the ranker directory (so that
-    a ranker and its videos can be copied together), else the absolute path it had.
-
-    :param ranker_dir: the ranker directory
-    :return: the path and the number of trajectories found there at fitting time (``None`` if not recorded)
-    :raises FileNotFoundError: neither path exists; the message names ``--expert``
-    """
-    ranker_dir = Path(ranker_dir)
-    metrics_file = ranker_dir / "metrics.json"
-    metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
-    recorded = [metrics[k] for k in ("input", "input_absolute") if metrics.get(k)]
-    if not recorded:
-        raise ValueError(f"{ranker_dir}: the ranker does not record its training input; pass --expert")
-    candidates = [ranker_dir / p if not Path(p).is_absolute() else Path(p) for p in recorded]
-    for candidate in candidates:
-        if candidate.exists():
-            return candidate, metrics.get("input_trajectories")
-    raise FileNotFoundError(
-        f"{ranker_dir}: the expert data it was fitted on is not here (looked for "
-        + " and ".join(str(c) for c in dict.fromkeys(candidates))
-        + "); pass --expert with the expert videos or arrays for the discriminator")
-
-
-def load_expert(config: TrainConfig, ranker: Ranker) -> list[np.ndarray]:
-    """
-    Expert trajectories for the discriminator's positives, read as the ranker's inputs were (its preprocessing
-    and encoder): ``config.expert``, or else the input the ranker was fitted on (see :func:`recorded_input`).
-    """
-    import warnings
-
-    from sb3_rank2reward.cli import _is_array_input, load_trajectory_arrays
-    from sb3_rank2reward.video import FramePreprocessing, read_trajectories
-
-    expected = None
-    if config.expert is None:
-        path, expected = recorded_input(config.ranker)
-    else:
-        path = Path(config.expert)
-        if not path.exists():
-            raise FileNotFoundError(f"{path}: expert data for the discriminator not found")
-    if _is_array_input(path):
-        frames = load_trajectory_arrays(path)
-    else:
-        preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
-        frames, _, _ = read_trajectories(path, preprocessing, encoder=ranker.input_encoder)
-    if expected is not None and len(frames) != expected:
-        warnings.warn(f"{path}: {len(frames)} expert trajectories, but the ranker was fitted on {expected} from "
-                      "there; pass --expert if these are not the right ones", stacklevel=2)
-    return frames
 
 
 class TrainingRun:
@@ -231,24 +86,23 @@ class TrainingRun:
             self.ranker = split_ranker(self.ranker)
         self.recording = _recording(config)
         self.reward = self._reward()
-        self.camera_model = self.ranker if self.ranker is not None else None
-        render = uses_camera(self.camera_model)
+        render = self.reward.reads_camera
         steps = _max_episode_steps(config)
 
         def make(rank: int):
             def thunk():
                 env = make_task_env(config.env, seed=config.seed * 100 + rank, render=render,
                                     recording=self.recording, max_episode_steps=steps)
-                return Monitor(wrap_reward(env, self.reward, self.camera_model, config.fixed_horizon, steps))
+                return Monitor(wrap_reward(env, self.reward, config.fixed_horizon, steps))
             return thunk
 
         thunks = [make(i) for i in range(config.n_envs)]
         self.env = CheckedSubprocVecEnv(thunks, name=config.env) if config.vec_env == "subproc" else DummyVecEnv(thunks)
         self.env.seed(config.seed)
-        eval_reward = self._eval_reward()
+        # the evaluation env computes the same reward, with the same D: in this process, it is the one trained
         self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=render,
                                                   recording=self.recording, max_episode_steps=steps),
-                                    eval_reward, self.camera_model, config.fixed_horizon, steps)
+                                    self.reward, config.fixed_horizon, steps)
         self.checkpoint = self.out / CHECKPOINT_DIR
         self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
         self.model = self._load_model() if self.resuming else self._new_model()
@@ -278,15 +132,6 @@ class TrainingRun:
         disc = (Discriminator.like(self.ranker, hidden_sizes=self.disc_hidden, seed=config.seed)
                 if config.method != "ranking_only" else None)
         return LearnedReward(self.ranker, disc, method=config.method, alpha=config.alpha)
-
-    def _eval_reward(self) -> LearnedReward:
-        # its own D, given the current weights before each evaluation
-        reward = self.reward
-        if reward.disc is None:
-            return reward
-        disc = Discriminator.like(self.ranker, hidden_sizes=self.disc_hidden)
-        disc.load_state_dict(reward.disc.state_dict())
-        return LearnedReward(reward.ranker, disc, method=reward.method, alpha=reward.alpha)
 
     def _algo_kwargs(self) -> dict[str, Any]:
         config = self.config
@@ -325,7 +170,8 @@ class TrainingRun:
             return None
         config = self.config
         return DiscriminatorCallback(
-            load_expert(config, self.ranker), train_freq=config.disc_train_freq,
+            read_ranker_expert(config.ranker, self.ranker, config.expert), reward_fn=self.reward,
+            train_freq=config.disc_train_freq,
             gradient_steps=config.disc_gradient_steps, batch_size=config.disc_batch_size,
             learning_starts=config.disc_learning_starts, use_mixup=config.disc_mixup, seed=config.seed,
             resume_from=self.checkpoint / CALLBACK_DIR if self.resuming else None, verbose=config.verbose)
@@ -340,10 +186,9 @@ class TrainingRun:
         config = self.config
         start = time.perf_counter()
         disc_callback = self._disc_callback()
-        sync = None if disc_callback is None else (lambda: disc_callback.reward_fn.disc.state_dict())
         stats = None if disc_callback is None else (lambda: disc_callback.last_stats)
         evaluation = SuccessEvalCallback(self.eval_env, eval_freq=config.eval_freq, n_episodes=config.eval_episodes,
-                                         csv_path=self.out / EVAL_FILE, sync_disc=sync, disc_stats=stats,
+                                         csv_path=self.out / EVAL_FILE, disc_stats=stats,
                                          seed=EVAL_SEED, verbose=config.verbose)
         evaluation.keep_rows_until(self.model.num_timesteps)
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,

@@ -1,22 +1,14 @@
-"""Video input: finding, sizing up and decoding trajectories, preprocessing frames, camera frames for the reward."""
+"""Video input: finding, sizing up and decoding trajectories, preprocessing frames, recording and writing videos."""
 
-from sb3_rank2reward.video.camera import CameraFrames, uses_camera
 from sb3_rank2reward.video.encoders import EncoderConfig, FeatureCache, FrozenEncoder
 from sb3_rank2reward.video.memory import MemoryBudgetError
 from sb3_rank2reward.video.preprocess import FramePreprocessing
-from sb3_rank2reward.video.reader import (
-    TrajectorySource,
-    VideoError,
-    discover,
-    natural_key,
-    read_trajectories,
-    read_trajectory,
-)
+from sb3_rank2reward.video.reader import read_trajectories, read_trajectory
 from sb3_rank2reward.video.recording import Recording
+from sb3_rank2reward.video.sources import TrajectorySource, VideoError, discover, natural_key
 from sb3_rank2reward.video.writer import write_video
 
 __all__ = [
-    "CameraFrames",
     "EncoderConfig",
     "FeatureCache",
     "FramePreprocessing",
@@ -29,6 +21,5 @@ __all__ = [
     "natural_key",
     "read_trajectories",
     "read_trajectory",
-    "uses_camera",
     "write_video",
 ]

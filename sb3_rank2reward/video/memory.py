@@ -15,6 +15,7 @@ import imageio.v3 as iio
 import numpy as np
 
 from sb3_rank2reward.video.preprocess import FramePreprocessing
+from sb3_rank2reward.video.sources import IMAGE_SUFFIXES, VideoError, discover
 
 GIB = 1024**3
 USABLE_SHARE = 0.8  # of the available memory, the most a corpus (and training on it) may plan to use
@@ -58,8 +59,6 @@ def probe(path: Path, kind: str, autorotate: bool = True) -> SourceInfo:
     :param kind: ``"video"`` or ``"frames"``
     :param autorotate: report the size as a player shows it (the display matrix applied)
     """
-    from sb3_rank2reward.video.reader import IMAGE_SUFFIXES, VideoError
-
     if kind == "frames":
         files = [p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")]
         try:
@@ -245,3 +244,28 @@ def check_corpus_memory(root: str | Path, estimate: CorpusEstimate, limit: int |
 
 def _gib(n_bytes: float) -> str:
     return f"{n_bytes / GIB:.2f} GiB" if n_bytes < GIB else f"{n_bytes / GIB:.1f} GiB"
+
+
+def with_default_size(preprocessing: FramePreprocessing, path: str | Path) -> tuple[FramePreprocessing, str | None]:
+    """
+    The preprocessing with a frame size added where none is given and the videos' frames are large (over
+    :data:`LARGE_FRAME` pixels on a side, judged from the first readable video under ``path``).
+
+    :param preprocessing: the preprocessing asked for
+    :param path: the videos
+    :return: the preprocessing to use, and a note for the user when a size was added (else ``None``)
+    """
+    if preprocessing.size is not None:
+        return preprocessing, None
+    width = height = 0
+    for source in discover(path)[0]:  # the first readable one; the bad ones are reported when read
+        try:
+            width, height = output_size(probe(source.path, source.kind, preprocessing.autorotate), preprocessing)
+            break
+        except VideoError:
+            continue
+    if max(width, height) <= LARGE_FRAME:
+        return preprocessing, None
+    note = (f"no --size given: frames of {width}x{height} pixels are resized to {DEFAULT_SIZE}x{DEFAULT_SIZE} "
+            "(the CNN is built for small frames; pass --size to choose)")
+    return FramePreprocessing(**{**preprocessing.to_json(), "size": (DEFAULT_SIZE, DEFAULT_SIZE)}), note

@@ -36,10 +36,14 @@ class FramePreprocessing:
     trim_idle: float | None = None
 
     def __post_init__(self) -> None:
-        assert self.every >= 1, f"every must be >= 1, got {self.every}"
-        assert self.fps is None or self.fps > 0, f"fps must be positive, got {self.fps}"
-        assert self.crop is None or (len(self.crop) == 4 and min(self.crop[2:]) > 0), f"bad crop {self.crop}"
-        assert self.size is None or (len(self.size) == 2 and min(self.size) > 0), f"bad size {self.size}"
+        if not (self.every >= 1):
+            raise ValueError(f"every must be >= 1, got {self.every}")
+        if not (self.fps is None or self.fps > 0):
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        if not (self.crop is None or (len(self.crop) == 4 and min(self.crop[2:]) > 0)):
+            raise ValueError(f"bad crop {self.crop}")
+        if not (self.size is None or (len(self.size) == 2 and min(self.size) > 0)):
+            raise ValueError(f"bad size {self.size}")
         if self.trim_idle is not None and not 0 < self.trim_idle < 1:
             raise ValueError(f"trim_idle must be a share between 0 and 1 of a video's largest frame-to-frame change, "
                              f"got {self.trim_idle}")

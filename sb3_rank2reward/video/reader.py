@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import re
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import av
@@ -15,75 +13,8 @@ import numpy as np
 from sb3_rank2reward.video.encoders import FeatureCache, FrozenEncoder
 from sb3_rank2reward.video.memory import check_corpus_memory, display_rotation, estimate_corpus, probe
 from sb3_rank2reward.video.preprocess import FramePreprocessing
+from sb3_rank2reward.video.sources import IMAGE_SUFFIXES, TrajectorySource, VideoError, discover, natural_key
 from sb3_rank2reward.video.trim import idle_ends
-
-VIDEO_SUFFIXES = frozenset({".mp4", ".webm", ".mkv", ".avi", ".mov", ".gif"})
-IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg"})
-PASSED_OVER_SUFFIXES = frozenset({".json", ".txt", ".md", ".npy", ".npz", ".csv"})  # notes and side data
-
-
-class VideoError(ValueError):
-    """A trajectory that cannot be used; the message names the file and the reason."""
-
-
-def natural_key(name: str) -> list:
-    """Sort key under which ``frame_2`` comes before ``frame_10``."""
-    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
-
-
-@dataclass(frozen=True)
-class TrajectorySource:
-    """
-    One trajectory on disk: a video file, or a folder of image frames.
-
-    :param path: the file or folder
-    :param kind: ``"video"`` or ``"frames"``
-    """
-
-    path: Path
-    kind: str
-
-    @property
-    def name(self) -> str:
-        """The path, as named in messages."""
-        return str(self.path)
-
-
-def discover(root: str | Path) -> tuple[list[TrajectorySource], list[VideoError]]:
-    """
-    Find the trajectories under ``root``: each video file is one, each folder holding image files is one.
-
-    Folders are searched recursively, in natural order. Hidden files, notes and side data (json, txt, md, npy,
-    npz, csv) are passed over; any other file is reported as not being a video.
-
-    :param root: a folder, or a single video file
-    :return: the trajectories found, and the problems met (files that are neither videos nor frames)
-    """
-    root = Path(root)
-    if not root.exists():
-        raise FileNotFoundError(f"{root}: no such file or folder")
-    if root.is_file():
-        if root.suffix.lower() not in VIDEO_SUFFIXES:
-            raise VideoError(f"{root}: not a video file (expected one of {sorted(VIDEO_SUFFIXES)})")
-        return [TrajectorySource(root, "video")], []
-    sources: list[TrajectorySource] = []
-    problems: list[VideoError] = []
-    _walk(root, sources, problems)
-    return sources, problems
-
-
-def _walk(folder: Path, sources: list[TrajectorySource], problems: list[VideoError]) -> None:
-    entries = sorted((p for p in folder.iterdir() if not p.name.startswith(".")), key=lambda p: natural_key(p.name))
-    images = [p for p in entries if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES]
-    if images:
-        sources.append(TrajectorySource(folder, "frames"))
-    for entry in entries:
-        if entry.is_dir():
-            _walk(entry, sources, problems)
-        elif entry.suffix.lower() in VIDEO_SUFFIXES:
-            sources.append(TrajectorySource(entry, "video"))
-        elif entry.suffix.lower() not in IMAGE_SUFFIXES and entry.suffix.lower() not in PASSED_OVER_SUFFIXES:
-            problems.append(VideoError(f"{entry}: not a video or image file (suffix {entry.suffix or 'none'!r})"))
 
 
 def iter_video_frames(path: Path, every: int = 1, fps: float | None = None, autorotate: bool = True,
@@ -137,7 +68,7 @@ def iter_image_frames(folder: Path, every: int = 1) -> Iterator[np.ndarray]:
     files = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")),
                    key=lambda p: natural_key(p.name))
     shape = None
-    for i, file in enumerate(files[::every]):
+    for file in files[::every]:
         try:
             image = np.asarray(iio.imread(file))
         except Exception as error:  # imageio raises several types for unreadable images
@@ -152,7 +83,6 @@ def iter_image_frames(folder: Path, every: int = 1) -> Iterator[np.ndarray]:
             raise VideoError(f"{file}: frame is {image.shape[1]}x{image.shape[0]}, but {first} is "
                              f"{shape[1]}x{shape[0]}; frames of one trajectory must have one size")
         yield image
-        del i
 
 
 def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing | None = None,

@@ -25,8 +25,8 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 20.0, 
     """
     path = Path(path)
     frames = np.asarray(frames)
-    assert frames.ndim == 4 and frames.shape[-1] == 3 and frames.dtype == np.uint8, (
-        f"frames must be (T, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
+    if not (frames.ndim == 4 and frames.shape[-1] == 3 and frames.dtype == np.uint8):
+        raise ValueError(f"{path}: frames must be (T, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     try:

@@ -36,7 +36,8 @@ def position_grid(resolution: int = 48) -> tuple[np.ndarray, np.ndarray]:
     :return: the centres along one axis, shape ``(resolution,)``, and all positions, shape
         ``(resolution * resolution, 2)`` float32, row ``i`` of the grid at ``y = centres[i]`` (bottom row first)
     """
-    assert resolution >= 2, f"resolution must be at least 2, not {resolution}"
+    if not (resolution >= 2):
+        raise ValueError(f"resolution must be at least 2, not {resolution}")
     centres = (np.arange(resolution) + 0.5) / resolution
     xs, ys = np.meshgrid(centres, centres)
     return centres, np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float32)
@@ -79,7 +80,8 @@ def maze_landscapes(
     :return: a dict with ``"p_rf"`` (with a ranker), ``"disc"`` (with a discriminator) and ``"reward"`` (with
         both), each of shape ``(resolution, resolution)``
     """
-    assert ranker is not None or disc is not None, "give a ranker, a discriminator or both"
+    if not (ranker is not None or disc is not None):
+        raise ValueError("give a ranker, a discriminator or both")
     maps: dict[str, np.ndarray] = {}
     if ranker is not None:
         ranking = LearnedReward(ranker, None, method="ranking_only")
@@ -191,7 +193,9 @@ def landscape_figure(panels: Sequence[Panel], env: TwoWallMazeEnv | None = None,
     """
     from matplotlib.figure import Figure
 
-    assert len(panels) > 0, "give at least one panel"
+    if not (len(panels) > 0):
+
+        raise ValueError("give at least one panel")
     env = TwoWallMazeEnv() if env is None else env
     ncols = min(ncols, len(panels))
     nrows = -(-len(panels) // ncols)

@@ -1,4 +1,4 @@
-"""The store's command-line steps: ``index-videos``, and ``fit-ranker STORE`` (alone or under ``torchrun``)."""
+"""``sb3-r2r index-videos``, and ``sb3-r2r fit-ranker STORE`` (alone or under ``torchrun``)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,17 @@ import json
 import sys
 from pathlib import Path
 
+import torch
+
+from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
+from sb3_rank2reward.cli.options import add_preprocessing_options, preprocessing_from_args
+from sb3_rank2reward.data import split_trajectories
+from sb3_rank2reward.distributed import DistInfo, init_distributed, shutdown
+from sb3_rank2reward.store.features import encode_store, features_path, load_store_encoder
+from sb3_rank2reward.store.fit import fit_ranker_from_store
 from sb3_rank2reward.store.format import INDEX_FILE, FrameStore, LazyTrajectories, read_index
+from sb3_rank2reward.store.indexing import DEFAULT_SHARD_MB, check_preprocessing, index_videos
+from sb3_rank2reward.video import FrozenEncoder
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
 
@@ -19,10 +29,7 @@ def is_store(path: Path) -> bool:
 
 def cmd_index_videos(args: argparse.Namespace) -> int:
     """``sb3-r2r index-videos``: decode and preprocess a corpus once into a store."""
-    from sb3_rank2reward.cli import _preprocessing
-    from sb3_rank2reward.store.indexing import index_videos
-
-    report = index_videos(args.videos, args.out, _preprocessing(args), skip_bad=args.skip_bad,
+    report = index_videos(args.videos, args.out, preprocessing_from_args(args), skip_bad=args.skip_bad,
                           shard_mb=args.shard_mb)
     recording = Recording.find(args.videos)
     if recording is not None and not (Path(args.out) / RECORDING_FILE).exists():
@@ -40,17 +47,12 @@ def cmd_index_videos(args: argparse.Namespace) -> int:
 
 def _asked_preprocessing(args: argparse.Namespace) -> FramePreprocessing | None:
     """The preprocessing the options ask for, or ``None`` where none was given (take the store's)."""
-    from sb3_rank2reward.cli import _preprocessing
-
-    asked = _preprocessing(args)
+    asked = preprocessing_from_args(args)
     return None if asked == FramePreprocessing() else asked
 
 
-def _open_input(args: argparse.Namespace, info):
+def _open_input(args: argparse.Namespace, info: DistInfo) -> tuple[FrameStore, FrozenEncoder | None]:
     """The store to train on (frames, or the encoder's features, computed first if needed) and its encoder."""
-    from sb3_rank2reward.store.features import encode_store, features_path, load_store_encoder
-    from sb3_rank2reward.store.indexing import check_preprocessing
-
     root = Path(args.input)
     asked = _asked_preprocessing(args)
     if asked is not None:
@@ -58,8 +60,6 @@ def _open_input(args: argparse.Namespace, info):
     if not args.encoder:
         store = FrameStore(root)
         return store, load_store_encoder(store)
-    from sb3_rank2reward.video import FrozenEncoder
-
     encoder = FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean,
                                       std=args.encoder_std, architecture=json.loads(args.encoder_arch))
     features = features_path(root, encoder)
@@ -70,13 +70,6 @@ def _open_input(args: argparse.Namespace, info):
 
 def cmd_fit_ranker_store(args: argparse.Namespace) -> int:
     """``sb3-r2r fit-ranker STORE``: train from a store; data-parallel when started by ``torchrun``."""
-    import torch
-
-    from sb3_rank2reward.cli import _split
-    from sb3_rank2reward.distributed import init_distributed, shutdown
-    from sb3_rank2reward.evaluation import plot_reward_curves, reward_curves
-    from sb3_rank2reward.store.fit import fit_ranker_from_store
-
     if args.threads:
         torch.set_num_threads(args.threads)
     info = init_distributed(args.dist_timeout, device=None if args.device == "auto" else args.device)
@@ -84,7 +77,7 @@ def cmd_fit_ranker_store(args: argparse.Namespace) -> int:
         store, encoder = _open_input(args, info)
         out = Path(args.out)
         names = store.sources
-        train_idx, val_idx = _split(len(store.trajectories), args.val_fraction, args.seed, names)
+        train_idx, val_idx = split_trajectories(len(store.trajectories), args.val_fraction, args.seed, names)
         checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
         if info.is_main and checkpoint.exists() and not args.resume:
             print(f"note: discarding the checkpoint of an earlier run, {checkpoint} (use --resume to continue it)")
@@ -114,3 +107,16 @@ def cmd_fit_ranker_store(args: argparse.Namespace) -> int:
         return 0
     finally:
         shutdown(info)
+
+
+def add_index_videos_command(commands: argparse._SubParsersAction) -> None:
+    """``index-videos``."""
+    index = commands.add_parser("index-videos", help="decode and preprocess videos once into a frame store "
+                                "(shards on disk) that fit-ranker reads with bounded memory")
+    index.add_argument("videos", help="folder of videos / frame folders (nested)")
+    index.add_argument("--out", required=True, help="store folder; an interrupted run resumes, new videos are added")
+    index.add_argument("--skip-bad", action="store_true", help="warn about bad files and go on without them")
+    index.add_argument("--shard-mb", type=float, default=DEFAULT_SHARD_MB,
+                       help="close a shard once it holds this many MiB (whole trajectories)")
+    add_preprocessing_options(index)
+    index.set_defaults(run=cmd_index_videos)

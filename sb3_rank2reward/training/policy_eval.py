@@ -6,6 +6,7 @@ import csv
 import io
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -90,14 +91,13 @@ class SuccessEvalCallback(BaseCallback):
     :func:`evaluate_policy_success`, log ``eval/*`` through the SB3 logger (TensorBoard) and append a row to
     ``csv_path``.
 
-    The evaluation env computes the learned reward with its own copy of the discriminator; ``sync_disc`` copies
-    the current weights in before each evaluation, so the learned return is that of the current reward.
+    The evaluation env should compute its learned reward with the discriminator being trained (the same
+    :class:`~sb3_rank2reward.reward.LearnedReward`), so that the learned return is that of the current reward.
 
     :param eval_env: the task env wrapped in :class:`~sb3_rank2reward.wrappers.Rank2RewardWrapper`
     :param eval_freq: environment steps (summed over sub-environments) between evaluations
     :param n_episodes: episodes per evaluation
     :param csv_path: where rows go (rows already there are kept: a resumed run goes on appending)
-    :param sync_disc: ``f() -> discriminator state dict or None``, called before each evaluation
     :param disc_stats: ``f() -> dict`` with ``acc_expert`` and ``acc_policy`` of D's last update (recorded with
         each evaluation as ``disc_acc_*``), or ``None``
     :param seed: evaluation episodes start from ``reset(seed=seed + i)``, the same at every evaluation
@@ -110,18 +110,17 @@ class SuccessEvalCallback(BaseCallback):
         eval_freq: int = 5000,
         n_episodes: int = 10,
         csv_path: str | Path | None = None,
-        sync_disc=None,
-        disc_stats=None,
+        disc_stats: Callable[[], dict[str, float]] | None = None,
         seed: int = 10_000,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        assert eval_freq > 0 and n_episodes > 0, "eval_freq and n_episodes must be positive"
+        if eval_freq <= 0 or n_episodes <= 0:
+            raise ValueError(f"eval_freq and n_episodes must be positive, not {eval_freq} and {n_episodes}")
         self.eval_env = eval_env
         self.eval_freq = eval_freq
         self.n_episodes = n_episodes
         self.csv_path = None if csv_path is None else Path(csv_path)
-        self.sync_disc = sync_disc
         self.disc_stats = disc_stats
         self.seed = seed
         self.rows: list[dict[str, float]] = [] if self.csv_path is None else read_eval_csv(self.csv_path)
@@ -146,9 +145,6 @@ class SuccessEvalCallback(BaseCallback):
 
     def evaluate(self) -> dict[str, Any]:
         """Evaluate now and record the row."""
-        state = self.sync_disc() if self.sync_disc is not None else None
-        if state is not None:
-            self.eval_env.load_discriminator_state(state)
         result = evaluate_policy_success(self.model.predict, self.eval_env, self.n_episodes, seed=self.seed)
         previous = self.rows[-1]["wall_seconds"] if self.rows else 0.0
         stats = self.disc_stats() if self.disc_stats is not None else {}

@@ -1,4 +1,4 @@
-"""Camera frames as the reward's input, preprocessed exactly as the ranker's training frames were."""
+"""The learned reward's input when it is not the observation: camera frames, preprocessed like the training frames."""
 
 from __future__ import annotations
 
@@ -7,14 +7,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_rank2reward.base import RewardModel
+from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.video.encoders import FrozenEncoder
 from sb3_rank2reward.video.preprocess import FramePreprocessing
-
-
-def uses_camera(model: RewardModel | None) -> bool:
-    """Whether a reward model was trained on video frames (so its input comes from the camera during RL)."""
-    return model is not None and (model.frame_preprocessing is not None or model.input_encoder is not None)
 
 
 class CameraFrames:

@@ -27,7 +27,8 @@ def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Seq
     :param trajectories: frame arrays, preprocessed as the ranker expects
     :param names: a name per trajectory (its file)
     """
-    assert len(trajectories) == len(names) > 0, "one name per trajectory, at least one trajectory"
+    if not (len(trajectories) == len(names) > 0):
+        raise ValueError("one name per trajectory, at least one trajectory")
     reward_fn = LearnedReward(ranker, None, method="ranking_only")
     goal = ranker.spec.goal
     per_video, true_goal, other_goal = [], [], []

@@ -1,0 +1,87 @@
+"""``sb3-r2r demo`` (the built-in Pendulum job) and ``sb3-r2r record-demos`` (scripted expert videos)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
+from sb3_rank2reward.experts import collect_pendulum_demos
+from sb3_rank2reward.reward import METHODS
+from sb3_rank2reward.video import FramePreprocessing, Recording, write_video
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """``sb3-r2r demo``: the built-in Pendulum job."""
+    torch.set_num_threads(1)
+    reference = reference_returns(args.eval_episodes)
+    print(f"Pendulum-v1, true return over {args.eval_episodes} evaluation episodes:")
+    print(f"  random policy    {reference['random']:8.1f}")
+    print(f"  scripted expert  {reference['expert']:8.1f}")
+    for method in args.methods:
+        for seed in args.seeds:
+            result = train_pendulum(method, seed=seed, steps=args.steps, n_demos=args.demos, alpha=args.alpha,
+                                    n_eval_episodes=args.eval_episodes)
+            row = result_row(result, reference)
+            print(f"  SAC + {method:<12} seed {seed}: {row['mean_return']:8.1f} ± {row['std_return']:.1f}  "
+                  f"(gap closed {row['gap_closed']:.2f}, {row['seconds']:.0f} s)", flush=True)
+    return 0
+
+
+def cmd_record_demos(args: argparse.Namespace) -> int:
+    """``sb3-r2r record-demos``: scripted expert videos (and states)."""
+    out = Path(args.out)
+    if args.env == "pendulum":
+        recording = Recording(env="Pendulum-v1", frame_size=args.size)
+        demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
+        resize = FramePreprocessing(size=(args.size, args.size))
+        episodes = [{"frames": resize.batch(f), "states": s} for f, s in zip(demos["frames"], demos["states"],
+                                                                             strict=True)]
+    else:
+        from sb3_rank2reward.experts.metaworld import record_metaworld_demos  # needs metaworld: imported on use
+
+        episodes = record_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
+                                          size=args.size, max_steps=args.max_steps)
+        recording = Recording(env=args.env, camera=args.camera, frame_size=args.size)
+    n_test = round(args.test_fraction * len(episodes))
+    for i, episode in enumerate(episodes):
+        split = "test" if i >= len(episodes) - n_test else "train"
+        write_video(out / split / f"{args.env}_{i:04d}.mp4", episode["frames"], fps=args.video_fps)
+        if args.save_states:
+            np.save(out / split / f"{args.env}_{i:04d}.states.npy", episode["states"])
+    recording.save(out)  # how to render live frames like these: read by fit-ranker, kept with the ranker
+    print(f"wrote {len(episodes) - n_test} train and {n_test} test videos of {args.env} to {out}")
+    return 0
+
+
+def add_demo_command(commands: argparse._SubParsersAction) -> None:
+    """``demo``: Pendulum demos -> ranker -> SAC."""
+    demo = commands.add_parser("demo", help="the built-in default job: Pendulum demos -> ranker -> SAC, "
+                               "compared with a random policy and the expert")
+    demo.add_argument("--methods", nargs="+", default=["rank2reward", "ranking_only"], choices=METHODS,
+                      metavar="METHOD", help=f"rewards to train on ({', '.join(METHODS)})")
+    demo.add_argument("--seeds", nargs="+", type=int, default=[0])
+    demo.add_argument("--steps", type=int, default=8000, help="SAC environment steps")
+    demo.add_argument("--demos", type=int, default=20, help="expert demos to learn the reward from")
+    demo.add_argument("--alpha", type=float, default=1.0, help="weight of the discriminator term")
+    demo.add_argument("--eval-episodes", type=int, default=10)
+    demo.set_defaults(run=cmd_demo)
+
+
+def add_record_demos_command(commands: argparse._SubParsersAction) -> None:
+    """``record-demos``."""
+    record = commands.add_parser("record-demos", help="record scripted expert videos (Meta-World v3 or pendulum)")
+    record.add_argument("--env", default="pendulum", help="a Meta-World v3 task (reach-v3, ...) or 'pendulum'")
+    record.add_argument("--episodes", type=int, default=20, help="successful episodes to record")
+    record.add_argument("--out", required=True, help="folder; videos go to OUT/train and OUT/test")
+    record.add_argument("--test-fraction", type=float, default=0.2, help="share of episodes for OUT/test")
+    record.add_argument("--camera", default="corner2", help="Meta-World camera name")
+    record.add_argument("--size", type=int, default=84, help="frame size in pixels")
+    record.add_argument("--max-steps", type=int, default=200, help="Meta-World: longest episode")
+    record.add_argument("--seed", type=int, default=1000)
+    record.add_argument("--video-fps", type=float, default=20.0)
+    record.add_argument("--save-states", action="store_true", help="also save each episode's states (.npy)")
+    record.set_defaults(run=cmd_record_demos)

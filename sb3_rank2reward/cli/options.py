@@ -1,0 +1,135 @@
+"""What the commands share: options made from a settings dataclass, frame preprocessing options, reading videos."""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import types
+import typing
+import warnings
+from dataclasses import MISSING, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_rank2reward.video import FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
+from sb3_rank2reward.video.memory import with_default_size
+
+_PARAM = re.compile(r"^\s*:param (\w+):\s*(.*)$")
+_FIELD = re.compile(r"^:\w+(\s+\w+)?:(\s|$)")  # :return:, :raises X: (not roles such as :class:`X`)
+_ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]+\.)?([\w]+)`")  # :class:`~a.b.C` -> C
+
+
+def param_help(cls: type) -> dict[str, str]:
+    """
+    The ``:param name:`` lines of a class docstring (continuation lines joined), as plain text for ``--help``.
+
+    :param cls: a documented class
+    """
+    found: dict[str, list[str]] = {}
+    current: list[str] | None = None
+    for line in (cls.__doc__ or "").splitlines():
+        match = _PARAM.match(line)
+        if match:
+            current = found.setdefault(match.group(1), [match.group(2)])
+        elif current is not None and line.strip() and not _FIELD.match(line.strip()):
+            current.append(line.strip())
+        else:
+            current = None
+    return {name: _ROLE.sub(r"\1", " ".join(text)).replace("``", "") for name, text in found.items()}
+
+
+def add_settings_options(parser: argparse.ArgumentParser, cls: type) -> None:
+    """
+    One option per field of the dataclass ``cls``: ``--field-name`` (or ``metadata["flag"]``), typed from its
+    annotation, with its default, ``metadata["choices"]``, its ``:param:`` line as help and ``metadata["group"]``
+    as the help section. Fields without a default are required; booleans (default ``False``) are flags.
+
+    :param parser: the command's parser
+    :param cls: the settings dataclass
+    """
+    docs = param_help(cls)
+    hints = typing.get_type_hints(cls)
+    groups: dict[str, Any] = {}
+    for f in fields(cls):
+        group = f.metadata.get("group")
+        target = parser if group is None else groups.setdefault(group, parser.add_argument_group(group))
+        flag = f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+        kind = hints[f.name]
+        args = [a for a in typing.get_args(kind) if a is not type(None)]
+        base = args[0] if typing.get_origin(kind) in (typing.Union, types.UnionType) else kind
+        kwargs: dict[str, Any] = {"dest": f.name, "help": docs.get(f.name, "")}
+        if f.default is MISSING and f.default_factory is MISSING:
+            kwargs["required"] = True
+        else:
+            kwargs["default"] = f.default if f.default is not MISSING else f.default_factory()
+        if base is bool:
+            kwargs["action"] = "store_true"
+        elif typing.get_origin(base) is list:
+            kwargs.update(nargs="+", type=typing.get_args(base)[0])
+        else:
+            kwargs["type"] = base
+        if "choices" in f.metadata:
+            kwargs["choices"] = f.metadata["choices"]
+        if kwargs.get("default") is not None and kwargs.get("default") is not False:
+            kwargs["help"] += " (default: %(default)s)"
+        target.add_argument(flag, **kwargs)
+
+
+def settings_from_args(cls: type, args: argparse.Namespace) -> Any:
+    """The dataclass ``cls`` filled from the options :func:`add_settings_options` made."""
+    return cls(**{f.name: getattr(args, f.name) for f in fields(cls)})
+
+
+def add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("frame preprocessing (videos only; saved with the ranker)")
+    group.add_argument("--every", type=int, default=1, help="keep every n-th frame")
+    group.add_argument("--fps", type=float, default=None, help="resample videos to this frame rate instead")
+    group.add_argument("--size", type=int, default=None, help="resize frames to SIZE x SIZE pixels (default: "
+                       "84 for frames over 128 pixels on a side, with a note; smaller frames keep their size)")
+    group.add_argument("--crop", type=int, nargs=4, metavar=("X", "Y", "W", "H"), help="crop before resizing")
+    group.add_argument("--flip", action="store_true", help="flip frames on both axes")
+    group.add_argument("--trim-idle", type=float, default=None, metavar="SHARE",
+                       help="drop still frames at the start and end of each video: those whose change to the next "
+                       "frame is below SHARE (0-1) of the video's largest change (try 0.1)")
+    group.add_argument("--no-autorotate", action="store_true",
+                       help="keep frames as stored, ignoring the display matrix (phone videos: rotation)")
+
+
+def preprocessing_from_args(args: argparse.Namespace, path: Path | None = None) -> FramePreprocessing:
+    """The frame preprocessing of the options; with no ``--size`` (and no encoder), large frames get the default."""
+    preprocessing = FramePreprocessing(every=args.every, fps=args.fps, crop=tuple(args.crop) if args.crop else None,
+                                       size=(args.size, args.size) if args.size else None, flip=args.flip,
+                                       autorotate=not args.no_autorotate, trim_idle=args.trim_idle)
+    if path is not None and not getattr(args, "encoder", None):
+        preprocessing, note = with_default_size(preprocessing, path)
+        if note:
+            print(f"note: {note}")
+    return preprocessing
+
+
+def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
+                encoder: FrozenEncoder | None = None, cache_dir: str | None = None,
+                 training_batch: int | None = None, memory_limit: float | None = None,
+                 reports: list[dict] | None = None) -> tuple[list[np.ndarray], list[str]]:
+    cache = FeatureCache(cache_dir) if cache_dir and encoder is not None else None
+    limit = None if memory_limit is None else int(memory_limit * 1024**3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=encoder,
+                                                      cache=cache, memory_limit=limit,
+                                                      training_batch=training_batch, reports=reports)
+    for warning in caught:
+        print(f"warning: {warning.message}", file=sys.stderr)
+    if problems:
+        print(f"skipped {len(problems)} bad file(s) of {len(problems) + len(frames)}", file=sys.stderr)
+    for report in reports or []:
+        done = [f"turned {report['rotation']} degrees (display matrix)"] if report.get("rotation") else []
+        if "trimmed" in report:
+            start, end = report["trimmed"]
+            done.append(f"trimmed {start} idle frames at the start, {end} at the end")
+        if done:
+            print(f"{report['name']}: {', '.join(done)}; {report['frames']} frames kept")
+    return frames, [str(s.path) for s in sources]

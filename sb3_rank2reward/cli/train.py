@@ -1,0 +1,33 @@
+"""``sb3-r2r train``: its options are made from :class:`~sb3_rank2reward.training.TrainConfig`, declared once."""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from sb3_rank2reward.cli.options import add_settings_options, settings_from_args
+from sb3_rank2reward.training import TrainConfig, train
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """``sb3-r2r train``: an SB3 agent on a learned reward."""
+    torch.set_num_threads(args.threads)
+    config = settings_from_args(TrainConfig, args)
+    result = train(config, resume=args.resume)
+    final = result["final"]
+    print(f"{config.env} {config.method} seed {config.seed}, {int(final['timesteps'])} steps: success at the final "
+          f"step {final['success_final']:.2f}, at any step {final['success_any']:.2f}, true return "
+          f"{final['true_return']:.1f}, learned return {final['learned_return']:.1f}")
+    print(f"wrote {config.out}/eval.csv, learning_curve.png, tb/, checkpoint/, final/ and result.json")
+    return 0
+
+
+def add_train_command(commands: argparse._SubParsersAction) -> None:
+    """``train``: every :class:`TrainConfig` field is an option, plus ``--resume`` and ``--threads``."""
+    parser = commands.add_parser("train", help="train an SB3 agent on a learned reward (Meta-World or any "
+                                 "gymnasium env), with periodic evaluation, checkpoints and resumption")
+    add_settings_options(parser, TrainConfig)
+    parser.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for small networks)")
+    parser.set_defaults(run=cmd_train)

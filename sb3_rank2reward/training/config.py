@@ -1,0 +1,106 @@
+"""The settings of one ``sb3-r2r train`` run, declared once: the ``train`` command's options are made from them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from sb3_rank2reward.reward import METHODS
+from sb3_rank2reward.trunk import DISC_INPUTS
+
+ALGOS = ("sac", "td3", "tqc", "ppo")
+VEC_ENVS = ("dummy", "subproc")
+
+
+@dataclass
+class TrainConfig:
+    """
+    Everything that defines a training run (saved as ``RUN_DIR/config.json``).
+
+    :param env: a Meta-World v3 task (``"reach-v3"``) or a gymnasium id
+    :param out: the run directory
+    :param ranker: the ranker directory (needed by every method but ``env``; its input defines the reward's
+        input: camera frames for rankers trained on video, the observation otherwise)
+    :param method: the reward, one of :data:`~sb3_rank2reward.reward.METHODS`
+    :param algo: ``sac``, ``td3``, ``tqc`` (sb3-contrib) or ``ppo``
+    :param steps: total environment steps
+    :param seed: seeds the learner, the discriminator and the environments
+    :param n_envs: sub-environments
+    :param alpha: weight of the discriminator term of ``rank2reward``
+    :param expert: expert videos or arrays for the discriminator's positives (default: the ranker's input)
+    :param max_episode_steps: episode length (default: 150 for Meta-World, the env's own otherwise)
+    :param eval_freq: environment steps between evaluations
+    :param eval_episodes: episodes per evaluation
+    :param checkpoint_freq: environment steps between checkpoints
+    :param disc_train_freq: environment steps between discriminator updates
+    :param disc_gradient_steps: gradient steps per discriminator update
+    :param disc_learning_starts: no discriminator update before this many steps
+    :param disc_batch_size: expert and policy states per discriminator gradient step (each)
+    :param disc_input: for rankers of camera frames: ``"trunk"``, the ranker is split at its convolutional
+        trunk and D is an MLP on the trunk's cached features (one CNN pass per frame, cheap updates and
+        relabelling); ``"frames"``, D has a CNN of its own on the frames
+    :param disc_mixup: train D on mixup of expert and policy states (``lam ~ Beta(1, 1)``), which keeps its
+        logits graded instead of saturated
+    :param learning_starts: off-policy learners: random steps before learning
+    :param learning_rate: the learner's learning rate
+    :param batch_size: the learner's batch size
+    :param buffer_size: replay buffer size (default: ``min(steps, 1_000_000)``)
+    :param net_arch: hidden layers of the policy and value networks
+    :param camera: override the recording's camera (Meta-World)
+    :param frame_size: override the recording's frame size
+    :param verbose: 1 prints evaluations and discriminator updates
+    :param fixed_horizon: episodes last their full length even when the env terminates (the final state is
+        kept and scored until the time limit), so that ending early is not rewarded; see
+        :class:`~sb3_rank2reward.termination.FixedHorizon`. Without it, a warning is given when episodes end early
+        while every reward is negative
+    :param vec_env: ``"dummy"`` runs the sub-environments in this process, ``"subproc"`` one process each
+    """
+
+    env: str
+    out: str
+    ranker: str | None = None
+    method: str = field(default="rank2reward", metadata={"choices": METHODS})
+    algo: str = field(default="sac", metadata={"choices": ALGOS})
+    steps: int = 50_000
+    seed: int = 0
+    n_envs: int = 1
+    alpha: float = 1.0
+    expert: str | None = None
+    max_episode_steps: int | None = None
+    eval_freq: int = 5000
+    eval_episodes: int = 10
+    checkpoint_freq: int = 10_000
+    disc_train_freq: int = field(default=2000, metadata={"group": "discriminator"})
+    disc_gradient_steps: int = field(default=20, metadata={"group": "discriminator"})
+    disc_learning_starts: int = field(default=0, metadata={"group": "discriminator"})
+    disc_batch_size: int = field(default=256, metadata={"group": "discriminator"})
+    disc_input: str = field(default="trunk", metadata={"group": "discriminator", "choices": DISC_INPUTS})
+    disc_mixup: bool = field(default=False, metadata={"group": "discriminator"})
+    learning_starts: int = field(default=1000, metadata={"group": "learner"})
+    learning_rate: float = field(default=3e-4, metadata={"group": "learner", "flag": "--lr"})
+    batch_size: int = field(default=256, metadata={"group": "learner"})
+    buffer_size: int | None = field(default=None, metadata={"group": "learner"})
+    net_arch: list[int] = field(default_factory=lambda: [256, 256], metadata={"group": "learner"})
+    camera: str | None = field(default=None, metadata={"group": "camera"})
+    frame_size: int | None = field(default=None, metadata={"group": "camera"})
+    verbose: int = 1
+    fixed_horizon: bool = False
+    vec_env: str = field(default="dummy", metadata={"choices": VEC_ENVS})
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            choices = f.metadata.get("choices")
+            if choices is not None and getattr(self, f.name) not in choices:
+                raise ValueError(f"{f.name} must be one of {choices}, not {getattr(self, f.name)!r}")
+        for name in ("steps", "n_envs", "eval_freq", "eval_episodes", "checkpoint_freq", "disc_train_freq",
+                     "disc_gradient_steps", "disc_batch_size", "batch_size"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, not {getattr(self, name)}")
+        if self.method != "env" and self.ranker is None:
+            raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> TrainConfig:
+        """Rebuild from ``asdict`` output, ignoring unknown keys."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})

@@ -1,0 +1,44 @@
+"""The CLI's options: ``train``'s are made from TrainConfig, and bad values end in one ``error:`` line."""
+
+from __future__ import annotations
+
+from dataclasses import MISSING, fields
+
+import pytest
+
+from sb3_rank2reward.cli import build_parser, main
+from sb3_rank2reward.cli.options import param_help, settings_from_args
+from sb3_rank2reward.training import TrainConfig
+
+
+def test_every_train_setting_is_an_option_with_the_dataclass_default_and_help():
+    args = build_parser().parse_args(["train", "--env", "reach-v3", "--out", "run", "--ranker", "r"])
+    config = settings_from_args(TrainConfig, args)
+    for f in fields(TrainConfig):
+        if f.default is not MISSING and f.name != "ranker":
+            assert getattr(config, f.name) == f.default, f.name
+    assert config.net_arch == [256, 256] and config.verbose == 1
+    helps = param_help(TrainConfig)
+    assert set(helps) == {f.name for f in fields(TrainConfig)}
+    assert "FixedHorizon. Without it" in helps["fixed_horizon"]  # a role inside a continued line is kept
+
+
+def test_train_options_reach_the_config():
+    args = build_parser().parse_args(["train", "--env", "Pendulum-v1", "--out", "run", "--ranker", "r", "--lr", "1e-3",
+                                      "--net-arch", "64", "64", "--disc-mixup", "--method", "gail",
+                                      "--buffer-size", "500"])
+    config = settings_from_args(TrainConfig, args)
+    assert (config.learning_rate, config.net_arch, config.disc_mixup, config.method, config.buffer_size) == (
+        1e-3, [64, 64], True, "gail", 500)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["fit-ranker", "{tmp}", "--out", "{tmp}/r", "--every", "0"], "every must be >= 1"),
+    (["train", "--env", "Pendulum-v1", "--out", "{tmp}/run", "--method", "env", "--steps", "0"],
+     "steps must be positive"),
+])
+def test_bad_option_values_end_in_one_error_line(tmp_path, capsys, argv, message):
+    (tmp_path / "clip").mkdir()
+    assert main([a.format(tmp=tmp_path) for a in argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "error:" in err[0] and message in err[0], err
