@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 from tqdm import tqdm  # not tqdm.auto: it warns in notebooks without ipywidgets
 
 from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
@@ -156,6 +157,129 @@ def ranking_loss(
     return loss, correct
 
 
+class PairLoss(nn.Module):
+    """
+    :func:`ranking_loss` as a module's ``forward``, so that ``DistributedDataParallel`` can wrap it.
+
+    :param ranker: the ranker being trained
+    :param use_mixup: mix examples in the head's input space
+    """
+
+    def __init__(self, ranker: Ranker, use_mixup: bool) -> None:
+        super().__init__()
+        self.ranker = ranker
+        self.use_mixup = use_mixup
+
+    def forward(self, earlier: torch.Tensor, later: torch.Tensor,
+                generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """:return: the loss of a batch of pairs and the share ranked in the right order"""
+        return ranking_loss(self.ranker, earlier, later, self.use_mixup, generator)
+
+
+class RankerTrainer:
+    """
+    Gradient steps of a ranker on batches of (earlier, later) frame pairs, and the record of its losses; the
+    counterpart of :class:`~sb3_rank2reward.discriminator.DiscriminatorTrainer`. :func:`fit_ranker` (arrays in
+    memory) and ``fit_ranker_from_store`` (a frame store, data-parallel) both train through it.
+
+    :param ranker: the ranker to train
+    :param learning_rate: Adam learning rate
+    :param weight_decay: Adam weight decay
+    :param use_mixup: mix examples in the head's input space with ``lam ~ Beta(1, 1)``
+    :param log_every: record the loss every this many steps (and at the last one)
+    """
+
+    def __init__(self, ranker: Ranker, learning_rate: float = 1e-4, weight_decay: float = 1e-4,
+                 use_mixup: bool = True, log_every: int = 100) -> None:
+        self.ranker = ranker
+        self.optimizer = torch.optim.Adam(ranker.parameters(), lr=learning_rate, weight_decay=weight_decay)
+        self.loss_module: nn.Module = PairLoss(ranker, use_mixup)  # may be wrapped, e.g. in DDP
+        self.log_every = log_every
+        self.history: dict[str, list[float]] = {"step": [], "loss": [], "pair_accuracy": []}
+
+    def step(self, step: int, last_step: int, earlier: torch.Tensor, later: torch.Tensor,
+             generator: torch.Generator) -> tuple[float, float] | None:
+        """
+        One gradient step on a batch of pairs.
+
+        :param step: this step's index
+        :param last_step: the index of the run's last step (always recorded)
+        :param earlier: the earlier frames of the pairs, as the ranker takes them
+        :param later: the later frames
+        :param generator: draws mixup weights and pair orders
+        :return: the loss and the share of pairs ranked in the right order, on the steps that are recorded
+        """
+        loss_value, correct = self.loss_module(earlier, later, generator)
+        self.optimizer.zero_grad()
+        loss_value.backward()  # DDP averages the gradients over ranks here
+        self.optimizer.step()
+        if step % self.log_every and step != last_step:
+            return None
+        self.history["step"].append(step)
+        self.history["loss"].append(loss_value.item())
+        self.history["pair_accuracy"].append(correct.item())
+        return self.history["loss"][-1], self.history["pair_accuracy"][-1]
+
+    def freeze(self, starts: np.ndarray | None = None) -> Ranker:
+        """
+        End training: the ranker on the CPU in eval mode without gradients; for ``"bt"`` anchored so that the
+        trajectories' first frames score 0 on average (Bradley-Terry fixes scores only up to a shift).
+
+        :param starts: the training trajectories' first frames, as the ranker takes them (needed for ``"bt"``)
+        """
+        ranker = self.ranker.cpu().eval()
+        ranker.requires_grad_(False)
+        if ranker.loss == "bt":
+            if starts is None:
+                raise ValueError("a Bradley-Terry ranker needs its trajectories' first frames to be anchored")
+            ranker.offset.fill_(ranker.score(starts).mean())
+        return ranker
+
+
+def check_fit_settings(loss: str, n_steps: int, batch_size: int, goal: str | None) -> None:
+    """Refuse settings no ranker can be fitted with (a ``ValueError`` naming the setting)."""
+    if loss not in RANKING_LOSSES:
+        raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
+    if not (n_steps > 0 and batch_size > 0):
+        raise ValueError(f"n_steps and batch_size must be positive, not {n_steps} and {batch_size}")
+    if goal not in (None, "last-frame"):
+        raise ValueError(f"goal must be None or 'last-frame', not {goal!r}")
+
+
+def save_fit_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """Write a training checkpoint atomically: a crash while saving leaves the previous one intact."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_fit_checkpoint(path: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """
+    A training checkpoint written by a run with the same ``settings``, or ``None`` if there is none.
+
+    :raises ValueError: the file is corrupt, or a run with other settings or data wrote it
+    """
+    if not path.exists():
+        return None
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as error:  # torch raises several types for corrupt files
+        raise ValueError(f"{path}: cannot resume from this checkpoint ({error})") from error
+    if state.get("settings") != settings:
+        old = state.get("settings", {})
+        changed = sorted(k for k in settings if old.get(k) != settings[k])
+        raise ValueError(f"{path} was written by a run with other settings or data ({', '.join(changed)}); "
+                         "delete it to start afresh")
+    return state
+
+
+def warn_if_constant(metrics: dict[str, Any]) -> None:
+    """Warn when the fitted ranker scores every training frame the same (``train_score_std`` about 0)."""
+    if metrics["train_score_std"] < 1e-4:
+        warnings.warn("the ranker gives every training frame the same score: it learned nothing. Try a lower "
+                      "learning rate, more steps or larger frames", stacklevel=3)
+
 def fit_ranker(
     trajectories: Trajectories | np.ndarray,
     key: str | None = None,
@@ -207,12 +331,7 @@ def fit_ranker(
     :param log_every: record the loss every this many steps
     :return: the trained, frozen ranker and a dict of training metrics
     """
-    if loss not in RANKING_LOSSES:
-        raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
-    if not (n_steps > 0 and batch_size > 0):
-        raise ValueError("n_steps and batch_size must be positive")
-    if goal not in (None, "last-frame"):
-        raise ValueError(f"goal must be None or 'last-frame', not {goal!r}")
+    check_fit_settings(loss, n_steps, batch_size, goal)
     trajs, spec = as_trajectories(trajectories, key=key)
     if goal is not None:
         spec = spec.with_goal()
@@ -235,12 +354,17 @@ def fit_ranker(
             ranker.net.encoder.set_statistics(stack_frames(trajs))
         sampler = PairSampler(trajs, np.random.default_rng(seed))
         generator = torch.Generator().manual_seed(seed)
-        optimizer = torch.optim.Adam(ranker.parameters(), lr=learning_rate, weight_decay=weight_decay)
-        history: dict[str, list[float]] = {"step": [], "loss": [], "pair_accuracy": []}
+        trainer = RankerTrainer(ranker, learning_rate, weight_decay, use_mixup, log_every)
         first_step = 0
-        if checkpoint_path is not None and Path(checkpoint_path).exists():
-            first_step, history = _load_checkpoint(Path(checkpoint_path), settings, ranker, optimizer, sampler,
-                                                   generator)
+        checkpoint = None if checkpoint_path is None else Path(checkpoint_path)
+        state = None if checkpoint is None else load_fit_checkpoint(checkpoint, settings)
+        if state is not None:
+            ranker.load_state_dict(state["model"])
+            trainer.optimizer.load_state_dict(state["optimizer"])
+            sampler.rng.bit_generator.state = state["numpy_rng"]
+            torch.set_rng_state(state["torch_rng"])
+            generator.set_state(state["mixup_rng"])
+            first_step, trainer.history = int(state["step"]), state["history"]
         ranker.train()
         loop_start = time.perf_counter()
         steps = tqdm(range(first_step, n_steps), desc="fit ranker", disable=not progress_bar, initial=first_step,
@@ -250,66 +374,28 @@ def fit_ranker(
             goal_idx = goal_idx if spec.goal else None
             earlier = ranker.to_tensor(sampler.inputs(early_idx, goal_idx), check=False)
             later = ranker.to_tensor(sampler.inputs(late_idx, goal_idx), check=False)
-            loss_value, correct = ranking_loss(ranker, earlier, later, use_mixup, generator)
-            optimizer.zero_grad()
-            loss_value.backward()
-            optimizer.step()
-            if step % log_every == 0 or step == n_steps - 1:
-                history["step"].append(step)
-                history["loss"].append(loss_value.item())
-                history["pair_accuracy"].append(correct.item())
-                steps.set_postfix(loss=f"{loss_value.item():.4f}", acc=f"{correct.item():.3f}")
+            recorded = trainer.step(step, n_steps - 1, earlier, later, generator)
+            if recorded is not None:
+                steps.set_postfix(loss=f"{recorded[0]:.4f}", acc=f"{recorded[1]:.3f}")
             done = step + 1
-            if checkpoint_path is not None and done % checkpoint_every == 0 and done < n_steps:
-                _save_checkpoint(Path(checkpoint_path), settings, done, history, ranker, optimizer, sampler,
-                                 generator)
+            if checkpoint is not None and done % checkpoint_every == 0 and done < n_steps:
+                save_fit_checkpoint(checkpoint, {
+                    "settings": settings, "step": done, "history": trainer.history, "model": ranker.state_dict(),
+                    "optimizer": trainer.optimizer.state_dict(), "numpy_rng": sampler.rng.bit_generator.state,
+                    "torch_rng": torch.get_rng_state(), "mixup_rng": generator.get_state()})
         steps.close()
         train_seconds = time.perf_counter() - loop_start
-    ranker.eval()
-    ranker.requires_grad_(False)
-    if loss == "bt":
-        starts = np.stack([with_goal(t)[0] if spec.goal else t[0] for t in trajs])
-        ranker.offset.fill_(ranker.score(starts).mean())
+    trainer.freeze(np.stack([with_goal(t)[0] if spec.goal else t[0] for t in trajs]))
+    history = trainer.history
     metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
                                "pairs_per_second": (n_steps - first_step) * batch_size / max(train_seconds, 1e-9)}
     metrics.update(evaluate_ranker(ranker, trajs, prefix="train_"))
-    if metrics["train_score_std"] < 1e-4:
-        warnings.warn("the ranker gives every training frame the same score: it learned nothing. Try a lower "
-                      "learning rate, more steps or larger frames", stacklevel=2)
+    warn_if_constant(metrics)
     if val_trajs is not None:
         metrics.update(evaluate_ranker(ranker, val_trajs, prefix="val_"))
     if checkpoint_path is not None:
         Path(checkpoint_path).unlink(missing_ok=True)
     return ranker, metrics
-
-
-def _save_checkpoint(path: Path, settings: dict, step: int, history: dict, ranker: Ranker, optimizer, sampler,
-                     generator: torch.Generator) -> None:
-    state = {"settings": settings, "step": step, "history": history, "model": ranker.state_dict(),
-             "optimizer": optimizer.state_dict(), "numpy_rng": sampler.rng.bit_generator.state,
-             "torch_rng": torch.get_rng_state(), "mixup_rng": generator.get_state()}
-    tmp = path.with_name(f".{path.name}.tmp")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(state, tmp)
-    os.replace(tmp, path)  # a crash while saving leaves the previous checkpoint intact
-
-
-def _load_checkpoint(path: Path, settings: dict, ranker: Ranker, optimizer, sampler,
-                     generator: torch.Generator) -> tuple[int, dict]:
-    try:
-        state = torch.load(path, weights_only=True)
-    except Exception as error:  # torch raises several types for corrupt files
-        raise ValueError(f"{path}: cannot resume from this checkpoint ({error})") from error
-    if state["settings"] != settings:
-        changed = sorted(k for k in settings if state["settings"].get(k) != settings[k])
-        raise ValueError(f"{path} was written by a run with other settings or data ({', '.join(changed)}); "
-                         "delete it to start afresh")
-    ranker.load_state_dict(state["model"])
-    optimizer.load_state_dict(state["optimizer"])
-    sampler.rng.bit_generator.state = state["numpy_rng"]
-    torch.set_rng_state(state["torch_rng"])
-    generator.set_state(state["mixup_rng"])
-    return int(state["step"]), state["history"]
 
 
 def evaluate_ranker(ranker: Ranker, trajectories: list[np.ndarray], prefix: str = "") -> dict[str, float]:

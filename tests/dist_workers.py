@@ -8,9 +8,9 @@ import torch
 
 from sb3_rank2reward.distributed import DistributedError, init_distributed
 from sb3_rank2reward.networks import NetworkConfig
-from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.ranker import PairLoss, Ranker
 from sb3_rank2reward.spaces import InputSpec
-from sb3_rank2reward.store.fit import PairLoss, fit_ranker_from_store
+from sb3_rank2reward.store.fit import fit_ranker_from_store
 from sb3_rank2reward.store.format import FrameStore
 
 

@@ -15,11 +15,11 @@ import torch
 
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.distributed import DistInfo
-from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.ranker import PairLoss, Ranker
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.store import FrameStore, StoreError, index_videos, indexing
 from sb3_rank2reward.store import fit as store_fit
-from sb3_rank2reward.store.fit import PairLoss, fit_ranker_from_store
+from sb3_rank2reward.store.fit import fit_ranker_from_store
 from sb3_rank2reward.store.pairs import PairBatches
 from sb3_rank2reward.video import FramePreprocessing, discover, read_trajectory, write_video
 from tests.dist_workers import _ddp_step_worker, _dying_rank_worker, _pairs, _tiny_ranker
@@ -213,13 +213,13 @@ def test_resume_one_rank_run_with_two_ranks_under_torchrun(store, tmp_path, monk
     ranker_dir = tmp_path / "ranker"
     args = ["fit-ranker", str(store), "--out", str(ranker_dir), "--steps", "8", "--checkpoint-every", "4",
             "--batch-size", "8", "--workers", "0", "--threads", "1", "--lr", "1e-3", "--val-fraction", "0.2"]
-    original = store_fit._save_checkpoint
+    original = store_fit.save_fit_checkpoint
 
     def save_then_stop(path, state):
         original(path, state)
         raise KeyboardInterrupt  # killed right after the checkpoint at step 4
 
-    monkeypatch.setattr(store_fit, "_save_checkpoint", save_then_stop)
+    monkeypatch.setattr(store_fit, "save_fit_checkpoint", save_then_stop)
     with pytest.raises(KeyboardInterrupt):
         main(args)
     checkpoint = tmp_path / ".ranker.checkpoint.pt"

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import time
-import warnings
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
@@ -12,37 +11,26 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from sb3_rank2reward.distributed import DistInfo, barrier, broadcast_object, guarded, step_seed
 from sb3_rank2reward.networks import NetworkConfig
-from sb3_rank2reward.ranker import RANKING_LOSSES, Ranker, evaluate_ranker, ranking_loss
+from sb3_rank2reward.ranker import (
+    Ranker,
+    RankerTrainer,
+    check_fit_settings,
+    evaluate_ranker,
+    load_fit_checkpoint,
+    save_fit_checkpoint,
+    warn_if_constant,
+)
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.store.format import FrameStore, LazyTrajectories
 from sb3_rank2reward.store.pairs import PairBatches
 
 STATS_CHUNK = 65536  # feature vectors per chunk when computing standardisation statistics
-
-
-class PairLoss(nn.Module):
-    """
-    The ranking loss as a module's ``forward``, so that ``DistributedDataParallel`` can wrap it.
-
-    :param ranker: the ranker being trained
-    :param use_mixup: mix examples in the head's input space
-    """
-
-    def __init__(self, ranker: Ranker, use_mixup: bool) -> None:
-        super().__init__()
-        self.ranker = ranker
-        self.use_mixup = use_mixup
-
-    def forward(self, earlier: torch.Tensor, later: torch.Tensor, generator: torch.Generator):
-        """:return: the loss of a batch of pairs and the share ranked in the right order (see ``ranking_loss``)"""
-        return ranking_loss(self.ranker, earlier, later, self.use_mixup, generator)
 
 
 def _feature_statistics(store: FrameStore, ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -55,37 +43,6 @@ def _feature_statistics(store: FrameStore, ids: Sequence[int]) -> tuple[np.ndarr
         n += len(flat)
     mean = total / n
     return mean, np.sqrt(np.maximum(total_sq / n - mean**2, 0.0))
-
-
-def _train_step(module: nn.Module, optimizer: torch.optim.Optimizer, earlier: torch.Tensor, later: torch.Tensor,
-                generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    loss_value, correct = module(earlier, later, generator)
-    optimizer.zero_grad()
-    loss_value.backward()  # DDP averages the gradients over ranks here
-    optimizer.step()
-    return loss_value, correct
-
-
-def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(state, tmp)
-    os.replace(tmp, path)  # a crash while saving leaves the previous checkpoint intact
-
-
-def _load_checkpoint(path: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
-    if not path.exists():
-        return None
-    try:
-        state = torch.load(path, weights_only=True)
-    except Exception as error:  # torch raises several types for corrupt files
-        raise ValueError(f"{path}: cannot resume from this checkpoint ({error})") from error
-    if state.get("settings") != settings:
-        old = state.get("settings", {})
-        changed = sorted(k for k in settings if old.get(k) != settings[k])
-        raise ValueError(f"{path} was written by a run with other settings or data ({', '.join(changed)}); "
-                         "delete it to start afresh")
-    return state
 
 
 def fit_ranker_from_store(
@@ -144,15 +101,10 @@ def fit_ranker_from_store(
     :return: the trained, frozen ranker (on the CPU, on every rank) and its metrics (evaluated on rank 0 only)
     """
     info = info or DistInfo()
-    if loss not in RANKING_LOSSES:
-        raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
-    if n_steps <= 0 or batch_size <= 0:
-        raise ValueError("n_steps and batch_size must be positive")
+    check_fit_settings(loss, n_steps, batch_size, goal)
     if batch_size % info.world_size:
         raise ValueError(f"batch size {batch_size} does not split evenly over {info.world_size} ranks; use a "
                          f"multiple of {info.world_size}")
-    if goal not in (None, "last-frame"):
-        raise ValueError(f"goal must be None or 'last-frame', not {goal!r}")
     train_ids = [int(i) for i in train_ids]
     val_ids = [int(i) for i in val_ids]
     if any(store.trajectories[i].length < 2 for i in train_ids):
@@ -176,20 +128,19 @@ def fit_ranker_from_store(
             mean, std = _feature_statistics(store, train_ids)
             ranker.net.encoder.set_statistics(np.stack([mean - std, mean + std]))  # exactly this mean and std
         ranker.to(device)
-        optimizer = torch.optim.Adam(ranker.parameters(), lr=learning_rate, weight_decay=weight_decay)
-        history: dict[str, list[float]] = {"step": [], "loss": [], "pair_accuracy": []}
+        trainer = RankerTrainer(ranker, learning_rate, weight_decay, use_mixup, log_every)
         checkpoint = None if checkpoint_path is None else Path(checkpoint_path)
-        state = _load_checkpoint(checkpoint, settings) if checkpoint is not None and info.is_main else None
+        state = load_fit_checkpoint(checkpoint, settings) if checkpoint is not None and info.is_main else None
         state = broadcast_object(state, info, "loading the checkpoint")
         first_step = 0
         if state is not None:
             ranker.load_state_dict(state["model"])
-            optimizer.load_state_dict(state["optimizer"])
-            first_step, history = int(state["step"]), state["history"]
-        module: nn.Module = PairLoss(ranker, use_mixup)
+            trainer.optimizer.load_state_dict(state["optimizer"])
+            first_step, trainer.history = int(state["step"]), state["history"]
         if info.distributed:
-            module = guarded(lambda: DistributedDataParallel(
-                module, device_ids=[device.index] if device.type == "cuda" else None), info, "start-up")
+            pair_loss = trainer.loss_module
+            trainer.loss_module = guarded(lambda: DistributedDataParallel(
+                pair_loss, device_ids=[device.index] if device.type == "cuda" else None), info, "start-up")
         share = train_ids[info.rank :: info.world_size]
         batches = PairBatches(store, share, batch_size // info.world_size, seed, info.rank, info.world_size,
                               goal=spec.goal)
@@ -206,27 +157,25 @@ def fit_ranker_from_store(
             generator.manual_seed(seed_now + 1)  # mixup and pair order
             earlier = batch["earlier"].to(device, non_blocking=True)
             later = batch["later"].to(device, non_blocking=True)
-            loss_value, correct = guarded(partial(_train_step, module, optimizer, earlier, later, generator), info,
-                                          f"step {step}")
-            if step % log_every == 0 or step == n_steps - 1:
-                history["step"].append(step)
-                history["loss"].append(loss_value.item())
-                history["pair_accuracy"].append(correct.item())
-                steps.set_postfix(loss=f"{loss_value.item():.4f}", acc=f"{correct.item():.3f}")
+            recorded = guarded(partial(trainer.step, step, n_steps - 1, earlier, later, generator), info,
+                               f"step {step}")
+            if recorded is not None:
+                steps.set_postfix(loss=f"{recorded[0]:.4f}", acc=f"{recorded[1]:.3f}")
             done = step + 1
             if checkpoint is not None and info.is_main and done % checkpoint_every == 0 and done < n_steps:
-                _save_checkpoint(checkpoint, {"settings": settings, "step": done, "history": history,
-                                              "model": ranker.state_dict(), "optimizer": optimizer.state_dict()})
+                save_fit_checkpoint(checkpoint, {"settings": settings, "step": done, "history": trainer.history,
+                                                 "model": ranker.state_dict(),
+                                                 "optimizer": trainer.optimizer.state_dict()})
         steps.close()
         train_seconds = time.perf_counter() - loop_start
         train_cpu_seconds = time.process_time() - cpu_start  # this rank's own CPU time (with workers=0: all)
         barrier(info)
-    ranker.cpu().eval()
-    ranker.requires_grad_(False)
+    starts = None
     if loss == "bt":
         starts = np.stack([store.gather(np.array([i, i]), np.array([0, store.trajectories[i].length - 1]))
                            if spec.goal else store.gather(np.array([i]), np.array([0]))[0] for i in train_ids])
-        ranker.offset.fill_(ranker.score(starts).mean())
+    trainer.freeze(starts)
+    history = trainer.history
     pairs = (n_steps - first_step) * batch_size
     metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
                                "pairs_per_second": pairs / max(train_seconds, 1e-9), "world_size": info.world_size,
@@ -238,9 +187,7 @@ def fit_ranker_from_store(
     chosen = sorted(rng.choice(train_ids, size=min(eval_trajectories, len(train_ids)), replace=False).tolist())
     metrics["train_eval_trajectories"] = len(chosen)
     metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, chosen), prefix="train_"))
-    if metrics["train_score_std"] < 1e-4:
-        warnings.warn("the ranker gives every training frame the same score: it learned nothing. Try a lower "
-                      "learning rate, more steps or larger frames", stacklevel=2)
+    warn_if_constant(metrics)
     if val_ids:
         metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, val_ids), prefix="val_"))
     if checkpoint is not None:
