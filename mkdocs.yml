@@ -103,5 +103,6 @@ nav:
   - FAQ: faq.md
   - Deviations from the paper: deviations.md
   - Benchmarks: benchmarks.md
+  - Architecture: architecture.md
   - Changelog and stability: changelog.md
   - API reference: api/index.md

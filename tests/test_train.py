@@ -79,9 +79,8 @@ def test_learned_return_is_that_of_the_current_discriminator(state_ranker, tmp_p
     try:
         run.train()
         trained, evaluated = run.reward.disc, run.eval_env.reward_fn.disc
-        assert trained is not evaluated
-        for a, b in zip(trained.state_dict().values(), evaluated.state_dict().values(), strict=True):
-            assert np.array_equal(a.numpy(), b.numpy()), "the eval env's D is synced before evaluating"
+        assert trained is evaluated, "the eval env computes its reward with the D being trained, not a copy"
+        assert run.model.get_env().envs[0].get_wrapper_attr("reward_fn").disc is trained
     finally:
         run.close()
 

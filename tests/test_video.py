@@ -206,7 +206,7 @@ def test_resume_gives_the_same_ranker_as_an_uninterrupted_run(tmp_path):
 
     import sb3_rank2reward.ranker as ranker_module
 
-    original = ranker_module._save_checkpoint
+    original = ranker_module.save_fit_checkpoint
     calls = {"n": 0}
 
     def save_then_stop(*args, **kw):
@@ -215,12 +215,12 @@ def test_resume_gives_the_same_ranker_as_an_uninterrupted_run(tmp_path):
         if calls["n"] == 2:
             raise Interrupt  # killed right after the checkpoint at step 10
 
-    ranker_module._save_checkpoint = save_then_stop
+    ranker_module.save_fit_checkpoint = save_then_stop
     try:
         with pytest.raises(Interrupt):
             fit_ranker(trajs, checkpoint_path=checkpoint, **kwargs)
     finally:
-        ranker_module._save_checkpoint = original
+        ranker_module.save_fit_checkpoint = original
     assert checkpoint.exists()
     resumed, _ = fit_ranker(trajs, checkpoint_path=checkpoint, **kwargs)
     frames = trajs[0]
@@ -234,19 +234,19 @@ def _stale_checkpoint(tmp_path, trajs):
     import sb3_rank2reward.ranker as ranker_module
 
     path = tmp_path / "stale.pt"
-    original = ranker_module._save_checkpoint
+    original = ranker_module.save_fit_checkpoint
 
     def keep(*args, **kw):
         original(*args, **kw)
         raise KeyboardInterrupt
 
-    ranker_module._save_checkpoint = keep
+    ranker_module.save_fit_checkpoint = keep
     try:
         with pytest.raises(KeyboardInterrupt):
             fit_ranker(trajs, n_steps=12, hidden_sizes=(8,), progress_bar=False, checkpoint_every=5,
                        checkpoint_path=path)
     finally:
-        ranker_module._save_checkpoint = original
+        ranker_module.save_fit_checkpoint = original
     return path
 
 

@@ -3,45 +3,6 @@ The ``sb3-r2r`` command line: ``demo``, ``record-demos``, ``index-videos``, ``fi
 ``train``, one module per command (group). Nothing in the package imports this one: it is the top layer.
 """
 
-from __future__ import annotations
+from sb3_rank2reward.cli.app import USER_ERRORS, build_parser, main
 
-import argparse
-import sys
-from collections.abc import Sequence
-
-from sb3_rank2reward.cli.demos import add_demo_command, add_record_demos_command
-from sb3_rank2reward.cli.rankers import add_eval_ranker_command, add_fit_ranker_command
-from sb3_rank2reward.cli.store import add_index_videos_command
-from sb3_rank2reward.cli.train import add_train_command
-from sb3_rank2reward.distributed import DistributedError
-from sb3_rank2reward.training.workers import EnvWorkerError
-from sb3_rank2reward.video import VideoError
-
-USER_ERRORS = (ValueError, FileNotFoundError, VideoError, EnvWorkerError, DistributedError)
-"""What bad input raises: the CLI prints these as one ``error:`` line (exit code 2), never a traceback."""
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The parser of every ``sb3-r2r`` command (the docs' CLI reference is generated from it)."""
-    parser = argparse.ArgumentParser(prog="sb3-r2r", description="Rank2Reward: shaped rewards from passive video "
-                                     "for Stable-Baselines3.")
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (add_demo_command, add_record_demos_command, add_index_videos_command, add_fit_ranker_command,
-                add_eval_ranker_command, add_train_command):
-        add(commands)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """
-    Run ``sb3-r2r``; bad input ends with a message and exit code 2.
-
-    :param argv: the arguments (default: ``sys.argv[1:]``)
-    :return: the exit code
-    """
-    args = build_parser().parse_args(argv)
-    try:
-        return args.run(args)
-    except USER_ERRORS as error:
-        print(f"sb3-r2r {args.command}: error: {error}", file=sys.stderr)
-        return 2
+__all__ = ["USER_ERRORS", "build_parser", "main"]

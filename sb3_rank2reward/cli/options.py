@@ -84,6 +84,7 @@ def settings_from_args(cls: type, args: argparse.Namespace) -> Any:
 
 
 def add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
+    """The frame preprocessing options (``--every``, ``--fps``, ``--size``, ...), saved with the ranker."""
     group = parser.add_argument_group("frame preprocessing (videos only; saved with the ranker)")
     group.add_argument("--every", type=int, default=1, help="keep every n-th frame")
     group.add_argument("--fps", type=float, default=None, help="resample videos to this frame rate instead")
@@ -112,8 +113,13 @@ def preprocessing_from_args(args: argparse.Namespace, path: Path | None = None) 
 
 def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
                 encoder: FrozenEncoder | None = None, cache_dir: str | None = None,
-                 training_batch: int | None = None, memory_limit: float | None = None,
-                 reports: list[dict] | None = None) -> tuple[list[np.ndarray], list[str]]:
+                training_batch: int | None = None, memory_limit: float | None = None,
+                reports: list[dict] | None = None) -> tuple[list[np.ndarray], list[str]]:
+    """
+    Read a folder of videos for a command, printing warnings, skipped files and what was done to each video.
+
+    :return: the trajectories and their source files
+    """
     cache = FeatureCache(cache_dir) if cache_dir and encoder is not None else None
     limit = None if memory_limit is None else int(memory_limit * 1024**3)
     with warnings.catch_warnings(record=True) as caught:
