@@ -86,6 +86,7 @@ class RankingCache:
     def fill(self, states: np.ndarray, reward_fn: LearnedReward) -> np.ndarray:
         """The terms of the first ``len(states)`` slots, computing (once) those not recorded."""
         n, spec = len(states), reward_fn.spec
+        assert spec is not None  # only learned rewards have ranking terms
         missing = np.flatnonzero(~self.known[:n])
         if len(missing):
             flat = states[missing].reshape(-1, *spec.input_shape)
@@ -110,6 +111,7 @@ def relabel(
     :return: the new reward terms, flat, or ``None`` if the buffer is empty
     """
     spec = reward_fn.spec
+    assert spec is not None  # only learned rewards are relabelled
     states = stored_reward_inputs(buffer, spec, reward_inputs)
     if len(states) == 0:
         return None

@@ -6,9 +6,11 @@ import json
 import time
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
@@ -64,7 +66,9 @@ class RewardLink:
     def push_disc(self) -> None:
         """Copy the main-process discriminator's weights into the copies that do not share it."""
         if self.vec_wrapper is None and self.stale:
-            state = {k: v.clone() for k, v in self.reward_fn.disc.state_dict().items()}
+            disc = self.reward_fn.disc
+            assert disc is not None  # only rewards with a discriminator are updated
+            state = {k: v.clone() for k, v in disc.state_dict().items()}
             self.env.env_method("load_discriminator_state", state, indices=self.stale)
 
 
@@ -140,7 +144,7 @@ class DiscriminatorCallback(BaseCallback):
         self.gradient_steps = gradient_steps
         self.batch_size = batch_size
         self.learning_starts = learning_starts
-        self.trainer_kwargs = dict(learning_rate=learning_rate, weight_decay=weight_decay, use_mixup=use_mixup,
+        self.trainer_kwargs: dict[str, Any] = dict(learning_rate=learning_rate, weight_decay=weight_decay, use_mixup=use_mixup,
                                    seed=seed)
         self.policy_window = policy_window
         self.vice_final_frames = vice_final_frames
@@ -162,6 +166,15 @@ class DiscriminatorCallback(BaseCallback):
             raise RuntimeError("the callback is not initialised yet: call model.learn(callback=...)")
         return self.link.reward_fn
 
+    @property
+    def _replay_buffer(self) -> ReplayBuffer:
+        """The off-policy learner's replay buffer."""
+        model = self.model
+        assert isinstance(model, OffPolicyAlgorithm)  # only used for off-policy learners
+        buffer = model.replay_buffer
+        assert buffer is not None  # learn() has set the model up
+        return buffer
+
     def _init_callback(self) -> None:
         link = RewardLink(self.training_env, self.given_reward_fn)
         if self.link is not None and self.trainer is not None and link.reward_fn.disc is self.reward_fn.disc:
@@ -169,30 +182,32 @@ class DiscriminatorCallback(BaseCallback):
         self.link = link
         self.off_policy = isinstance(self.model, OffPolicyAlgorithm)
         if self.off_policy:
-            check_relabel_support(self.model.replay_buffer)
+            check_relabel_support(self._replay_buffer)
         reward_fn = link.reward_fn
         if not reward_fn.uses_disc:
             return  # ranking_only and env: D is not part of the reward, nothing to train or relabel
         spec = reward_fn.spec
+        assert spec is not None  # a reward with a discriminator has an input
         final = self.vice_final_frames if reward_fn.method == "vice" else None
         self.expert = ExpertSampler(self.expert_source, spec, final_frames=final)
+        assert reward_fn.disc is not None  # uses_disc
         self.trainer = DiscriminatorTrainer(reward_fn.disc, **self.trainer_kwargs)
         if self.off_policy and not link.inputs_are_observations:
-            buffer = self.model.replay_buffer
+            buffer = self._replay_buffer
             # a resumed run restores the inputs from its checkpoint (below); any other filled buffer lacks them
             if self.resume_from is None and (buffer.pos > 0 or buffer.full):
                 raise ValueError("the replay buffer already holds transitions whose reward inputs were not recorded; "
                                  "start with an empty buffer")
             model = reward_fn.input_model
             assert model is not None  # the reward has a discriminator
-            self.reward_inputs = RewardInputBuffer(self.model.replay_buffer, spec, dtype=model.input_dtype)
+            self.reward_inputs = RewardInputBuffer(self._replay_buffer, spec, dtype=model.input_dtype)
         if self.off_policy and reward_fn.ranker is not None:
-            self.ranking = RankingCache(self.model.replay_buffer)
+            self.ranking = RankingCache(self._replay_buffer)
         if self.resume_from is not None:
             self._load_state(self.resume_from)
             self.resume_from = None
             if self.off_policy:  # the buffer's rewards are recomputed with the restored D before any gradient step
-                relabel(self.model.replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
+                relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
 
     def save_state(self, folder: str | Path) -> None:
         """
@@ -208,7 +223,7 @@ class DiscriminatorCallback(BaseCallback):
         if self.trainer is None:
             return
         torch.save(self.trainer.optimizer.state_dict(), folder / "disc_optimizer.pt")
-        arrays: dict[str, np.ndarray] = {}
+        arrays: dict[str, Any] = {}  # Any: np.savez's stubs type **kwds so that no array may be named allow_pickle
         if self.reward_inputs is not None:
             arrays["reward_inputs"] = self.reward_inputs.states
         if self.ranking is not None:
@@ -226,9 +241,11 @@ class DiscriminatorCallback(BaseCallback):
             return
         self.trainer.optimizer.load_state_dict(torch.load(folder / "disc_optimizer.pt", weights_only=True))
         with np.load(folder / "callback_arrays.npz", allow_pickle=False) as arrays:
-            for name, target in (("reward_inputs", self.reward_inputs and self.reward_inputs.states),
-                                 ("ranking_terms", self.ranking and self.ranking.terms),
-                                 ("ranking_known", self.ranking and self.ranking.known)):
+            targets: tuple[tuple[str, np.ndarray | None], ...] = (
+                ("reward_inputs", None if self.reward_inputs is None else self.reward_inputs.states),
+                ("ranking_terms", None if self.ranking is None else self.ranking.terms),
+                ("ranking_known", None if self.ranking is None else self.ranking.known))
+            for name, target in targets:
                 if target is not None:
                     if name == "reward_inputs" and name not in arrays and "side_states" in arrays:
                         name = "side_states"  # checkpoints of version 0.1.0 use the older name
@@ -247,16 +264,16 @@ class DiscriminatorCallback(BaseCallback):
         if self.trainer is None:
             return True
         if self.reward_inputs is not None:
-            self.reward_inputs.add(self.model.replay_buffer.pos, [info[REWARD_INPUT_KEY] for info in infos])
+            self.reward_inputs.add(self._replay_buffer.pos, [info[REWARD_INPUT_KEY] for info in infos])
         if self.ranking is not None:
-            self.ranking.add(self.model.replay_buffer.pos, [info[RANKING_KEY] for info in infos])
+            self.ranking.add(self._replay_buffer.pos, [info[RANKING_KEY] for info in infos])
         elif not self.off_policy:
             self.recent.extend(info[REWARD_INPUT_KEY] for info in infos)
         return True
 
     def _n_policy_states(self) -> int:
         if self.off_policy:
-            buffer = self.model.replay_buffer
+            buffer = self._replay_buffer
             return (buffer.buffer_size if buffer.full else buffer.pos) * buffer.n_envs
         return len(self.recent)
 
@@ -268,20 +285,24 @@ class DiscriminatorCallback(BaseCallback):
             self.update_discriminator()
 
     def _sample_policy_states(self) -> np.ndarray:
+        spec = self.reward_fn.spec
+        assert spec is not None  # a reward with a discriminator has an input
         if self.off_policy:
-            return sample_reward_inputs(self.model.replay_buffer, self.reward_fn.spec, self.reward_inputs,
+            return sample_reward_inputs(self._replay_buffer, spec, self.reward_inputs,
                                         self.batch_size, self.rng)
         index = self.rng.integers(0, len(self.recent), size=self.batch_size)
         return np.stack([self.recent[i] for i in index])
 
     def update_discriminator(self) -> None:
         """Take ``gradient_steps`` steps on D, push it to every copy, and relabel the replay buffer."""
-        assert self.trainer is not None  # only called for rewards with a discriminator
+        assert self.trainer is not None and self.link is not None  # only called for rewards with a discriminator
+        spec = self.reward_fn.spec
+        assert spec is not None
         history = []
         for _ in range(self.gradient_steps):
             expert = self.expert.positives(self.batch_size, self.rng)
             policy = self._sample_policy_states()
-            if self.reward_fn.spec.goal:  # as the authors: half the negatives are counterfactual goals
+            if spec.goal:  # as the authors: half the negatives are counterfactual goals
                 half = self.batch_size // 2
                 policy = np.concatenate([policy[:half], self.expert.counterfactuals(self.batch_size - half, self.rng)])
             history.append(self.trainer.step(expert, policy))
@@ -294,7 +315,7 @@ class DiscriminatorCallback(BaseCallback):
         self.logger.record("r2r/disc_updates", self.n_updates)
         if self.off_policy:
             start = time.perf_counter()
-            terms = relabel(self.model.replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
+            terms = relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
             self.logger.record("r2r/relabel_seconds", time.perf_counter() - start)
             if terms is not None:
                 self.logger.record("r2r/reward", float(terms.reward.mean()))

@@ -7,6 +7,7 @@ from typing import Any, Literal, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.core import ActType, ObsType
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
@@ -34,7 +35,7 @@ def _make_reward(
     return LearnedReward(ranker, disc, method=method, alpha=alpha)
 
 
-class Rank2RewardWrapper(gym.Wrapper):
+class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     """
     Replace the reward of each step by the learned reward of the next state,
     ``log p_RF(s') + alpha * logit D(s')`` by default (see :class:`~sb3_rank2reward.reward.LearnedReward`).
@@ -68,7 +69,7 @@ class Rank2RewardWrapper(gym.Wrapper):
 
     def __init__(
         self,
-        env: gym.Env,
+        env: gym.Env[ObsType, ActType],
         ranker: Ranker | None = None,
         disc: Discriminator | None = None,
         method: str = "rank2reward",
@@ -115,13 +116,15 @@ class Rank2RewardWrapper(gym.Wrapper):
         spec.check_batch(np.stack([goal, goal])[None], what="goal")
         self.goal = goal
 
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+    def step(self, action: ActType) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         info[ENV_REWARD_KEY] = float(env_reward)
-        if not self.reward_fn.is_learned:
+        spec = self.reward_fn.spec
+        if spec is None:  # the "env" method: the environment's reward passes through
             return obs, env_reward, terminated, truncated, info
+        reward_input: np.ndarray
         if self.reward_input_fn is None:
-            reward_input = self.reward_fn.spec.select(obs)
+            reward_input = spec.select(obs)
         else:
             reward_input = np.asarray(self.reward_input_fn(self.env, obs))
         if self.goal is not None:
@@ -186,15 +189,15 @@ class Rank2RewardVecWrapper(VecEnvWrapper):
         obs, env_rewards, dones, infos = self.venv.step_wait()
         for info, env_reward in zip(infos, env_rewards, strict=True):
             info[ENV_REWARD_KEY] = float(env_reward)
-        if not self.reward_fn.is_learned:
-            return obs, env_rewards, dones, infos
         spec = self.reward_fn.spec
+        if spec is None:  # the "env" method: the environment's reward passes through
+            return obs, env_rewards, dones, infos
         next_states = np.array(spec.select(obs))  # a copy: terminal observations are put in below
         for i in np.flatnonzero(dones):
             if infos[i].get("terminal_observation") is not None:
                 next_states[i] = spec.select(infos[i]["terminal_observation"])
         terms = self.reward_fn(next_states, what="observations")
-        for i, info in enumerate(infos):
-            info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking_term[i]), float(terms.disc_term[i])
-            info[REWARD_INPUT_KEY] = next_states[i]
+        for j, info in enumerate(infos):
+            info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking_term[j]), float(terms.disc_term[j])
+            info[REWARD_INPUT_KEY] = next_states[j]
         return obs, terms.reward, dones, infos
