@@ -144,8 +144,8 @@ class DiscriminatorCallback(BaseCallback):
         self.gradient_steps = gradient_steps
         self.batch_size = batch_size
         self.learning_starts = learning_starts
-        self.trainer_kwargs: dict[str, Any] = dict(learning_rate=learning_rate, weight_decay=weight_decay, use_mixup=use_mixup,
-                                   seed=seed)
+        self.trainer_kwargs: dict[str, Any] = dict(learning_rate=learning_rate, weight_decay=weight_decay,
+                                                   use_mixup=use_mixup, seed=seed)
         self.policy_window = policy_window
         self.vice_final_frames = vice_final_frames
         self.rng = np.random.default_rng(seed)

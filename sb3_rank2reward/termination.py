@@ -13,6 +13,7 @@ from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.core import ActType, ObsType
 from stable_baselines3.common.callbacks import BaseCallback
 
 ABSORBING_KEY = "absorbing"  # info key: the step is an absorbing step after the environment terminated
@@ -22,7 +23,7 @@ class TerminationBiasWarning(UserWarning):
     """Episodes end early while every reward is negative: ending them is rewarded."""
 
 
-class FixedHorizon(gym.Wrapper):
+class FixedHorizon(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     """
     Episodes that always last ``horizon`` steps, so that ending one early pays nothing.
 
@@ -41,7 +42,7 @@ class FixedHorizon(gym.Wrapper):
     :param horizon: the episode length, in steps
     """
 
-    def __init__(self, env: gym.Env, horizon: int | None = None) -> None:
+    def __init__(self, env: gym.Env[ObsType, ActType], horizon: int | None = None) -> None:
         super().__init__(env)
         spec_horizon = env.spec.max_episode_steps if env.spec is not None else None
         horizon = horizon or spec_horizon
@@ -50,7 +51,7 @@ class FixedHorizon(gym.Wrapper):
                              "(max_episode_steps); pass one")
         self.horizon = int(horizon)
         self._t = 0
-        self._final: tuple[Any, dict] | None = None
+        self._final: tuple[ObsType, dict[str, Any]] | None = None
         self._final_frame: Any = None
 
     @property
@@ -58,11 +59,11 @@ class FixedHorizon(gym.Wrapper):
         """Whether the wrapped environment has terminated and the episode goes on in its final state."""
         return self._final is not None
 
-    def reset(self, **kwargs) -> tuple[Any, dict]:
+    def reset(self, **kwargs: Any) -> tuple[ObsType, dict[str, Any]]:
         self._t, self._final, self._final_frame = 0, None, None
         return self.env.reset(**kwargs)
 
-    def step(self, action) -> tuple[Any, SupportsFloat, bool, bool, dict]:
+    def step(self, action: ActType) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
         self._t += 1
         if self._final is not None:
             obs, info = self._final

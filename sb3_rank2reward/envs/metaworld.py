@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.core import ActType, ObsType
 
 DEFAULT_CAMERA = "corner2"
 
@@ -26,7 +28,7 @@ def is_metaworld_task(name: str) -> bool:
     return name in ALL_V3_ENVIRONMENTS
 
 
-class UprightRender(gym.Wrapper):
+class UprightRender(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     """
     ``render()`` returns frames the right way up (corner cameras flipped on both axes), and checks they are not
     blank. Expert videos are recorded through it and the reward's camera frames during RL come through it, so
@@ -36,13 +38,13 @@ class UprightRender(gym.Wrapper):
     :param camera: its camera name
     """
 
-    def __init__(self, env: gym.Env, camera: str) -> None:
+    def __init__(self, env: gym.Env[ObsType, ActType], camera: str) -> None:
         super().__init__(env)
         self.camera = camera
         self.flip = needs_flip(camera)
 
     def render(self) -> np.ndarray:
-        frame = self.env.render()
+        frame = cast(np.ndarray, self.env.render())  # render_mode="rgb_array": one frame
         if not frame.any():
             raise RuntimeError("the renderer returned a blank frame: an old rendering env was garbage-collected after "
                                "this one started rendering; close and collect old envs (env.close(); gc.collect()) "
@@ -50,7 +52,7 @@ class UprightRender(gym.Wrapper):
         return np.ascontiguousarray(frame[::-1, ::-1]) if self.flip else frame
 
 
-class MetaWorldTask(gym.Wrapper):
+class MetaWorldTask(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     """
     A Meta-World task whose goal and object positions are drawn afresh at every reset from the env's own seeded
     generator ("random initial states", as in the paper), with the goal visible in the observation.
@@ -61,9 +63,9 @@ class MetaWorldTask(gym.Wrapper):
     :param seed: seeds the positions drawn at each reset
     """
 
-    def __init__(self, env: gym.Env, seed: int) -> None:
+    def __init__(self, env: gym.Env[ObsType, ActType], seed: int) -> None:
         super().__init__(env)
-        base = env.unwrapped
+        base: Any = env.unwrapped  # a Meta-World SawyerXYZEnv: its attributes are not on gym.Env
         base._partially_observable = False  # the policy sees the goal (Meta-World's "goal-observable" variant)
         base.__dict__.pop("sawyer_observation_space", None)  # a cached property: recomputed with the goal bounds
         base.observation_space = base.sawyer_observation_space
@@ -72,9 +74,12 @@ class MetaWorldTask(gym.Wrapper):
         base.seeded_rand_vec = True
         base.seed(seed)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[ObsType, dict[str, Any]]:
         if seed is not None:
-            self.env.unwrapped.seed(seed)
+            base: Any = self.env.unwrapped  # Meta-World's seed(), not on gym.Env
+            base.seed(seed)
         return self.env.reset(options=options)
 
 

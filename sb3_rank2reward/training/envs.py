@@ -5,10 +5,11 @@ from __future__ import annotations
 import importlib
 import os
 import sys
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.core import ActType, ObsType
 
 from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, is_metaworld_task, make_metaworld_env
 from sb3_rank2reward.reward import LearnedReward
@@ -17,7 +18,7 @@ from sb3_rank2reward.video import FramePreprocessing, Recording
 from sb3_rank2reward.wrappers import Rank2RewardWrapper
 
 
-class ResizeRender(gym.Wrapper):
+class ResizeRender(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     """
     ``render()`` returns frames resized to ``size`` x ``size``, as ``sb3-r2r record-demos`` resized them before
     writing the expert videos (the same resize function), so that live frames match recorded ones.
@@ -26,12 +27,12 @@ class ResizeRender(gym.Wrapper):
     :param size: the recorded frame size
     """
 
-    def __init__(self, env: gym.Env, size: int) -> None:
+    def __init__(self, env: gym.Env[ObsType, ActType], size: int) -> None:
         super().__init__(env)
         self.resize = FramePreprocessing(size=(size, size))
 
     def render(self) -> np.ndarray:
-        return self.resize(self.env.render())
+        return self.resize(cast(np.ndarray, self.env.render()))  # render_mode="rgb_array": one frame
 
 
 def import_env_module(env_id: str) -> None:
