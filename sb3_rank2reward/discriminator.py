@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 
 from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
-from sb3_rank2reward.networks import NetworkConfig
+from sb3_rank2reward.networks import NetworkConfig, VectorEncoder
 from sb3_rank2reward.ranker import Ranker, mixup
 from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
@@ -62,7 +62,9 @@ class Discriminator(RewardModel):
         trajs, spec = as_trajectories(trajectories, key=key, min_length=1)
         disc = cls._seeded(NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes)), seed)
         if spec.kind == "vector":
-            disc.net.encoder.set_statistics(stack_frames(trajs))
+            encoder = disc.net.encoder
+            assert isinstance(encoder, VectorEncoder)  # vector specs get one
+            encoder.set_statistics(stack_frames(trajs))
         return disc
 
     @classmethod

@@ -144,6 +144,9 @@ class VectorEncoder(nn.Module):
     :param clip: standardised features are clipped to ``[-clip, clip]`` (``None``: not clipped)
     """
 
+    mean: torch.Tensor  # registered buffers (nn.Module.__getattr__ types them as Tensor | Module)
+    std: torch.Tensor
+
     def __init__(self, spec: InputSpec, clip: float | None = FEATURE_CLIP) -> None:
         super().__init__()
         self.clip = clip

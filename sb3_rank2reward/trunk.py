@@ -57,6 +57,7 @@ def split_ranker(ranker: Ranker, feature_dtype: str = "float16") -> Ranker:
         sha256=hashlib.sha256(weights).hexdigest(), feature_dtype=feature_dtype)
     trunk = FrozenEncoder.from_bytes(trunk_config, weights, "the ranker's trunk")
     projection = encoder.linear[0]
+    assert isinstance(projection, torch.nn.Linear)  # ImageEncoder.linear is [Linear, ReLU]
     head_config = NetworkConfig(InputSpec((projection.in_features,), "vector"),
                                 hidden_sizes=(projection.out_features, *config.hidden_sizes), feature_clip=None)
     split = Ranker(head_config, loss=ranker.loss, frame_preprocessing=ranker.frame_preprocessing)
@@ -66,7 +67,9 @@ def split_ranker(ranker: Ranker, feature_dtype: str = "float16") -> Ranker:
     for index, layer in enumerate(ranker.net.head):
         if isinstance(layer, torch.nn.Linear):
             head[index + 2].load_state_dict(layer.state_dict())
-    split.offset.copy_(ranker.offset)
+    offset, source = split.offset, ranker.offset
+    assert isinstance(offset, torch.Tensor) and isinstance(source, torch.Tensor)  # a registered buffer
+    offset.copy_(source)
     split.input_encoder = trunk
     split.eval()
     return split
