@@ -142,7 +142,7 @@ def split_trajectories(n: int, fraction: float, seed: int, names: Sequence[str])
     return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
 
 
-def recorded_input(ranker_dir: str | Path) -> tuple[Path, int | None]:
+def recorded_input(ranker_dir: str | os.PathLike) -> tuple[Path, int | None]:
     """
     The input a ranker was fitted on, as ``metrics.json`` records it: relative to the ranker directory (so that
     a ranker and its videos can be copied together), else the absolute path it had.

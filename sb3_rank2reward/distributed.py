@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import timedelta
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -111,7 +112,10 @@ def barrier(info: DistInfo, what: str = "the end of training") -> None:
         guarded(lambda: dist.monitored_barrier() if info.backend == "gloo" else dist.barrier(), info, what)
 
 
-def guarded(action, info: DistInfo, what: str):
+_T = TypeVar("_T")
+
+
+def guarded(action: Callable[[], _T], info: DistInfo, what: str) -> _T:
     """
     Run a function that takes part in collectives; turn a lost peer or a timeout into :class:`DistributedError`.
 

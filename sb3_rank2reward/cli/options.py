@@ -64,7 +64,8 @@ def add_settings_options(parser: argparse.ArgumentParser, cls: type) -> None:
         if f.default is MISSING and f.default_factory is MISSING:
             kwargs["required"] = True
         else:
-            kwargs["default"] = f.default if f.default is not MISSING else f.default_factory()
+            # one of the two is set; mypy cannot narrow default_factory by `f.default is not MISSING`
+            kwargs["default"] = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[operator]
         if base is bool:
             kwargs["action"] = "store_true"
         elif typing.get_origin(base) is list:

@@ -159,7 +159,9 @@ class TwoWallMazeEnv(gym.Env):
         distance = self.distance_to_goal()
         return {"success": distance <= self.goal_radius, "distance": distance}
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         noise = self.np_random.uniform(-self.start_noise, self.start_noise, size=2)
         self.position = np.clip(self.start + noise, 0.0, 1.0)
@@ -167,7 +169,7 @@ class TwoWallMazeEnv(gym.Env):
             self.position = self.start.copy()
         return self._obs(), self._info()
 
-    def step(self, action: np.ndarray):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         action = np.asarray(action, dtype=np.float64).reshape(2)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")

@@ -91,7 +91,9 @@ def collect_maze_demos(
     if not (n_episodes > 0):
         raise ValueError(f"n_episodes must be positive, not {n_episodes}")
     env = gym.make(MAZE_ID, render_mode="rgb_array" if render else None, max_episode_steps=max_episode_steps)
-    expert = MazeExpert(env.unwrapped, noise=noise, seed=seed)
+    maze = env.unwrapped
+    assert isinstance(maze, TwoWallMazeEnv)
+    expert = MazeExpert(maze, noise=noise, seed=seed)
     kept: list[Episode] = []
     episode = 0
     try:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +75,8 @@ def encode_store(store: FrameStore, encoder: FrozenEncoder, info: DistInfo | Non
             print(f"rank {info.rank}: encoded {path}", flush=True)
     barrier(info, "encoding the store")
     if info.is_main:
-        feature_shards, dim = [], None
+        feature_shards: list[dict[str, Any]] = []
+        dim: tuple[int, ...] | None = None
         for shard in shards:
             path = out / shard["file"]
             _, shape, _ = npy_header_size(path)
@@ -84,6 +86,7 @@ def encode_store(store: FrameStore, encoder: FrozenEncoder, info: DistInfo | Non
         tmp = out / f".{ENCODER_FILE}.tmp"
         tmp.write_bytes(encoder.weights)
         os.replace(tmp, out / ENCODER_FILE)
+        assert dim is not None  # a store has at least one shard
         write_index(out, {**store.index, "kind": "features", "shape": list(dim), "dtype": "float32",
                           "shards": feature_shards, "frame_store": str(store.root.resolve()),
                           ENCODER_CONFIG_KEY: encoder.config.to_json(), "complete": True})

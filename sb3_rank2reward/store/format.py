@@ -210,7 +210,8 @@ class FrameStore:
         """Read ``len(out)`` consecutive rows of a shard into ``out`` (one system call, no extra copy)."""
         nbytes = out.nbytes
         offset = self._offsets[shard] + row * self.frame_bytes
-        read = os.preadv(self._fd(shard), [out.reshape(-1).view(np.uint8)], offset)
+        # ndarray implements the buffer protocol; numpy's stubs declare __buffer__ only for Python >= 3.12
+        read = os.preadv(self._fd(shard), [out.reshape(-1).view(np.uint8)], offset)  # type: ignore[list-item]
         if read != nbytes:
             raise StoreError(f"{self._shard_path(shard)}: truncated shard: rows {row}..{row + len(out)} cannot be "
                              "read")
@@ -276,7 +277,7 @@ class LazyTrajectories(Sequence):
     def __len__(self) -> int:
         return len(self.ids)
 
-    def __getitem__(self, k):  # type: ignore[override]
+    def __getitem__(self, k):
         if isinstance(k, slice):
             return LazyTrajectories(self.store, self.ids[k])
         return self.store.trajectory(self.ids[k])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import signal
 import traceback
 from collections.abc import Callable
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -33,13 +33,13 @@ class ReportErrors(gym.Wrapper):
         frame = traceback.extract_tb(error.__traceback__)[-1]
         return {ERROR_KEY: f"raised {type(error).__name__}: {error} (in {what}, at {frame.filename}:{frame.lineno})"}
 
-    def step(self, action) -> tuple[Any, float, bool, bool, dict]:
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         try:
             return self.env.step(action)
         except Exception as error:  # any exception of the user's env is reported, then training stops
             return self.observation_space.sample(), 0.0, False, False, self._error("step", error)
 
-    def reset(self, **kwargs) -> tuple[Any, dict]:
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         try:
             return self.env.reset(**kwargs)
         except Exception as error:

@@ -8,6 +8,7 @@ import io
 import json
 import os
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -91,7 +92,8 @@ class FrozenEncoder:
         self.std = torch.tensor(config.std, dtype=torch.float32).view(1, -1, 1, 1)
 
     @classmethod
-    def from_file(cls, path: str | os.PathLike, kind: str = "torchscript", mean=(0.0, 0.0, 0.0), std=(1.0, 1.0, 1.0),
+    def from_file(cls, path: str | os.PathLike, kind: str = "torchscript",
+                  mean: Sequence[float] = (0.0, 0.0, 0.0), std: Sequence[float] = (1.0, 1.0, 1.0),
                   architecture: dict[str, Any] | None = None) -> FrozenEncoder:
         """
         Load an encoder from a local file.

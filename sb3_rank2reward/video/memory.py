@@ -95,7 +95,8 @@ def probe(path: Path, kind: str, autorotate: bool = True) -> SourceInfo:
 def output_size(info: SourceInfo, preprocessing: FramePreprocessing) -> tuple[int, int]:
     """``(width, height)`` of a frame after ``preprocessing``'s crop and resize."""
     if preprocessing.size is not None:
-        return tuple(preprocessing.size)
+        width, height = preprocessing.size
+        return width, height
     if preprocessing.crop is not None:
         return preprocessing.crop[2], preprocessing.crop[3]
     return info.width, info.height
@@ -218,8 +219,12 @@ def check_corpus_memory(root: str | Path, estimate: CorpusEstimate, limit: int |
     :param one_at_a_time: only one trajectory's frames are held at once (a frozen encoder keeps features only)
     :raises MemoryBudgetError: with the numbers and the options that make the corpus smaller
     """
-    available = available_memory() if limit is None else None
-    limit = int(USABLE_SHARE * available) if limit is None else int(limit)
+    available = None
+    if limit is None:
+        available = available_memory()
+        limit = int(USABLE_SHARE * available)
+    else:
+        limit = int(limit)
     frames = estimate.largest_bytes if one_at_a_time else estimate.frame_bytes
     need = frames + estimate.training_bytes
     if need <= limit:

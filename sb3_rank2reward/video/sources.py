@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +39,7 @@ class TrajectorySource:
         return str(self.path)
 
 
-def discover(root: str | Path) -> tuple[list[TrajectorySource], list[VideoError]]:
+def discover(root: str | os.PathLike) -> tuple[list[TrajectorySource], list[VideoError]]:
     """
     Find the trajectories under ``root``: each video file is one, each folder holding image files is one.
 
