@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import gymnasium as gym
@@ -33,7 +34,9 @@ class PendulumResult:
     seconds: float
 
 
-def evaluate_true_return(policy, n_episodes: int = 10, seed: int = EVAL_SEED) -> np.ndarray:
+def evaluate_true_return(
+    policy: Callable[[np.ndarray], np.ndarray], n_episodes: int = 10, seed: int = EVAL_SEED
+) -> np.ndarray:
     """
     Returns of the environment's own reward, one per episode, from fixed start states.
 

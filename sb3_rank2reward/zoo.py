@@ -123,7 +123,8 @@ class ZooDiscriminatorCallback(DiscriminatorCallback):
             raise FileNotFoundError(f"{self.expert_path}: expert data for the discriminator not found")
         self.skip_bad = skip_bad
         arrays = load_trajectory_arrays(self.expert_path) if is_array_input(self.expert_path) else None
-        super().__init__(arrays, **kwargs)
+        # None for videos: _init_callback reads them, once the networks' preprocessing is known
+        super().__init__(arrays, **kwargs)  # type: ignore[arg-type]
         self.save_dir = None if save_dir is None else expand_path(save_dir)
 
     def _init_callback(self) -> None:

@@ -12,6 +12,7 @@ import io
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,11 @@ from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.envs.maze import TwoWallMazeEnv
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+    from stable_baselines3.common.buffers import ReplayBuffer
 
 # what each landscape key holds, for titles and colour bars
 LANDSCAPE_LABELS = {
@@ -96,7 +102,7 @@ def maze_landscapes(
     return maps
 
 
-def visited_positions(replay_buffer, max_points: int | None = 3000, last: int | None = None, seed: int = 0
+def visited_positions(replay_buffer: ReplayBuffer, max_points: int | None = 3000, last: int | None = None, seed: int = 0
                       ) -> np.ndarray:
     """
     Next states stored in an SB3 replay buffer (the states a policy visited), optionally subsampled.
@@ -141,7 +147,7 @@ class Panel:
     vmax: float | None = None
 
 
-def draw_maze(axis, env: TwoWallMazeEnv, panel: Panel) -> None:
+def draw_maze(axis: Axes, env: TwoWallMazeEnv, panel: Panel) -> None:
     """
     Draw one panel on a matplotlib axis: heat map, walls, goal, start, expert paths, visited states.
 
@@ -176,7 +182,7 @@ def draw_maze(axis, env: TwoWallMazeEnv, panel: Panel) -> None:
 
 
 def landscape_figure(panels: Sequence[Panel], env: TwoWallMazeEnv | None = None, ncols: int = 3,
-                     panel_size: float = 3.0, title: str = ""):
+                     panel_size: float = 3.0, title: str = "") -> Figure:
     """
     A figure of maze panels in a grid.
 
@@ -211,14 +217,14 @@ def landscape_figure(panels: Sequence[Panel], env: TwoWallMazeEnv | None = None,
     return figure
 
 
-def figure_png(figure) -> bytes:
+def figure_png(figure: Figure) -> bytes:
     """The figure as PNG bytes (rendered by Agg)."""
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png")
     return buffer.getvalue()
 
 
-def save_png(figure, path: str | Path) -> Path:
+def save_png(figure: Figure, path: str | Path) -> Path:
     """
     Write the figure as a PNG file, through a temporary name so that no half-written image is left.
 

@@ -3,19 +3,20 @@
 from __future__ import annotations
 
 import gc
+from typing import Any
 
 import numpy as np
 
 from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, make_metaworld_env
 
 
-def expert_policy(task: str):
+def expert_policy(task: str) -> Any:
     """The scripted expert of a Meta-World task."""
     from metaworld.policies import ENV_POLICY_MAP
 
     if task not in ENV_POLICY_MAP:
         raise ValueError(f"no scripted expert for {task!r}; tasks with one: {sorted(ENV_POLICY_MAP)}")
-    return ENV_POLICY_MAP[task]()
+    return ENV_POLICY_MAP[task]()  # type: ignore[abstract]  # the map holds concrete subclasses of Policy
 
 
 def record_metaworld_demos(
@@ -53,7 +54,8 @@ def record_metaworld_demos(
             if len(episodes) == n_episodes:
                 break
             obs, _ = env.reset()
-            frames, states, success_step = [env.render()], [obs], None
+            frames: list[Any] = [env.render()]
+            states, success_step = [obs], None
             for step in range(max_steps):
                 obs, _, terminated, truncated, info = env.step(policy.get_action(obs))
                 frames.append(env.render())

@@ -20,7 +20,8 @@ EVAL_COLUMNS = ("timesteps", "success_final", "success_any", "true_return", "tru
 
 
 def evaluate_policy_success(
-    predict, env: Rank2RewardWrapper, n_episodes: int = 10, seed: int = 10_000, deterministic: bool = True
+    predict: Callable[..., Any], env: Rank2RewardWrapper, n_episodes: int = 10, seed: int = 10_000,
+    deterministic: bool = True,
 ) -> dict[str, float]:
     """
     Run ``n_episodes`` episodes and measure them.
@@ -39,7 +40,8 @@ def evaluate_policy_success(
     finals, anys, true_returns, learned_returns, ranking_returns = [], [], [], [], []
     for i in range(n_episodes):
         obs, _ = env.reset(seed=seed + i)
-        done, true_return, learned_return, ranking_return, success_any, info = False, 0.0, 0.0, 0.0, False, {}
+        info: dict[str, Any] = {}
+        done, true_return, learned_return, ranking_return, success_any = False, 0.0, 0.0, 0.0, False
         while not done:
             action = predict(obs, deterministic=deterministic)[0]
             obs, reward, terminated, truncated, info = env.step(action)

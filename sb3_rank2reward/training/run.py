@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import MISSING, asdict, fields
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -51,7 +53,8 @@ def _learner_class(algo: str) -> type[BaseAlgorithm]:
         except ImportError as error:
             raise ValueError("--algo tqc needs sb3-contrib: pip install 'sb3-rank2reward[contrib]'") from error
         return TQC
-    return {"sac": SAC, "td3": TD3, "ppo": PPO}[algo]
+    learners: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "td3": TD3, "ppo": PPO}
+    return learners[algo]
 
 
 def _max_episode_steps(config: TrainConfig) -> int | None:
@@ -89,8 +92,8 @@ class TrainingRun:
         render = self.reward.reads_camera
         steps = _max_episode_steps(config)
 
-        def make(rank: int):
-            def thunk():
+        def make(rank: int) -> Callable[[], gym.Env]:
+            def thunk() -> gym.Env:
                 env = make_task_env(config.env, seed=config.seed * 100 + rank, render=render,
                                     recording=self.recording, max_episode_steps=steps)
                 return Monitor(wrap_reward(env, self.reward, config.fixed_horizon, steps))
@@ -129,6 +132,7 @@ class TrainingRun:
         config = self.config
         if config.method == "env":
             return LearnedReward(None, None, method="env")
+        assert self.ranker is not None  # TrainConfig requires --ranker for every method but env
         disc = (Discriminator.like(self.ranker, hidden_sizes=self.disc_hidden, seed=config.seed)
                 if config.method != "ranking_only" else None)
         return LearnedReward(self.ranker, disc, method=config.method, alpha=config.alpha)
@@ -147,7 +151,9 @@ class TrainingRun:
         kwargs.update(batch_size=config.batch_size, learning_starts=config.learning_starts,
                       buffer_size=max(1, buffer_size // config.n_envs) * config.n_envs)
         if config.algo == "td3":
-            n_actions = self.env.action_space.shape[0]
+            shape = self.env.action_space.shape
+            assert shape is not None  # TD3 acts in a Box
+            n_actions = shape[0]
             kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), 0.1 * np.ones(n_actions))
         return kwargs
 
@@ -156,7 +162,7 @@ class TrainingRun:
 
     def _load_model(self) -> BaseAlgorithm:
         cls = _learner_class(self.config.algo)
-        kwargs = {"tensorboard_log": str(self.out / "tb")}
+        kwargs: dict[str, Any] = {"tensorboard_log": str(self.out / "tb")}
         model = cls.load(self.checkpoint / MODEL_FILE, env=self.env, **kwargs)
         if isinstance(model, OffPolicyAlgorithm):
             model.load_replay_buffer(self.checkpoint / BUFFER_FILE)
@@ -169,6 +175,7 @@ class TrainingRun:
         if not self.reward.uses_disc:
             return None
         config = self.config
+        assert config.ranker is not None and self.ranker is not None  # a reward with D has a ranker
         return DiscriminatorCallback(
             read_ranker_expert(config.ranker, self.ranker, config.expert), reward_fn=self.reward,
             train_freq=config.disc_train_freq,
@@ -194,7 +201,8 @@ class TrainingRun:
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
                                      after_save=lambda _: self._write_progress(evaluation.rows))
         bias_check = None if config.fixed_horizon or not self.reward.is_learned else TerminationBiasCheck(verbose=0)
-        callbacks = [c for c in (disc_callback, evaluation, checkpoint, bias_check) if c is not None]
+        callbacks: list[BaseCallback] = [c for c in (disc_callback, evaluation, checkpoint, bias_check)
+                                         if c is not None]
         remaining = config.steps - self.model.num_timesteps
         if remaining > 0:
             self.model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=not self.resuming,
@@ -215,7 +223,9 @@ class TrainingRun:
         def fill(folder: Path) -> None:
             self.model.save(folder / MODEL_FILE)
             if disc_callback is not None:
-                disc_callback.reward_fn.disc.save(folder / DISC_DIR)
+                disc = disc_callback.reward_fn.disc
+                assert disc is not None  # the callback exists only for rewards with D
+                disc.save(folder / DISC_DIR)
 
         write_directory_atomically(self.out / FINAL_DIR, fill)
 
