@@ -18,7 +18,11 @@ class Discriminator(RewardModel):
     ``D(s) = sigmoid(logit(s))``, the probability that ``s`` is an expert state.
 
     Example:
-        >>> disc = Discriminator.like(ranker)  # doctest: +SKIP
+        >>> from sb3_rank2reward.networks import NetworkConfig
+        >>> ranker = Ranker(NetworkConfig(InputSpec((3,), "vector"), hidden_sizes=(8,)))
+        >>> disc = Discriminator.like(ranker)
+        >>> disc.spec == ranker.spec, disc.probability(np.zeros((2, 3), dtype=np.float32)).shape
+        (True, (2,))
 
     :param config: the network's architecture
     """

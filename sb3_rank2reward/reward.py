@@ -69,8 +69,13 @@ class LearnedReward:
     ``p_RF`` and ``D`` are clipped to ``[1e-5, 1 - 1e-5]``. One forward pass per network scores a whole batch.
 
     Example:
-        >>> reward = LearnedReward(ranker, disc, method="rank2reward", alpha=0.5)  # doctest: +SKIP
-        >>> terms = reward(next_states)  # doctest: +SKIP
+        >>> from sb3_rank2reward.networks import NetworkConfig
+        >>> config = NetworkConfig(InputSpec((3,), "vector"), hidden_sizes=(8,))
+        >>> ranker = Ranker(config)
+        >>> reward = LearnedReward(ranker, Discriminator.like(ranker), method="rank2reward", alpha=0.5)
+        >>> terms = reward(np.zeros((4, 3), dtype=np.float32))
+        >>> terms.reward.shape, terms.reward.dtype, bool((terms.ranking_term <= 0).all())
+        ((4,), dtype('float32'), True)
 
     :param ranker: the frozen ranker (needed by ``rank2reward`` and ``ranking_only``)
     :param disc: the discriminator (needed by ``rank2reward``, ``gail`` and ``airl``)

@@ -47,7 +47,15 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     ``info`` gets ``"env_reward"``, ``"r2r_ranking"``, ``"r2r_disc"`` and ``"r2r_reward_input"``.
 
     Example:
-        >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc)  # doctest: +SKIP
+        >>> from sb3_rank2reward.networks import NetworkConfig
+        >>> from sb3_rank2reward.spaces import InputSpec
+        >>> ranker = Ranker(NetworkConfig(InputSpec((3,), "vector"), hidden_sizes=(8,)))
+        >>> disc = Discriminator.like(ranker)
+        >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc)
+        >>> obs, _ = env.reset(seed=0)
+        >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> sorted(info)
+        ['env_reward', 'r2r_disc', 'r2r_ranking', 'r2r_reward_input']
         >>> model = SAC("MlpPolicy", env).learn(10_000, callback=DiscriminatorCallback(expert))  # doctest: +SKIP
         >>> # a ranker fitted on videos, a policy acting from states:
         >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1", render_mode="rgb_array"), video_ranker, disc,
