@@ -25,17 +25,35 @@ def pearson(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman rank correlation (Pearson correlation of the ranks)."""
+    """
+    Spearman rank correlation (Pearson correlation of the ranks).
+
+    Example:
+        >>> spearman(np.array([1.0, 4.0, 9.0]), np.array([0.0, 1.0, 2.0]))
+        1.0
+    """
     return pearson(_ranks(np.asarray(x)), _ranks(np.asarray(y)))
 
 
 def value_order_correlation(scores: np.ndarray) -> float:
-    """VOC: Spearman correlation between a trajectory's per-frame scores and the frame index."""
+    """
+    VOC: Spearman correlation between a trajectory's per-frame scores and the frame index.
+
+    Example:
+        >>> value_order_correlation(np.array([0.1, 0.5, 0.4, 0.9]))
+        0.8
+    """
     return spearman(np.asarray(scores), np.arange(len(scores)))
 
 
 def roc_auc(positives: np.ndarray, negatives: np.ndarray) -> float:
-    """Area under the ROC curve: the probability that a random positive scores above a random negative."""
+    """
+    Area under the ROC curve: the probability that a random positive scores above a random negative.
+
+    Example:
+        >>> roc_auc(np.array([0.9, 0.8]), np.array([0.1, 0.85]))
+        0.75
+    """
     positives, negatives = np.asarray(positives, np.float64), np.asarray(negatives, np.float64)
     ranks = _ranks(np.concatenate([positives, negatives])) + 1
     n_pos, n_neg = len(positives), len(negatives)

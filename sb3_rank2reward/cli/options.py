@@ -26,6 +26,15 @@ def param_help(cls: type) -> dict[str, str]:
     """
     The ``:param name:`` lines of a class docstring (continuation lines joined), as plain text for ``--help``.
 
+    Example:
+        >>> class Job:
+        ...     '''
+        ...     :param steps: how many
+        ...         environment steps
+        ...     '''
+        >>> param_help(Job)
+        {'steps': 'how many environment steps'}
+
     :param cls: a documented class
     """
     found: dict[str, list[str]] = {}

@@ -17,7 +17,13 @@ class VideoError(ValueError):
 
 
 def natural_key(name: str) -> list:
-    """Sort key under which ``frame_2`` comes before ``frame_10``."""
+    """
+    Sort key under which ``frame_2`` comes before ``frame_10``.
+
+    Example:
+        >>> sorted(["frame_10.png", "frame_2.png", "Frame_1.png"], key=natural_key)
+        ['Frame_1.png', 'frame_2.png', 'frame_10.png']
+    """
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
 
 
