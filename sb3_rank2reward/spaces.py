@@ -16,6 +16,12 @@ class InputSpec:
     """
     Shape and kind of the states a reward network scores.
 
+    Example:
+        >>> InputSpec((84, 84, 3), "image", layout="hwc", goal=True).input_shape
+        (2, 84, 84, 3)
+        >>> InputSpec((3,), "vector", key="state").select({"state": [0.0, 1.0, 2.0]})
+        array([0., 1., 2.])
+
     :param shape: shape of one state, without the batch dimension
     :param kind: ``"vector"`` (float features) or ``"image"`` (uint8 pixels)
     :param layout: for images, ``"hwc"`` or ``"chw"``; ``None`` for vectors

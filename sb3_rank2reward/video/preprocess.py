@@ -14,6 +14,11 @@ class FramePreprocessing:
     """
     How raw frames become ranker inputs; saved with the ranker so that the reward wrapper does the same.
 
+    Example:
+        >>> frame = np.zeros((120, 160, 3), dtype=np.uint8)
+        >>> FramePreprocessing(crop=(20, 0, 120, 120), size=(64, 64))(frame).shape
+        (64, 64, 3)
+
     :param every: keep every n-th frame of a video (1 keeps all)
     :param fps: instead of ``every``, resample to this many frames per second (videos with timestamps only)
     :param crop: ``(x, y, width, height)`` of the region to keep, in source pixels, applied before resizing
