@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +17,13 @@ class VideoError(ValueError):
 
 
 def natural_key(name: str) -> list:
-    """Sort key under which ``frame_2`` comes before ``frame_10``."""
+    """
+    Sort key under which ``frame_2`` comes before ``frame_10``.
+
+    Example:
+        >>> sorted(["frame_10.png", "frame_2.png", "Frame_1.png"], key=natural_key)
+        ['Frame_1.png', 'frame_2.png', 'frame_10.png']
+    """
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
 
 
@@ -38,7 +45,7 @@ class TrajectorySource:
         return str(self.path)
 
 
-def discover(root: str | Path) -> tuple[list[TrajectorySource], list[VideoError]]:
+def discover(root: str | os.PathLike) -> tuple[list[TrajectorySource], list[VideoError]]:
     """
     Find the trajectories under ``root``: each video file is one, each folder holding image files is one.
 
