@@ -194,6 +194,12 @@ class ScoreNetwork(nn.Module):
         """:return: logits of shape ``(batch,)``"""
         return self.head(self.head_input(states)).squeeze(-1)
 
+    def set_statistics(self, states: np.ndarray) -> None:
+        """Vector inputs: standardise with the mean and standard deviation of ``states`` (:class:`VectorEncoder`)."""
+        if not isinstance(self.encoder, VectorEncoder):
+            raise ValueError("only networks of vector states standardise their inputs")
+        self.encoder.set_statistics(states)
+
     def head_input(self, states: torch.Tensor) -> torch.Tensor:
         """The features the head sees, e.g. for mixup in feature space."""
         if not self.goal:

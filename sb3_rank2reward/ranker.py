@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import time
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ class Ranker(RewardModel):
     """
 
     kind = "ranker"
+    offset: torch.Tensor  # a registered buffer: the Bradley-Terry anchor
 
     def __init__(
         self, config: NetworkConfig, loss: str = "bce", frame_preprocessing: dict[str, Any] | None = None
@@ -108,7 +110,8 @@ def with_goal(trajectory: np.ndarray, goal: np.ndarray | None = None) -> np.ndar
     return np.stack([trajectory, np.broadcast_to(goal, trajectory.shape)], axis=1)
 
 
-def mixup(features: list[torch.Tensor], targets: torch.Tensor, generator: torch.Generator):
+def mixup(features: list[torch.Tensor], targets: torch.Tensor,
+          generator: torch.Generator) -> tuple[list[torch.Tensor], torch.Tensor]:
     """
     Mix each example with a random partner: ``lam * x + (1 - lam) * x[perm]``, ``lam ~ Beta(1, 1)``.
 
@@ -351,7 +354,7 @@ def fit_ranker(
         torch.manual_seed(seed)
         ranker = Ranker(config, loss=loss, frame_preprocessing=frame_preprocessing)
         if spec.kind == "vector":
-            ranker.net.encoder.set_statistics(stack_frames(trajs))
+            ranker.net.set_statistics(stack_frames(trajs))
         sampler = PairSampler(trajs, np.random.default_rng(seed))
         generator = torch.Generator().manual_seed(seed)
         trainer = RankerTrainer(ranker, learning_rate, weight_decay, use_mixup, log_every)
@@ -371,9 +374,9 @@ def fit_ranker(
                      total=n_steps)
         for step in steps:
             early_idx, late_idx, goal_idx = sampler.sample(batch_size)
-            goal_idx = goal_idx if spec.goal else None
-            earlier = ranker.to_tensor(sampler.inputs(early_idx, goal_idx), check=False)
-            later = ranker.to_tensor(sampler.inputs(late_idx, goal_idx), check=False)
+            goals = goal_idx if spec.goal else None
+            earlier = ranker.to_tensor(sampler.inputs(early_idx, goals), check=False)
+            later = ranker.to_tensor(sampler.inputs(late_idx, goals), check=False)
             recorded = trainer.step(step, n_steps - 1, earlier, later, generator)
             if recorded is not None:
                 steps.set_postfix(loss=f"{recorded[0]:.4f}", acc=f"{recorded[1]:.3f}")
@@ -398,7 +401,7 @@ def fit_ranker(
     return ranker, metrics
 
 
-def evaluate_ranker(ranker: Ranker, trajectories: list[np.ndarray], prefix: str = "") -> dict[str, float]:
+def evaluate_ranker(ranker: Ranker, trajectories: Sequence[np.ndarray], prefix: str = "") -> dict[str, float]:
     """
     VOC (Spearman correlation of score and frame index) over trajectories, ``p_RF`` at the ends, and the spread
     of scores within a trajectory (``score_std``; zero means a constant ranker).

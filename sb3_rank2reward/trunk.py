@@ -67,9 +67,7 @@ def split_ranker(ranker: Ranker, feature_dtype: str = "float16") -> Ranker:
     for index, layer in enumerate(ranker.net.head):
         if isinstance(layer, torch.nn.Linear):
             head[index + 2].load_state_dict(layer.state_dict())
-    offset, source = split.offset, ranker.offset
-    assert isinstance(offset, torch.Tensor) and isinstance(source, torch.Tensor)  # a registered buffer
-    offset.copy_(source)
+    split.offset.copy_(ranker.offset)
     split.input_encoder = trunk
     split.eval()
     return split

@@ -41,8 +41,8 @@ def _feature_statistics(store: FrameStore, ids: Sequence[int]) -> tuple[np.ndarr
         total = total + flat.sum(0)
         total_sq = total_sq + (flat**2).sum(0)
         n += len(flat)
-    mean = total / n
-    return mean, np.sqrt(np.maximum(total_sq / n - mean**2, 0.0))
+    mean = np.asarray(total / n)
+    return mean, np.sqrt(np.maximum(np.asarray(total_sq / n) - mean**2, 0.0))
 
 
 def fit_ranker_from_store(
@@ -126,7 +126,7 @@ def fit_ranker_from_store(
         ranker = Ranker(config, loss=loss, frame_preprocessing=frame_preprocessing)
         if spec.kind == "vector":
             mean, std = _feature_statistics(store, train_ids)
-            ranker.net.encoder.set_statistics(np.stack([mean - std, mean + std]))  # exactly this mean and std
+            ranker.net.set_statistics(np.stack([mean - std, mean + std]))  # exactly this mean and std
         ranker.to(device)
         trainer = RankerTrainer(ranker, learning_rate, weight_decay, use_mixup, log_every)
         checkpoint = None if checkpoint_path is None else Path(checkpoint_path)
