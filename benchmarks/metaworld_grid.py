@@ -34,6 +34,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from docs_block import write_docs_block
 
 TASKS = ["reach-v3", "button-press-v3", "drawer-open-v3", "push-v3"]
 METHODS = ["rank2reward", "gail", "ranking_only", "env"]
@@ -214,18 +215,7 @@ def report(args: argparse.Namespace) -> None:
     figures = [(task, plot_task(cells, task, args)) for task in args.tasks
                if any(cells[(task, m)] for m in args.methods)]
     block = table + "".join(f"\n\n![{task}](images/{name})" for task, name in figures)
-    write_block(MARK_START, MARK_END, block, "## Meta-World from video: SAC on the learned rewards")
-
-
-def write_block(start: str, end: str, block: str, heading: str) -> None:
-    docs = Path("docs/benchmarks.md")
-    text = docs.read_text()
-    block = f"{start}\n{block}\n{end}"
-    if start in text:
-        text = text[: text.index(start)] + block + text[text.index(end) + len(end):]
-    else:
-        text += f"\n{heading}\n\n{block}\n"
-    docs.write_text(text)
+    write_docs_block(MARK_START, MARK_END, block, "## Meta-World from video: SAC on the learned rewards")
 
 
 def plot_task(cells: dict, task: str, args: argparse.Namespace) -> str:
@@ -290,7 +280,7 @@ def calibration(args: argparse.Namespace) -> None:
         {"task": CALIBRATION_TASK, "target": CALIBRATION_TARGET, "budget": budget,
          "success_any": [[r["success_any"] for r in c] for c in curves],
          "timesteps": [r["timesteps"] for r in curves[0]]}, indent=2))
-    write_block(CAL_START, CAL_END, text, "### Calibration of the budget")
+    write_docs_block(CAL_START, CAL_END, text, "### Calibration of the budget")
 
 
 def run_calibration_seed(name: Path, seed: int, args: argparse.Namespace) -> None:

@@ -37,6 +37,7 @@ os.environ.setdefault("LP_NUM_THREADS", "1")
 import mujoco
 import numpy as np
 import torch
+from docs_block import write_docs_block
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, relabel
@@ -45,6 +46,7 @@ from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.run import TrainingRun
 
 TASK = "reach-v3"
+STEP_COST_HEADING = "## Cost of a camera-reward step"
 MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"
 
 
@@ -207,17 +209,6 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-def write_docs(table: str) -> None:
-    docs = Path("docs/benchmarks.md")
-    text = docs.read_text()
-    block = f"{MARK_START}\n{table}\n{MARK_END}"
-    if MARK_START in text:
-        text = text[: text.index(MARK_START)] + block + text[text.index(MARK_END) + len(MARK_END):]
-    else:
-        text += f"\n## Cost of a camera-reward step\n\n{block}\n"
-    docs.write_text(text)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--ranker", type=Path, required=True, help="a reach-v3 ranker fitted on 84x84 corner2 videos")
@@ -240,7 +231,7 @@ def main() -> None:
         result = json.loads(args.out.read_text())
         result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes)
         args.out.write_text(json.dumps(result, indent=2))
-        write_docs(markdown(result))
+        write_docs_block(MARK_START, MARK_END, markdown(result), STEP_COST_HEADING)
         return
     load_before = os.getloadavg()
     result: dict = {"task": TASK, "torch_threads": 1, "load_average_before": load_before}
@@ -262,7 +253,7 @@ def main() -> None:
     args.out.write_text(json.dumps(result, indent=2))
     table = markdown(result)
     print(table)
-    write_docs(table)
+    write_docs_block(MARK_START, MARK_END, table, STEP_COST_HEADING)
 
 
 

@@ -3,7 +3,6 @@ rotated, idle ends) -> fit-ranker -> eval-ranker -> a custom env as ``module:Id`
 
 import json
 import os
-import re
 import shlex
 import shutil
 import subprocess
@@ -12,6 +11,7 @@ from pathlib import Path
 
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.cli import main
+from tests.doc_commands import commands_in_block, with_values
 
 ROOT = Path(__file__).resolve().parents[1]
 GUIDE = ROOT / "docs" / "own-data.md"
@@ -22,25 +22,11 @@ TRAIN_EXTRA = ["--learning-starts", "20", "--eval-episodes", "1", "--max-episode
 
 
 def guide_commands() -> list[list[str]]:
-    block = re.search(r"<!-- own-data:start -->(.*?)<!-- own-data:end -->", GUIDE.read_text(), re.S)
-    assert block, "docs/own-data.md lost its example block"
-    commands, pending = [], ""
-    for line in block.group(1).splitlines():
-        line = line.split("#")[0].strip()
-        if line.endswith("\\"):  # a command continued on the next line
-            pending += line[:-1] + " "
-        elif line and not line.startswith("```"):
-            commands.append(shlex.split(pending + line))
-            pending = ""
-    return commands
+    return commands_in_block(GUIDE.read_text(), "own-data")
 
 
 def smaller(args: list[str]) -> list[str]:
-    args = list(args)
-    for i, arg in enumerate(args[:-1]):
-        if arg in SMALLER:
-            value = SMALLER[arg]
-            args[i + 1] = value[args[1]] if isinstance(value, dict) else value
+    args = with_values(args, SMALLER, args[1])
     if args[:2] == ["sb3-r2r", "fit-ranker"]:
         args += ["--batch-size", "8"]
     if args[:2] == ["sb3-r2r", "train"]:

@@ -1,13 +1,13 @@
 """The README's "first hour" commands run as written (with smaller budgets): videos -> ranker -> curves -> agent."""
 
 import os
-import re
 import shlex
 from pathlib import Path
 
 import pytest
 
 from sb3_rank2reward.cli import main
+from tests.doc_commands import commands_in_block, with_values
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 # the same commands at a budget CI can afford; every other argument is the README's own
@@ -17,23 +17,11 @@ TRAIN_EXTRA = ["--learning-starts", "20", "--eval-freq", "20", "--eval-episodes"
 
 
 def first_hour_commands() -> list[list[str]]:
-    text = README.read_text()
-    block = re.search(r"<!-- first-hour:start -->(.*?)<!-- first-hour:end -->", text, re.S)
-    assert block, "README.md lost its first-hour block"
-    commands = []
-    for line in block.group(1).splitlines():
-        line = line.split("#")[0].strip()
-        if line.startswith("sb3-r2r "):
-            commands.append(shlex.split(line)[1:])
-    return commands
+    return [c[1:] for c in commands_in_block(README.read_text(), "first-hour") if c[0] == "sb3-r2r"]
 
 
 def smaller(args: list[str]) -> list[str]:
-    args = list(args)
-    for i, arg in enumerate(args[:-1]):
-        if arg in SMALLER:
-            value = SMALLER[arg]
-            args[i + 1] = value[args[0]] if isinstance(value, dict) else value
+    args = with_values(args, SMALLER, args[0])
     if args[0] == "record-demos":
         args += ["--size", "32"]
     if args[0] == "fit-ranker":
