@@ -13,7 +13,7 @@ import numpy as np
 
 from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
-from sb3_rank2reward.video import FramePreprocessing, natural_key, read_trajectories
+from sb3_rank2reward.video import natural_key, read_trajectories
 
 Trajectories = Sequence[np.ndarray] | Sequence[Mapping[str, np.ndarray]]
 
@@ -181,7 +181,7 @@ def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = Fa
         raise FileNotFoundError(f"{path}: expert data not found")
     if is_array_input(path):
         return load_trajectory_arrays(path)
-    preprocessing = FramePreprocessing.from_json(model.frame_preprocessing)
+    preprocessing = model.preprocessing
     frames, _, _ = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=model.input_encoder)
     return frames
 

@@ -36,7 +36,7 @@ class CameraFrames:
     @classmethod
     def for_model(cls, model: RewardModel) -> CameraFrames:
         """The camera input of a model trained on video (its saved preprocessing and encoder)."""
-        return cls(FramePreprocessing.from_json(model.frame_preprocessing), model.input_encoder)
+        return cls(model.preprocessing, model.input_encoder)
 
     @staticmethod
     def space(model: RewardModel) -> gym.spaces.Box:

@@ -14,6 +14,7 @@ from sb3_rank2reward.networks import NetworkConfig, ScoreNetwork
 from sb3_rank2reward.serialization import load_model_dir, save_model_dir
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.video.encoders import ENCODER_FILE, EncoderConfig, FrozenEncoder
+from sb3_rank2reward.video.preprocess import FramePreprocessing
 
 SelfRewardModel = TypeVar("SelfRewardModel", bound="RewardModel")
 
@@ -46,6 +47,11 @@ class RewardModel(nn.Module):
     def spec(self) -> InputSpec:
         """What the model takes as input."""
         return self.config.spec
+
+    @property
+    def preprocessing(self) -> FramePreprocessing:
+        """How raw frames become this model's inputs (the saved :attr:`frame_preprocessing`, parsed)."""
+        return FramePreprocessing.from_json(self.frame_preprocessing)
 
     @property
     def reads_frames(self) -> bool:

@@ -17,7 +17,7 @@ from sb3_rank2reward.data import is_array_input, load_trajectory_arrays, split_t
 from sb3_rank2reward.distributed import launched_by_torchrun
 from sb3_rank2reward.ranker import Ranker, fit_ranker
 from sb3_rank2reward.serialization import write_directory_atomically
-from sb3_rank2reward.video import FramePreprocessing, FrozenEncoder
+from sb3_rank2reward.video import FrozenEncoder
 from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
 
 
@@ -89,7 +89,7 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
         trajectories = load_trajectory_arrays(path)
         names = [f"{path}[{i}]" for i in range(len(trajectories))]
     else:
-        preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
+        preprocessing = ranker.preprocessing
         trajectories, names = read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache)
     result = reward_curves(ranker, trajectories, names)
     out = Path(args.out) if args.out else Path(args.ranker) / "eval"

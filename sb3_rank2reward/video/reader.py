@@ -11,7 +11,13 @@ import imageio.v3 as iio
 import numpy as np
 
 from sb3_rank2reward.video.encoders import FeatureCache, FrozenEncoder
-from sb3_rank2reward.video.memory import check_corpus_memory, display_rotation, estimate_corpus, probe
+from sb3_rank2reward.video.memory import (
+    MemoryBudgetError,
+    check_corpus_memory,
+    display_rotation,
+    estimate_corpus,
+    probe,
+)
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 from sb3_rank2reward.video.sources import IMAGE_SUFFIXES, TrajectorySource, VideoError, discover, natural_key
 from sb3_rank2reward.video.trim import idle_ends
@@ -165,17 +171,29 @@ def read_trajectories(
     sources, problems = discover(root)
     if problems and not skip_bad:
         raise problems[0]
+    # Headers only: the decoded size does not depend on the orientation, and finding the rotation means decoding
+    # a frame (PyAV reports it per frame), which cost 15% of reading a corpus of 100-frame videos.
     infos = []
     for source in list(sources):
         try:
-            infos.append(probe(source.path, source.kind, preprocessing.autorotate))
+            infos.append(probe(source.path, source.kind, autorotate=False))
         except VideoError as error:
             if not skip_bad:
                 raise
             problems.append(error)
             sources.remove(source)
-    estimate = estimate_corpus(infos, preprocessing, None if encoder is not None else training_batch)
-    check_corpus_memory(root, estimate, memory_limit, one_at_a_time=encoder is not None)
+    batch = None if encoder is not None else training_batch
+    try:
+        check_corpus_memory(root, estimate_corpus(infos, preprocessing, batch), memory_limit,
+                            one_at_a_time=encoder is not None)
+    except MemoryBudgetError:
+        if not preprocessing.autorotate:
+            raise
+        # the same verdict, with the frame sizes in the message as a player shows them
+        upright = [probe(source.path, source.kind, autorotate=True) for source in sources]
+        check_corpus_memory(root, estimate_corpus(upright, preprocessing, batch), memory_limit,
+                            one_at_a_time=encoder is not None)
+        raise
     frames, kept = [], []
     settings = preprocessing.to_json()
     for source in sources:
