@@ -9,8 +9,10 @@ outlive the run folders; checkpoints, logs, videos and rankers stay in --root (o
 `--workers 2` runs two cells at once (a lock file per cell keeps two launches from running the same cell);
 `--shard I/N` runs every N-th cell from the I-th (0-based), so N machines (or a job array) share a grid.
 
-A method may carry a variant after a '+': `rank2reward+frames` is rank2reward with a discriminator that has a
-CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features.
+A method may carry variants after '+' signs: `rank2reward+frames` is rank2reward with a discriminator that has a
+CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features;
+`rank2reward+fixed+alpha0.1` starts every episode, recorded or in RL, from one task variation (one goal and
+object position; its own videos and ranker) and weights D by 0.1; `+topview` records with the topview camera.
 
     python benchmarks/metaworld_grid.py --calibrate --steps 60000          # env oracle on reach-v3, 3 seeds
     python benchmarks/metaworld_grid.py --steps 30000 --workers 2
@@ -44,6 +46,12 @@ VARIANTS = {  # method+variant -> extra train options
     "alpha0.3": ["--alpha", "0.3"],
     "mixup": ["--disc-mixup"],
 }
+# variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
+# method with one has videos and a ranker of its own
+RECORDING_VARIANTS = {
+    "topview": ["--camera", "topview"],
+    "fixed": ["--fixed-variation", "0"],  # every episode from one task variation: one goal and object position
+}
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 MARK_START, MARK_END = "<!-- metaworld-grid:start -->", "<!-- metaworld-grid:end -->"
 CAL_START, CAL_END = "<!-- metaworld-calibration:start -->", "<!-- metaworld-calibration:end -->"
@@ -64,21 +72,33 @@ def sb3_r2r(args: list[str], log: Path | None = None) -> None:
                        stderr=subprocess.STDOUT if log else None)
 
 
-def ensure_ranker(task: str, args: argparse.Namespace) -> tuple[Path, Path]:
-    videos, ranker = args.root / "videos" / task, args.root / "rankers" / f"{task}-bce"
+def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...] = ()) -> tuple[Path, Path]:
+    name = "-".join([task, *recording])
+    videos, ranker = args.root / "videos" / name, args.root / "rankers" / f"{name}-bce"
+    options = [option for variant in recording for option in RECORDING_VARIANTS[variant]]
     if not (videos / "train").exists():
-        sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", "--out", str(videos)])
+        sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", *options,
+                 "--out", str(videos)])
     if not (ranker / "weights.pt").exists():
         sb3_r2r(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2000", "--val-fraction", "0.1",
                  "--resume", "--threads", "1"])
     return videos / "train", ranker
 
 
-def split_method(method: str) -> tuple[str, list[str]]:
-    name, _, variant = method.partition("+")
-    if variant and variant not in VARIANTS:
-        raise SystemExit(f"error: unknown variant {variant!r} of {method!r} (known: {sorted(VARIANTS)})")
-    return name, VARIANTS.get(variant, [])
+def split_method(method: str) -> tuple[str, list[str], tuple[str, ...]]:
+    """``"rank2reward+fixed+alpha0.1"`` -> the base method, its extra train options, its recording variants."""
+    name, *variants = method.split("+")
+    extra, recording = [], []
+    for variant in variants:
+        if variant in RECORDING_VARIANTS:
+            recording.append(variant)
+            extra += RECORDING_VARIANTS[variant]
+        elif variant in VARIANTS:
+            extra += VARIANTS[variant]
+        else:
+            raise SystemExit(f"error: unknown variant {variant!r} of {method!r} "
+                             f"(known: {sorted(VARIANTS) + sorted(RECORDING_VARIANTS)})")
+    return name, extra, tuple(sorted(recording))
 
 
 def cell_name(steps: int, task: str, method: str, seed: int) -> Path:
@@ -128,10 +148,10 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
     if not take_lock(run):
         return
     try:
-        base, extra = split_method(method)
+        base, extra, recording = split_method(method)
         reward = []
         if base != "env":
-            expert, ranker = ensure_ranker(task, args)
+            expert, ranker = ensure_ranker(task, args, recording)
             reward = ["--ranker", str(ranker), "--expert", str(expert)]
         start = time.perf_counter()
         sb3_r2r(["train", "--env", task, *reward, "--method", base, *extra, "--seed", str(seed),
@@ -326,11 +346,11 @@ if __name__ == "__main__":
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
                         help="where finished cells' small files are kept (committed)")
     args = parser.parse_args()
-    for method in args.methods:
-        split_method(method)
+    recordings = {split_method(method)[2] for method in args.methods}
     if args.prepare:
         for task in args.tasks:
-            ensure_ranker(task, args)
+            for recording in sorted(recordings):
+                ensure_ranker(task, args, recording)
         raise SystemExit(0)
     if args.calibrate:
         calibration(args)

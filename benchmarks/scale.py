@@ -4,7 +4,7 @@ Scaling up: the frame store and data-parallel fit-ranker, each measured in fresh
   format   random single-frame reads within trajectories: .npy + pread (the store), .npy memory map, zarr
   index    index-videos frames/s against the reader's plain decode rate, on the same files
   rss      peak RSS of fit-ranker from a synthetic store of 100k and 1M 84x84 frames
-  ddp      training pairs/s with 1 and 2 processes (torchrun, gloo, one thread each)
+  ddp      training pairs/s with 1 and 2 processes (torchrun, gloo, one thread each), and 2 independent ones
   voc      held-out VOC on reach-v3 from the store, 2 processes vs 1, the same total number of pairs
 
     python benchmarks/scale.py --only format index rss ddp voc --out benchmarks/results/scale.json
@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -233,30 +234,60 @@ def bench_rss(scratch: Path, sizes: list[int], steps: int) -> dict:
     return {"rows": rows, "note": "peak RSS summed over fit-ranker and its data-loader worker (one)"}
 
 
-def bench_ddp(scratch: Path, steps: int, n_frames: int = 40_000, repeats: int = 2) -> dict:
+def _fit_metrics(store: Path, out: Path, steps: int, nproc: int) -> dict:
+    """One fit-ranker run on ``store``; :return: its metrics (pairs/s, seconds, rank 0's CPU seconds)."""
+    run_measured(fit_command(store, out, steps, nproc, ("--val-fraction", "0", "--workers", "0")))
+    metrics = json.loads((out / "metrics.json").read_text())
+    shutil.rmtree(out)
+    return metrics
+
+
+def _independent_pair(store: Path, scratch: Path, steps: int) -> list[dict]:
+    """Two single-process fits at once, sharing nothing: what the machine gives two processes without DDP."""
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(lambda k: _fit_metrics(store, scratch / f"ddp-alone-{k}", steps, 0), (0, 1)))
+
+
+def bench_ddp(scratch: Path, steps: int, n_frames: int = 40_000, repeats: int = 5) -> dict:
+    """
+    Rounds of: 1 process; 2 independent processes at once; 2 DDP processes. This machine's speed drifts by
+    20-40% over minutes, so each round's ratios are taken within the round, and the medians over rounds reported.
+    """
     store = scratch / "ddp-store"
     write_synthetic_store(store, n_frames)
-    rows = []
-    for nproc in (1, 2) * repeats:  # alternate, so that a change in the background load hits both
-        out = scratch / f"ddp-{nproc}"
+    pairs = steps * 96
+    rounds = []
+    for _ in range(repeats):
         before = uptime()
-        run_measured(fit_command(store, out, steps, nproc, ("--val-fraction", "0", "--workers", "0")))
-        metrics = json.loads((out / "metrics.json").read_text())
-        pairs = steps * 96
-        rows.append({"nproc": nproc, "pairs_per_second": metrics["pairs_per_second"],
-                     "train_seconds": metrics["train_seconds"], "rank0_cpu_seconds": metrics["train_cpu_seconds"],
-                     # CPU time the ranks got (rank 0's, times the ranks): the pairs each CPU-second buys
-                     "pairs_per_cpu_second": pairs / (nproc * metrics["train_cpu_seconds"]),
-                     "uptime_before": before, "uptime_after": uptime()})
-        print(rows[-1], flush=True)
-        shutil.rmtree(out)
+        alone = _fit_metrics(store, scratch / "ddp-1", steps, 0)
+        independent = _independent_pair(store, scratch, steps)
+        ddp = _fit_metrics(store, scratch / "ddp-2", steps, 2)
+        row = {"pairs_per_second_1": alone["pairs_per_second"],
+               "pairs_per_second_2_independent": [m["pairs_per_second"] for m in independent],
+               "pairs_per_second_2_ddp": ddp["pairs_per_second"],
+               # rank 0's CPU time: the pairs each CPU-second buys, whatever share of the cores the ranks got
+               "pairs_per_cpu_second_1": pairs / alone["train_cpu_seconds"],
+               "pairs_per_cpu_second_2_ddp": pairs / (2 * ddp["train_cpu_seconds"]),
+               "uptime_before": before, "uptime_after": uptime()}
+        row["speedup_ddp"] = row["pairs_per_second_2_ddp"] / row["pairs_per_second_1"]
+        row["speedup_independent"] = sum(row["pairs_per_second_2_independent"]) / row["pairs_per_second_1"]
+        print(row, flush=True)
+        rounds.append(row)
     shutil.rmtree(store)
-    best = {n: max(r["pairs_per_second"] for r in rows if r["nproc"] == n) for n in (1, 2)}
-    per_cpu = {n: max(r["pairs_per_cpu_second"] for r in rows if r["nproc"] == n) for n in (1, 2)}
-    return {"steps": steps, "batch_size": 96, "rows": rows, "best_pairs_per_second": best,
-            "speedup_2_vs_1": best[2] / best[1], "best_pairs_per_cpu_second": per_cpu,
-            # what 2 ranks would reach with a free core each, if each got a whole core
-            "parallel_efficiency": per_cpu[2] / per_cpu[1]}
+
+    def median(key: str) -> float:
+        return float(np.median([r[key] for r in rounds]))
+
+    def spread(key: str) -> list[float]:
+        return [min(r[key] for r in rounds), max(r[key] for r in rounds)]
+
+    return {"steps": steps, "batch_size": 96, "rounds": rounds,
+            "speedup_2_vs_1": median("speedup_ddp"), "speedup_2_vs_1_range": spread("speedup_ddp"),
+            # two processes that never communicate: the most 2 processes can get here
+            "speedup_independent": median("speedup_independent"),
+            "speedup_independent_range": spread("speedup_independent"),
+            "parallel_efficiency": float(np.median([r["pairs_per_cpu_second_2_ddp"] / r["pairs_per_cpu_second_1"]
+                                                    for r in rounds]))}
 
 
 # ---------------------------------------------------------------- voc
@@ -301,7 +332,7 @@ if __name__ == "__main__":
     parser.add_argument("--rss-sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     parser.add_argument("--rss-steps", type=int, default=200)
     parser.add_argument("--ddp-steps", type=int, default=150)
-    parser.add_argument("--ddp-repeats", type=int, default=2, help="alternating 1- and 2-process runs")
+    parser.add_argument("--ddp-repeats", type=int, default=5, help="rounds of 1, 2 independent and 2 DDP processes")
     parser.add_argument("--voc-steps", type=int, default=1000)
     parser.add_argument("--root", type=Path, default=Path("runs/scale"), help="reach-v3 videos, store and rankers")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/scale.json"))

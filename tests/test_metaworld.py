@@ -74,3 +74,52 @@ def test_reward_during_rl_sees_frames_preprocessed_as_the_rankers_training_frame
     assert error < 5.0, f"live frames differ from the decoded video by {error:.2f} levels on average"
     upside_down = np.abs(live[:, ::-1, ::-1].astype(np.float32) - recorded[1:]).mean()
     assert upside_down > 4 * error, f"an unflipped camera would differ by {upside_down:.1f}, not only {error:.1f}"
+
+
+def test_a_fixed_variation_keeps_the_goal_at_every_reset_whatever_the_seed():
+    import gc
+
+    from sb3_rank2reward.envs.metaworld import make_metaworld_env
+
+    goals = []
+    for seed in (0, 1):
+        env = make_metaworld_env("reach-v3", seed=seed, size=32, fixed_variation=5)
+        goals += [env.reset(seed=episode)[0][-3:].copy() for episode in range(3)]
+        env.close()
+    free = make_metaworld_env("reach-v3", seed=0, size=32)
+    drawn = [free.reset()[0][-3:].copy() for _ in range(3)]
+    free.close()
+    del env, free
+    gc.collect()
+    for goal in goals:
+        np.testing.assert_array_equal(goal, goals[0])
+    assert not np.allclose(drawn[0], drawn[1]), "without a fixed variation the goal is drawn at every reset"
+    assert not any(np.allclose(goals[0], goal) for goal in drawn)
+
+
+def test_train_starts_from_the_fixed_variation_the_videos_were_recorded_with(tmp_path):
+    import gc
+
+    from sb3_rank2reward.training.config import TrainConfig
+    from sb3_rank2reward.training.envs import make_task_env
+    from sb3_rank2reward.training.run import _recording
+    from sb3_rank2reward.video import Recording
+
+    videos = tmp_path / "videos"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "1", "--size", "32", "--test-fraction", "0",
+                 "--fixed-variation", "3", "--max-steps", "150", "--save-states", "--out", str(videos)]) == 0
+    assert Recording.load(videos) == Recording(env="reach-v3", camera="corner2", frame_size=32, fixed_variation=3)
+    (states_file,) = (videos / "train").glob("*.states.npy")
+    recorded_goal = np.load(states_file)[0, -3:]
+    # `train` takes the variation from the ranker's recording (fit-ranker copies recording.json): here, the videos'
+    recording = _recording(TrainConfig(env="reach-v3", out=str(tmp_path / "run"), ranker=str(videos)))
+    assert recording.fixed_variation == 3
+    env = make_task_env("reach-v3", seed=42, recording=recording, max_episode_steps=150)
+    for episode in range(2):
+        np.testing.assert_allclose(env.reset(seed=episode)[0][-3:], recorded_goal, atol=1e-6)
+    env.close()
+    del env
+    gc.collect()
+    assert _recording(TrainConfig(env="reach-v3", out=str(tmp_path / "run"), ranker=str(videos),
+                                  fixed_variation=8)).fixed_variation == 8, "the command line overrides"
+    assert main(["record-demos", "--env", "pendulum", "--fixed-variation", "1", "--out", str(tmp_path / "p")]) == 2

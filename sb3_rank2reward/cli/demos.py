@@ -35,6 +35,8 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
     """``sb3-r2r record-demos``: scripted expert videos (and states)."""
     out = Path(args.out)
     if args.env == "pendulum":
+        if args.fixed_variation is not None:
+            raise ValueError("--fixed-variation: Meta-World tasks only, not pendulum")
         recording = Recording(env="Pendulum-v1", frame_size=args.size)
         demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
         resize = FramePreprocessing(size=(args.size, args.size))
@@ -44,8 +46,10 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
         from sb3_rank2reward.experts.metaworld import record_metaworld_demos  # needs metaworld: imported on use
 
         episodes = record_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
-                                          size=args.size, max_steps=args.max_steps)
-        recording = Recording(env=args.env, camera=args.camera, frame_size=args.size)
+                                          size=args.size, max_steps=args.max_steps,
+                                          fixed_variation=args.fixed_variation)
+        recording = Recording(env=args.env, camera=args.camera, frame_size=args.size,
+                              fixed_variation=args.fixed_variation)
     n_test = round(args.test_fraction * len(episodes))
     for i, episode in enumerate(episodes):
         split = "test" if i >= len(episodes) - n_test else "train"
@@ -82,6 +86,9 @@ def add_record_demos_command(commands: argparse._SubParsersAction) -> None:
     record.add_argument("--size", type=int, default=84, help="frame size in pixels")
     record.add_argument("--max-steps", type=int, default=200, help="Meta-World: longest episode")
     record.add_argument("--seed", type=int, default=1000)
+    record.add_argument("--fixed-variation", type=int, metavar="SEED",
+                        help="Meta-World: start every episode from the one task variation (goal and object "
+                        "positions) this seed draws; `train` then uses it too (default: drawn at every reset)")
     record.add_argument("--video-fps", type=float, default=20.0)
     record.add_argument("--save-states", action="store_true", help="also save each episode's states (.npy)")
     record.set_defaults(run=cmd_record_demos)

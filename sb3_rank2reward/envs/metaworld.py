@@ -57,20 +57,22 @@ class MetaWorldTask(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     A Meta-World task whose goal and object positions are drawn afresh at every reset from the env's own seeded
     generator ("random initial states", as in the paper), with the goal visible in the observation.
     ``reset(seed=s)`` reseeds that generator (Meta-World itself ignores the argument), so evaluation episodes
-    can start from the same states every time.
+    can start from the same states every time. With ``fixed=True`` every episode starts from the positions of
+    the task variation set by ``set_task`` instead.
 
     :param env: a raw Meta-World v3 env on which ``set_task`` was called once
     :param seed: seeds the positions drawn at each reset
+    :param fixed: keep the positions of the variation set by ``set_task`` at every reset
     """
 
-    def __init__(self, env: gym.Env[ObsType, ActType], seed: int) -> None:
+    def __init__(self, env: gym.Env[ObsType, ActType], seed: int, fixed: bool = False) -> None:
         super().__init__(env)
         base: Any = env.unwrapped  # a Meta-World SawyerXYZEnv: its attributes are not on gym.Env
         base._partially_observable = False  # the policy sees the goal (Meta-World's "goal-observable" variant)
         base.__dict__.pop("sawyer_observation_space", None)  # a cached property: recomputed with the goal bounds
         base.observation_space = base.sawyer_observation_space
         self.observation_space = base.observation_space
-        base._freeze_rand_vec = False
+        base._freeze_rand_vec = fixed
         base.seeded_rand_vec = True
         base.seed(seed)
 
@@ -84,7 +86,12 @@ class MetaWorldTask(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
 
 
 def make_metaworld_env(
-    task: str, seed: int = 0, camera: str = DEFAULT_CAMERA, size: int = 84, max_episode_steps: int | None = None
+    task: str,
+    seed: int = 0,
+    camera: str = DEFAULT_CAMERA,
+    size: int = 84,
+    max_episode_steps: int | None = None,
+    fixed_variation: int | None = None,
 ) -> gym.Env:
     """
     A single Meta-World v3 task (``"reach-v3"``...): goal and object positions drawn at each reset
@@ -101,6 +108,8 @@ def make_metaworld_env(
     :param camera: the camera name
     :param size: frame width and height
     :param max_episode_steps: episode length (default 500, Meta-World's own)
+    :param fixed_variation: every episode starts from the one task variation (goal and object positions) that
+        this seed draws, whatever ``seed``; ``None``: positions drawn afresh at every reset
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("LP_NUM_THREADS", "1")  # Mesa's llvmpipe; read when the first GL context is made
@@ -111,7 +120,8 @@ def make_metaworld_env(
     if not is_metaworld_task(task):
         raise ValueError(f"{task!r} is not a Meta-World v3 task (e.g. 'reach-v3')")
     env = ALL_V3_ENVIRONMENTS[task](render_mode="rgb_array", camera_name=camera, width=size, height=size)
-    env.set_task(metaworld.MT1(task, seed=seed).train_tasks[0])  # Meta-World refuses to reset before a set_task
+    variation_seed = seed if fixed_variation is None else fixed_variation
+    env.set_task(metaworld.MT1(task, seed=variation_seed).train_tasks[0])  # Meta-World refuses to reset before one
     quality = env.model.vis.quality
     quality.shadowsize = 0
     quality.offsamples = 0
@@ -119,4 +129,4 @@ def make_metaworld_env(
     viewer = env.mujoco_renderer._get_viewer("rgb_array")
     viewer.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
     limit = min(max_episode_steps or env.max_path_length, env.max_path_length)
-    return UprightRender(gym.wrappers.TimeLimit(MetaWorldTask(env, seed), limit), camera)
+    return UprightRender(gym.wrappers.TimeLimit(MetaWorldTask(env, seed, fixed_variation is not None), limit), camera)

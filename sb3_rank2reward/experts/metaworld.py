@@ -28,6 +28,7 @@ def record_metaworld_demos(
     max_steps: int = 200,
     steps_after_success: int = 10,
     max_attempts: int | None = None,
+    fixed_variation: int | None = None,
 ) -> list[dict]:
     """
     Record successful scripted-expert episodes: frames (correctly oriented) and states.
@@ -43,11 +44,14 @@ def record_metaworld_demos(
     :param max_steps: the most steps an episode may take
     :param steps_after_success: steps recorded after the first success
     :param max_attempts: give up after this many episodes (default ``3 * n_episodes``)
+    :param fixed_variation: every episode starts from this seed's one task variation (see
+        :func:`~sb3_rank2reward.envs.metaworld.make_metaworld_env`); ``None``: positions drawn at each reset
     :return: one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)`` and
         ``success_step``
     """
     policy = expert_policy(task)
-    env = make_metaworld_env(task, seed=seed, camera=camera, size=size, max_episode_steps=max_steps + 1)
+    env = make_metaworld_env(task, seed=seed, camera=camera, size=size, max_episode_steps=max_steps + 1,
+                             fixed_variation=fixed_variation)
     episodes: list[dict] = []
     try:
         for _ in range(max_attempts or 3 * n_episodes):

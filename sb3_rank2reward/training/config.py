@@ -48,6 +48,8 @@ class TrainConfig:
     :param net_arch: hidden layers of the policy and value networks
     :param camera: override the recording's camera (Meta-World)
     :param frame_size: override the recording's frame size
+    :param fixed_variation: Meta-World: start every episode from the task variation this seed draws (default:
+        the recording's, i.e. that of the expert videos; without one, positions are drawn at every reset)
     :param verbose: 1 prints evaluations and discriminator updates
     :param fixed_horizon: episodes last their full length even when the env terminates (the final state is
         kept and scored until the time limit), so that ending early is not rewarded; see
@@ -83,6 +85,7 @@ class TrainConfig:
     net_arch: list[int] = field(default_factory=lambda: [256, 256], metadata={"group": "learner"})
     camera: str | None = field(default=None, metadata={"group": "camera"})
     frame_size: int | None = field(default=None, metadata={"group": "camera"})
+    fixed_variation: int | None = field(default=None, metadata={"group": "camera"})
     verbose: int = 1
     fixed_horizon: bool = False
     vec_env: str = field(default="dummy", metadata={"choices": VEC_ENVS})

@@ -77,7 +77,7 @@ def make_task_env(
     :param env_id: a Meta-World task (``"reach-v3"``) or a gymnasium id
     :param seed: seeds Meta-World's task variations (gymnasium envs are seeded at reset)
     :param render: whether frames are rendered (``render_mode="rgb_array"``)
-    :param recording: how the expert videos were recorded: camera and frame size
+    :param recording: how the expert videos were recorded: camera, frame size and Meta-World task variation
     :param max_episode_steps: episode length (``None``: the environment's default)
     :param make_kwargs: passed to ``gym.make`` (gymnasium ids only)
     """
@@ -85,7 +85,10 @@ def make_task_env(
     frame_size = recording.frame_size if recording is not None else None
     if is_metaworld_task(env_id):
         return make_metaworld_env(env_id, seed=seed, camera=camera, size=frame_size or 84,
+                                  fixed_variation=recording.fixed_variation if recording is not None else None,
                                   max_episode_steps=max_episode_steps)
+    if recording is not None and recording.fixed_variation is not None:
+        raise ValueError(f"{env_id}: a fixed task variation applies to Meta-World tasks only")
     if max_episode_steps is not None:
         make_kwargs["max_episode_steps"] = max_episode_steps
     import_env_module(env_id)

@@ -65,8 +65,10 @@ def _max_episode_steps(config: TrainConfig) -> int | None:
 
 def _recording(config: TrainConfig) -> Recording:
     saved = Recording.load(config.ranker) if config.ranker else None
+    variation = config.fixed_variation if config.fixed_variation is not None else (
+        saved.fixed_variation if saved else None)
     return Recording(env=config.env, camera=config.camera or (saved.camera if saved else None),
-                     frame_size=config.frame_size or (saved.frame_size if saved else None))
+                     frame_size=config.frame_size or (saved.frame_size if saved else None), fixed_variation=variation)
 
 
 class TrainingRun:

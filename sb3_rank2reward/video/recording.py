@@ -1,4 +1,4 @@
-"""How expert videos were recorded (environment, camera, frame size), kept with the videos and the ranker."""
+"""How expert videos were recorded (environment, camera, frame size, task variation), kept with videos and ranker."""
 
 from __future__ import annotations
 
@@ -20,11 +20,14 @@ class Recording:
     :param env: the environment (a Meta-World task or a gymnasium id)
     :param camera: the camera name (Meta-World), if any
     :param frame_size: the width and height of the recorded frames, if fixed
+    :param fixed_variation: Meta-World: the seed of the one task variation (goal and object positions) every
+        episode started from; ``None``: positions drawn afresh at every reset
     """
 
     env: str
     camera: str | None = None
     frame_size: int | None = None
+    fixed_variation: int | None = None
 
     def to_json(self) -> dict:
         """The fields as a JSON-serialisable dict."""
@@ -49,7 +52,8 @@ class Recording:
             return None
         try:
             data = json.loads(path.read_text())
-            return cls(env=str(data["env"]), camera=data.get("camera"), frame_size=data.get("frame_size"))
+            return cls(env=str(data["env"]), camera=data.get("camera"), frame_size=data.get("frame_size"),
+                       fixed_variation=data.get("fixed_variation"))
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             raise ValueError(f"{path}: not a valid recording description ({error})") from error
 

@@ -1,0 +1,124 @@
+"""
+Does the learned reward know where the goal is? A probe with no RL, on the final states of the scripted expert.
+
+For every pair of expert episodes (i, j), the frame with the hand where episode j ended but the goal marker at
+episode i's goal is scored against two frames where the hand is at the marker: episode i's own end (the same
+marker, "hand_at_marker") and episode j's own end (the same arm pose, "marker_under_hand"). A reward that reads
+the goal prefers those; one that ignores the marker cannot tell the second pair apart (a fraction of exactly 0.5
+in the first: the comparison is then antisymmetric). Reported per reward term: the fraction of pairs ordered the
+right way and the mean difference. The distance of hand and goal (the environment's reward) gives the reference.
+The hand is moved by restoring the simulator's state at episode j's end, then the marker is moved; nothing else
+changes.
+
+    python benchmarks/metaworld_goal_probe.py --task reach-v3 --ranker RANKER --disc RUN/final/disc --episodes 12
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sb3_rank2reward import Discriminator, Ranker
+from sb3_rank2reward.experts.metaworld import expert_policy
+from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.reward_input import CameraFrames
+from sb3_rank2reward.training.envs import make_task_env
+from sb3_rank2reward.trunk import can_split, split_ranker
+from sb3_rank2reward.video import Recording
+
+
+def expert_end_states(env, task: str, episodes: int) -> list[dict]:
+    """Run the scripted expert; keep each episode's final simulator state, goal and hand position."""
+    expert, base = expert_policy(task), env.unwrapped
+    ends = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=900 + episode)
+        for _ in range(150):
+            obs, _, terminated, truncated, info = env.step(expert.get_action(obs))
+            if terminated or truncated:
+                break
+        ends.append({"qpos": base.data.qpos.copy(), "qvel": base.data.qvel.copy(),
+                     "mocap_pos": base.data.mocap_pos.copy(), "mocap_quat": base.data.mocap_quat.copy(),
+                     "goal": base._target_pos.copy(), "hand": base.tcp_center.copy(), "success": info["success"]})
+    return ends
+
+
+def ordering(own: np.ndarray, other: np.ndarray) -> dict:
+    """How often a score is higher with the hand at the marker than elsewhere (0.5: blind to the goal)."""
+    return {"right_order": float(np.mean(own > other)), "mean_difference": float(np.mean(own - other)),
+            "std_over_frames": float(np.std(np.concatenate([own, other])))}
+
+
+def frame_at(env, end: dict, goal: np.ndarray) -> np.ndarray:
+    """The camera frame with the hand as at ``end`` and the goal marker at ``goal``."""
+    import mujoco
+
+    base = env.unwrapped
+    base.data.qpos[:], base.data.qvel[:] = end["qpos"], end["qvel"]
+    base.data.mocap_pos[:], base.data.mocap_quat[:] = end["mocap_pos"], end["mocap_quat"]
+    mujoco.mj_forward(base.model, base.data)
+    base._set_pos_site("goal", goal)  # after the forward pass, which would put it back
+    return env.render()
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument("--task", default="reach-v3")
+    parser.add_argument("--ranker", type=Path, required=True)
+    parser.add_argument("--disc", type=Path, help="a trained D (a run's final/disc); without it, the ranking term only")
+    parser.add_argument("--episodes", type=int, default=12)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_goal_probe.json"))
+    parser.add_argument("--save-frames", type=Path, help="write the first pair's frames here (.npz)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    ranker = Ranker.load(args.ranker)
+    disc = Discriminator.load(args.disc) if args.disc else None
+    if disc is not None and disc.input_encoder is not None and can_split(ranker):
+        ranker = split_ranker(ranker)  # D reads the ranker's trunk: score both through it
+    reward = LearnedReward(ranker, disc, "rank2reward" if disc is not None else "ranking_only")
+    camera = CameraFrames.for_model(reward.input_model)
+    recording = Recording.load(args.ranker)  # the camera and frame size the ranker's videos were recorded with
+    env = make_task_env(args.task, seed=321, render=True, recording=recording, max_episode_steps=150)
+    ends = expert_end_states(env, args.task, args.episodes)
+    n = len(ends)
+    # scores[term][i, j]: the frame with the hand where episode j ended and the marker at episode i's goal
+    scores = {"ranking_term": np.zeros((n, n)), "disc_logit": np.zeros((n, n)), "true_distance": np.zeros((n, n))}
+    frames = {}
+    for i, target in enumerate(ends):
+        inputs = [camera.preprocessing(frame_at(env, ends[j], target["goal"])) for j in range(n)]
+        if camera.encoder is not None:
+            inputs = list(camera.encoder(np.stack(inputs)))
+        terms = reward(np.stack(inputs), check=False)
+        scores["ranking_term"][i] = terms.ranking_term
+        scores["disc_logit"][i] = terms.disc_term if disc is not None else np.nan
+        # the env's reach reward falls with the distance to the goal: the reference
+        scores["true_distance"][i] = [-np.linalg.norm(ends[j]["hand"] - target["goal"]) for j in range(n)]
+        if i == 0 and args.save_frames:
+            frames = {"own": frame_at(env, ends[0], target["goal"]), "other": frame_at(env, ends[1], target["goal"])}
+    i, j = np.nonzero(~np.eye(n, dtype=bool))
+    result = {"task": args.task, "camera": recording.camera, "frame_size": recording.frame_size,
+              "episodes": n, "pairs": len(i), "ranker": str(args.ranker), "disc": str(args.disc) if args.disc else None,
+              "expert_success": float(np.mean([e["success"] for e in ends]))}
+    for term, score in scores.items():
+        if term == "disc_logit" and disc is None:
+            continue
+        result[term] = {
+            # the same marker: the hand at it against the hand at another episode's goal
+            "hand_at_marker": ordering(score[i, i], score[i, j]),
+            # the same arm pose: the marker under the hand against the marker at another episode's goal
+            "marker_under_hand": ordering(score[j, j], score[i, j]),
+        }
+    print(json.dumps(result, indent=1))
+    if args.save_frames:
+        np.savez(args.save_frames, **frames)
+    # one entry per task, camera and frame size: the file keeps those of other calls
+    kept = json.loads(args.out.read_text()) if args.out.is_file() else {}
+    kept[f"{args.task} {recording.camera} {recording.frame_size}"] = result
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(f".{args.out.name}.tmp")
+    tmp.write_text(json.dumps(kept, indent=1) + "\n")
+    tmp.replace(args.out)
