@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 RECORDING_FILE = "recording.json"
@@ -52,8 +52,8 @@ class Recording:
             return None
         try:
             data = json.loads(path.read_text())
-            return cls(env=str(data["env"]), camera=data.get("camera"), frame_size=data.get("frame_size"),
-                       fixed_variation=data.get("fixed_variation"))
+            # every field but env is optional: files written before a field existed lack it
+            return cls(env=str(data["env"]), **{f.name: data.get(f.name) for f in fields(cls) if f.name != "env"})
         except (json.JSONDecodeError, KeyError, TypeError) as error:
             raise ValueError(f"{path}: not a valid recording description ({error})") from error
 
