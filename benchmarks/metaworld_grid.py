@@ -12,11 +12,13 @@ outlive the run folders; checkpoints, logs, videos and rankers stay in --root (o
 A method may carry variants after '+' signs: `rank2reward+frames` is rank2reward with a discriminator that has a
 CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features;
 `rank2reward+fixed+alpha0.1` starts every episode, recorded or in RL, from one task variation (one goal and
-object position; its own videos and ranker) and weights D by 0.1; `+topview` records with the topview camera.
+object position; its own videos and ranker) and weights D by 0.1; `+topview` records with the topview camera;
+`+noise` records the expert with action noise (std 0.5), so that one-variation videos are not one episode repeated.
 
     python benchmarks/metaworld_grid.py --calibrate --steps 60000          # env oracle on reach-v3, 3 seeds
     python benchmarks/metaworld_grid.py --steps 30000 --workers 2
     python benchmarks/metaworld_grid.py --steps 30000 --report             # table, figures, json from the kept cells
+    python benchmarks/metaworld_grid.py --steps 65000 --extend-from 30000  # the same cells, on to 65000 steps
 
 The rewards read 84x84 corner2 camera frames through a ranker fitted on 40 recorded scripted-expert episodes
 (32 train, 8 test; 2000 steps; recorded and fitted by the printed commands if missing); the policy acts from
@@ -29,6 +31,7 @@ import argparse
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -51,6 +54,10 @@ VARIANTS = {  # method+variant -> extra train options
 RECORDING_VARIANTS = {
     "topview": ["--camera", "topview"],
     "fixed": ["--fixed-variation", "0"],  # every episode from one task variation: one goal and object position
+}
+# variants of the expert videos only (record-demos options): own videos and ranker, the RL env unchanged
+DEMO_VARIANTS = {
+    "noise": ["--action-noise", "0.5"],  # the scripted expert is deterministic: vary the episodes of one variation
 }
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 MARK_START, MARK_END = "<!-- metaworld-grid:start -->", "<!-- metaworld-grid:end -->"
@@ -75,7 +82,7 @@ def sb3_r2r(args: list[str], log: Path | None = None) -> None:
 def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...] = ()) -> tuple[Path, Path]:
     name = "-".join([task, *recording])
     videos, ranker = args.root / "videos" / name, args.root / "rankers" / f"{name}-bce"
-    options = [option for variant in recording for option in RECORDING_VARIANTS[variant]]
+    options = [option for variant in recording for option in {**RECORDING_VARIANTS, **DEMO_VARIANTS}[variant]]
     if not (videos / "train").exists():
         sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", *options,
                  "--out", str(videos)])
@@ -93,11 +100,13 @@ def split_method(method: str) -> tuple[str, list[str], tuple[str, ...]]:
         if variant in RECORDING_VARIANTS:
             recording.append(variant)
             extra += RECORDING_VARIANTS[variant]
+        elif variant in DEMO_VARIANTS:
+            recording.append(variant)
         elif variant in VARIANTS:
             extra += VARIANTS[variant]
         else:
             raise SystemExit(f"error: unknown variant {variant!r} of {method!r} "
-                             f"(known: {sorted(VARIANTS) + sorted(RECORDING_VARIANTS)})")
+                             f"(known: {sorted([*VARIANTS, *RECORDING_VARIANTS, *DEMO_VARIANTS])})")
     return name, extra, tuple(sorted(recording))
 
 
@@ -126,15 +135,33 @@ def take_lock(run: Path) -> bool:
     try:
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
     except FileExistsError:
-        try:
-            os.kill(int(lock.read_text() or 0), 0)
+        if lock_is_live(run):
             return False
-        except (ProcessLookupError, ValueError):
-            lock.unlink(missing_ok=True)
-            return take_lock(run)
+        lock.unlink(missing_ok=True)
+        return take_lock(run)
     os.write(fd, str(os.getpid()).encode())
     os.close(fd)
     return True
+
+
+def lock_is_live(run: Path) -> bool:
+    try:
+        os.kill(int((run / ".lock").read_text() or 0), 0)
+        return True
+    except (FileNotFoundError, ProcessLookupError, ValueError):
+        return False
+
+
+def extend_run(shorter: Path, run: Path) -> None:
+    """Start ``run`` as a copy of a run of a smaller budget, so that it resumes from that run's last checkpoint."""
+    if run.exists() or not (shorter / "checkpoint").is_dir() or lock_is_live(shorter):
+        return
+    tmp = run.with_name(f".{run.name}.{os.getpid()}.tmp")
+    shutil.copytree(shorter, tmp, ignore=shutil.ignore_patterns(".lock"))
+    try:
+        tmp.rename(run)  # whole or not at all: a copy stopped midway is never taken for a run
+    except OSError:  # another launch copied it first
+        shutil.rmtree(tmp)
 
 
 def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> None:
@@ -142,6 +169,8 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
     run, kept = args.root / "metaworld" / name, args.results / name
     if finished(kept, args.steps):
         return
+    if args.extend_from:
+        extend_run(args.root / "metaworld" / cell_name(args.extend_from, task, method, seed), run)
     if finished(run, args.steps):  # finished before its files were kept (killed in between)
         keep_result(run, kept)
         return
@@ -335,6 +364,9 @@ if __name__ == "__main__":
     parser.add_argument("--methods", nargs="+", default=METHODS, help="methods, e.g. rank2reward+frames for a variant")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=30_000, help="environment steps per run")
+    parser.add_argument("--extend-from", type=int, metavar="STEPS",
+                        help="start each cell not yet begun as a copy of its run of this smaller budget (in --root), "
+                        "resumed from that run's last checkpoint: a longer budget without rerunning the first steps")
     parser.add_argument("--eval-freq", type=int, default=5000)
     parser.add_argument("--workers", type=int, default=1, help="cells run at once (one core each)")
     parser.add_argument("--shard", type=parse_shard, default=(0, 1), help="I/N: run every N-th cell from the I-th")

@@ -97,6 +97,32 @@ def test_a_fixed_variation_keeps_the_goal_at_every_reset_whatever_the_seed():
     assert not any(np.allclose(goals[0], goal) for goal in drawn)
 
 
+def test_action_noise_varies_the_episodes_of_one_variation_and_is_recorded(tmp_path):
+    from sb3_rank2reward.video import Recording
+
+    def hand_paths(noise: float) -> list[np.ndarray]:
+        episodes = record_metaworld_demos("reach-v3", 2, seed=1, size=32, max_steps=200, fixed_variation=0,
+                                          action_noise=noise)
+        assert all(e["success_step"] is not None for e in episodes), "noisy experts still succeed"
+        goals = [e["states"][0, -3:] for e in episodes]
+        np.testing.assert_allclose(goals[0], goals[1], atol=1e-6)  # one goal: the noise moves the hand only
+        return [e["states"][:40, :3] for e in episodes]
+
+    same = hand_paths(0.0)
+    np.testing.assert_array_equal(same[0], same[1])  # the scripted expert is deterministic
+    noisy = hand_paths(0.5)
+    assert np.abs(noisy[0] - noisy[1]).max() > 1e-3, "with action noise the episodes differ"
+    with pytest.raises(ValueError, match="action_noise"):
+        record_metaworld_demos("reach-v3", 1, action_noise=-0.1)
+    videos = tmp_path / "videos"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "1", "--size", "32", "--test-fraction", "0",
+                 "--fixed-variation", "0", "--action-noise", "0.5", "--out", str(videos)]) == 0
+    assert Recording.load(videos) == Recording(env="reach-v3", camera="corner2", frame_size=32, fixed_variation=0,
+                                               expert_action_noise=0.5)
+    assert main(["record-demos", "--env", "pendulum", "--action-noise", "0.1", "--out", str(tmp_path / "p")]) == 2
+    assert main(["record-demos", "--env", "reach-v3", "--action-noise", "nan", "--out", str(tmp_path / "q")]) == 2
+
+
 def test_train_starts_from_the_fixed_variation_the_videos_were_recorded_with(tmp_path):
     import gc
 

@@ -37,6 +37,8 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
     if args.env == "pendulum":
         if args.fixed_variation is not None:
             raise ValueError("--fixed-variation: Meta-World tasks only, not pendulum")
+        if args.action_noise:
+            raise ValueError("--action-noise: Meta-World tasks only, not pendulum")
         recording = Recording(env="Pendulum-v1", frame_size=args.size)
         demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
         resize = FramePreprocessing(size=(args.size, args.size))
@@ -47,9 +49,10 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
 
         episodes = record_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
                                           size=args.size, max_steps=args.max_steps,
-                                          fixed_variation=args.fixed_variation)
+                                          fixed_variation=args.fixed_variation, action_noise=args.action_noise)
         recording = Recording(env=args.env, camera=args.camera, frame_size=args.size,
-                              fixed_variation=args.fixed_variation)
+                              fixed_variation=args.fixed_variation,
+                              expert_action_noise=args.action_noise or None)
     n_test = round(args.test_fraction * len(episodes))
     for i, episode in enumerate(episodes):
         split = "test" if i >= len(episodes) - n_test else "train"
@@ -89,6 +92,9 @@ def add_record_demos_command(commands: argparse._SubParsersAction) -> None:
     record.add_argument("--fixed-variation", type=int, metavar="SEED",
                         help="Meta-World: start every episode from the one task variation (goal and object "
                         "positions) this seed draws; `train` then uses it too (default: drawn at every reset)")
+    record.add_argument("--action-noise", type=float, default=0.0, metavar="STD",
+                        help="Meta-World: Gaussian noise of this standard deviation on each expert action (actions "
+                        "range over [-1, 1]), so that episodes from one --fixed-variation differ (default: 0)")
     record.add_argument("--video-fps", type=float, default=20.0)
     record.add_argument("--save-states", action="store_true", help="also save each episode's states (.npy)")
     record.set_defaults(run=cmd_record_demos)

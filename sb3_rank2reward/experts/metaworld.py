@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, make_metaworld_env
@@ -29,12 +30,14 @@ def record_metaworld_demos(
     steps_after_success: int = 10,
     max_attempts: int | None = None,
     fixed_variation: int | None = None,
+    action_noise: float = 0.0,
 ) -> list[dict]:
     """
     Record successful scripted-expert episodes: frames (correctly oriented) and states.
 
     An episode ends ``steps_after_success`` steps after the first success, or fails at ``max_steps`` and is
-    dropped.
+    dropped. The scripted experts are deterministic: from one task variation (``fixed_variation``) every episode
+    is the same unless ``action_noise`` varies them.
 
     :param task: the Meta-World task
     :param n_episodes: successful episodes wanted
@@ -46,12 +49,19 @@ def record_metaworld_demos(
     :param max_attempts: give up after this many episodes (default ``3 * n_episodes``)
     :param fixed_variation: every episode starts from this seed's one task variation (see
         :func:`~sb3_rank2reward.envs.metaworld.make_metaworld_env`); ``None``: positions drawn at each reset
+    :param action_noise: standard deviation of Gaussian noise added to each expert action (actions range over
+        [-1, 1]; the sum is clipped to that range), seeded by ``seed``; 0: the expert as scripted
     :return: one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)`` and
         ``success_step``
     """
+    if not np.isfinite(action_noise) or action_noise < 0:
+        raise ValueError(f"action_noise must be a finite number >= 0, got {action_noise}")
     policy = expert_policy(task)
+    rng = np.random.default_rng(seed)
     env = make_metaworld_env(task, seed=seed, camera=camera, size=size, max_episode_steps=max_steps + 1,
                              fixed_variation=fixed_variation)
+    assert isinstance(env.action_space, gym.spaces.Box)  # Meta-World's actions: a Box, [-1, 1] per dimension
+    low, high = env.action_space.low, env.action_space.high
     episodes: list[dict] = []
     try:
         for _ in range(max_attempts or 3 * n_episodes):
@@ -61,7 +71,10 @@ def record_metaworld_demos(
             frames: list[Any] = [env.render()]
             states, success_step = [obs], None
             for step in range(max_steps):
-                obs, _, terminated, truncated, info = env.step(policy.get_action(obs))
+                action = policy.get_action(obs)
+                if action_noise > 0:
+                    action = np.clip(action + rng.normal(0.0, action_noise, size=action.shape), low, high)
+                obs, _, terminated, truncated, info = env.step(action)
                 frames.append(env.render())
                 states.append(obs)
                 if success_step is None and info["success"]:

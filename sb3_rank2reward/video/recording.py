@@ -1,4 +1,4 @@
-"""How expert videos were recorded (environment, camera, frame size, task variation), kept with videos and ranker."""
+"""How expert videos were recorded (environment, camera, frame size, task variation, noise), kept with them."""
 
 from __future__ import annotations
 
@@ -22,12 +22,15 @@ class Recording:
     :param frame_size: the width and height of the recorded frames, if fixed
     :param fixed_variation: Meta-World: the seed of the one task variation (goal and object positions) every
         episode started from; ``None``: positions drawn afresh at every reset
+    :param expert_action_noise: the standard deviation of the noise added to the scripted expert's actions
+        (record-demos' ``--action-noise``), kept as a record; ``None``: none, or not recorded by record-demos
     """
 
     env: str
     camera: str | None = None
     frame_size: int | None = None
     fixed_variation: int | None = None
+    expert_action_noise: float | None = None
 
     def to_json(self) -> dict:
         """The fields as a JSON-serialisable dict."""
