@@ -60,7 +60,7 @@ DEMO_VARIANTS = {
     "noise": ["--action-noise", "0.5"],  # the scripted expert is deterministic: vary the episodes of one variation
 }
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
-MARK_START, MARK_END = "<!-- metaworld-grid:start -->", "<!-- metaworld-grid:end -->"
+GRID_HEADING = "####"  # sections under "### The grid", the last of the page
 CAL_START, CAL_END = "<!-- metaworld-calibration:start -->", "<!-- metaworld-calibration:end -->"
 CALIBRATION_TASK, CALIBRATION_TARGET = "reach-v3", 0.8
 EPISODE_STEPS = 150  # Meta-World episodes in `train`
@@ -261,13 +261,16 @@ def report(args: argparse.Namespace) -> None:
     print(table)
     out = args.results.parent / f"metaworld_steps{args.steps}_at{budget}.json"
     out.write_text(json.dumps({"run_steps": args.steps, "budget": budget, "cells": results}, indent=2))
-    figures = [(task, plot_task(cells, task, args)) for task in args.tasks
+    figures = [(task, plot_task(cells, task, args, budget)) for task in args.tasks
                if any(cells[(task, m)] for m in args.methods)]
     block = table + "".join(f"\n\n![{task}](images/{name})" for task, name in figures)
-    write_docs_block(MARK_START, MARK_END, block, "## Meta-World from video: SAC on the learned rewards")
+    # one generated block per (run length, budget), so that reports of other budgets and the analysis written
+    # around them stay as they are
+    mark = f"metaworld-grid-steps{args.steps}-at{budget}"
+    write_docs_block(f"<!-- {mark}:start -->", f"<!-- {mark}:end -->", block, f"{GRID_HEADING} {budget} steps")
 
 
-def plot_task(cells: dict, task: str, args: argparse.Namespace) -> str:
+def plot_task(cells: dict, task: str, args: argparse.Namespace, budget: int) -> str:
     """One figure per task: success at any step and true return against steps, mean and min-max over seeds."""
     import matplotlib
 
@@ -289,7 +292,7 @@ def plot_task(cells: dict, task: str, args: argparse.Namespace) -> str:
     ax_return.set(title=task, xlabel="environment steps", ylabel="true return")
     ax_success.legend(fontsize=7)
     fig.tight_layout()
-    name = f"metaworld_{task}.png"
+    name = f"metaworld_{task}_steps{budget}.png"
     fig.savefig(Path("docs/images") / name, dpi=100)
     plt.close(fig)
     return name
