@@ -112,6 +112,13 @@ def test_interrupted_run_resumes_from_its_checkpoint(state_ranker, tmp_path, mon
     assert after["n_updates"] == 6, "the discriminator's update count continues from the checkpoint"
     result = json.loads((out / "result.json").read_text())
     assert result["final"]["timesteps"] == 360
+    longer = [*args, "--resume"]
+    longer[longer.index("--steps") + 1] = "480"
+    assert main(longer) == 0, "a finished run goes on to a larger budget from its last checkpoint"
+    assert [int(float(r["timesteps"])) for r in read_rows(out)] == [120, 240, 360, 480]
+    assert json.loads((out / "result.json").read_text())["final"]["timesteps"] == 480
+    resumed = json.loads((out / "checkpoint" / "callback" / "callback.json").read_text())
+    assert resumed["n_updates"] == 8, "the discriminator's update count goes on from the finished run's"
 
 
 def test_resumed_buffer_holds_the_current_reward(state_ranker, tmp_path):
