@@ -19,6 +19,7 @@ object position; its own videos and ranker) and weights D by 0.1; `+topview` rec
     python benchmarks/metaworld_grid.py --steps 30000 --workers 2
     python benchmarks/metaworld_grid.py --steps 30000 --report             # table, figures, json from the kept cells
     python benchmarks/metaworld_grid.py --steps 65000 --extend-from 30000  # the same cells, on to 65000 steps
+    python benchmarks/metaworld_grid.py --steps 65000 --snapshot           # evaluations so far of unfinished cells
 
 The rewards read 84x84 corner2 camera frames through a ranker fitted on 40 recorded scripted-expert episodes
 (32 train, 8 test; 2000 steps; recorded and fitted by the printed commands if missing); the policy acts from
@@ -119,13 +120,37 @@ def finished(run: Path, steps: int) -> bool:
     return result.is_file() and json.loads(result.read_text())["final"]["timesteps"] >= steps
 
 
-def keep_result(run: Path, kept: Path) -> None:
-    """Copy a finished cell's small files into the repository's results folder (each file replaced atomically)."""
+def copy_files(run: Path, kept: Path, names: tuple[str, ...]) -> None:
+    """Copy ``names`` from ``run`` into ``kept``, each file replaced atomically."""
     kept.mkdir(parents=True, exist_ok=True)
-    for name in KEPT_FILES:
+    for name in names:
         tmp = kept / f".{name}.tmp"
         tmp.write_bytes((run / name).read_bytes())
         os.replace(tmp, kept / name)
+
+
+def keep_result(run: Path, kept: Path) -> None:
+    """Copy a finished cell's small files into the repository's results folder; drop its in-progress copy."""
+    copy_files(run, kept, KEPT_FILES)
+    in_progress = in_progress_dir(kept)
+    if in_progress.is_dir():
+        shutil.rmtree(in_progress)
+
+
+def in_progress_dir(kept: Path) -> Path:
+    """``RESULTS/stepsN/task/method/seedS`` -> ``RESULTS/in_progress/stepsN/task/method/seedS``."""
+    cell = kept.parts[-4:]
+    return kept.parents[3] / "in_progress" / Path(*cell)
+
+
+def snapshot(task: str, method: str, seed: int, args: argparse.Namespace) -> None:
+    """Copy an unfinished cell's evaluations so far (eval.csv, config.json) into RESULTS/in_progress/."""
+    name = cell_name(args.steps, task, method, seed)
+    run, kept = args.root / "metaworld" / name, args.results / name
+    if finished(kept, args.steps) or finished(run, args.steps) or not (run / "eval.csv").is_file():
+        return
+    copy_files(run, in_progress_dir(kept), ("config.json", "eval.csv"))
+    print(f"{name}: {len((run / 'eval.csv').read_text().splitlines()) - 1} evaluations copied to in_progress/")
 
 
 def take_lock(run: Path) -> bool:
@@ -377,6 +402,8 @@ if __name__ == "__main__":
     parser.add_argument("--report", action="store_true", help="only write the table and figures")
     parser.add_argument("--at", type=int, help="report the evaluation at this many steps (default: --steps)")
     parser.add_argument("--prepare", action="store_true", help="only record the videos and fit the rankers")
+    parser.add_argument("--snapshot", action="store_true",
+                        help="only copy the evaluations so far of the cells not finished into RESULTS/in_progress/")
     parser.add_argument("--root", type=Path, default=HOME, help="run folders, videos, rankers (outside the repo)")
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
                         help="where finished cells' small files are kept (committed)")
@@ -389,6 +416,10 @@ if __name__ == "__main__":
         raise SystemExit(0)
     if args.calibrate:
         calibration(args)
+        raise SystemExit(0)
+    if args.snapshot:
+        for cell in [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]:
+            snapshot(*cell, args)
         raise SystemExit(0)
     if not args.report:
         # task-major: each task's methods and seeds complete before the next task starts
