@@ -60,6 +60,7 @@ RECORDING_VARIANTS = {
 DEMO_VARIANTS = {
     "noise": ["--action-noise", "0.5"],  # the scripted expert is deterministic: vary the episodes of one variation
 }
+RECORD_DEMOS_OPTIONS = {**RECORDING_VARIANTS, **DEMO_VARIANTS}  # every variant's record-demos options
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 GRID_HEADING = "####"  # sections under "### The grid", the last of the page
 CAL_START, CAL_END = "<!-- metaworld-calibration:start -->", "<!-- metaworld-calibration:end -->"
@@ -83,7 +84,7 @@ def sb3_r2r(args: list[str], log: Path | None = None) -> None:
 def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...] = ()) -> tuple[Path, Path]:
     name = "-".join([task, *recording])
     videos, ranker = args.root / "videos" / name, args.root / "rankers" / f"{name}-bce"
-    options = [option for variant in recording for option in {**RECORDING_VARIANTS, **DEMO_VARIANTS}[variant]]
+    options = [option for variant in recording for option in RECORD_DEMOS_OPTIONS[variant]]
     if not (videos / "train").exists():
         sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", *options,
                  "--out", str(videos)])
@@ -107,7 +108,7 @@ def split_method(method: str) -> tuple[str, list[str], tuple[str, ...]]:
             extra += VARIANTS[variant]
         else:
             raise SystemExit(f"error: unknown variant {variant!r} of {method!r} "
-                             f"(known: {sorted([*VARIANTS, *RECORDING_VARIANTS, *DEMO_VARIANTS])})")
+                             f"(known: {sorted([*VARIANTS, *RECORD_DEMOS_OPTIONS])})")
     return name, extra, tuple(sorted(recording))
 
 
@@ -170,6 +171,7 @@ def take_lock(run: Path) -> bool:
 
 
 def lock_is_live(run: Path) -> bool:
+    """Whether ``run/.lock`` names a process that is still running."""
     try:
         os.kill(int((run / ".lock").read_text() or 0), 0)
         return True
@@ -417,13 +419,13 @@ if __name__ == "__main__":
     if args.calibrate:
         calibration(args)
         raise SystemExit(0)
+    # task-major: each task's methods and seeds complete before the next task starts
+    cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
     if args.snapshot:
-        for cell in [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]:
+        for cell in cells:
             snapshot(*cell, args)
         raise SystemExit(0)
     if not args.report:
-        # task-major: each task's methods and seeds complete before the next task starts
-        cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
         index, count = args.shard
         with ThreadPoolExecutor(args.workers) as pool:
             for future in [pool.submit(run_cell, *cell, args) for cell in cells[index::count]]:
