@@ -49,6 +49,9 @@ VARIANTS = {  # method+variant -> extra train options
     "alpha0.1": ["--alpha", "0.1"],
     "alpha0.3": ["--alpha", "0.3"],
     "mixup": ["--disc-mixup"],
+    # D's update frequency (default: 20 gradient steps every 2000 env steps, as the authors' code)
+    "dfreq500": ["--disc-train-freq", "500"],
+    "dfreq5000": ["--disc-train-freq", "5000"],
 }
 # variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
 # method with one has videos and a ranker of its own
@@ -59,6 +62,7 @@ RECORDING_VARIANTS = {
 # variants of the expert videos only (record-demos options): own videos and ranker, the RL env unchanged
 DEMO_VARIANTS = {
     "noise": ["--action-noise", "0.5"],  # the scripted expert is deterministic: vary the episodes of one variation
+    "demos10": ["--episodes", "12"],  # fewer demos: 12 episodes, 10 of them to train on (default: 40, 32)
 }
 RECORD_DEMOS_OPTIONS = {**RECORDING_VARIANTS, **DEMO_VARIANTS}  # every variant's record-demos options
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
