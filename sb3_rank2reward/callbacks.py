@@ -92,7 +92,8 @@ class DiscriminatorCallback(BaseCallback):
       there and the new D shapes the next rollout. Negatives come from the last ``policy_window`` states.
 
     Logs ``r2r/disc_loss``, ``r2r/disc_acc_expert``, ``r2r/disc_acc_policy``, ``r2r/ranking_term``,
-    ``r2r/disc_term``, ``r2r/reward`` and ``r2r/relabel_seconds`` through the model's logger.
+    ``r2r/disc_term``, ``r2r/reward`` and ``r2r/relabel_seconds`` through the model's logger, and (off-policy)
+    the spreads of both terms over the buffer at each relabel, ``r2r/ranking_term_std`` and ``r2r/disc_term_std``.
 
     Example:
         >>> model.learn(20_000, callback=DiscriminatorCallback(expert_states))  # doctest: +SKIP
@@ -319,6 +320,10 @@ class DiscriminatorCallback(BaseCallback):
             self.logger.record("r2r/relabel_seconds", time.perf_counter() - start)
             if terms is not None:
                 self.logger.record("r2r/reward", float(terms.reward.mean()))
+                # spreads over the buffer: where alpha * disc_term_std far exceeds ranking_term_std, D's term
+                # sets the reward's ordering of states, whatever the ranker says
+                self.logger.record("r2r/ranking_term_std", float(terms.ranking_term.std()))
+                self.logger.record("r2r/disc_term_std", float(terms.disc_term.std()))
         if self.verbose:
             last = history[-1]
             print(f"[r2r] step {self.num_timesteps}: D update {self.n_updates}, loss {last['loss']:.3f}, "

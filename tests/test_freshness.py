@@ -213,5 +213,14 @@ def test_metrics_reach_the_sb3_logger(tmp_path, pendulum_ranker, pendulum_disc, 
     model.learn(400, callback=callback, log_interval=1)  # Pendulum episodes are 200 steps: two dumps
     header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
     for key in ("r2r/disc_loss", "r2r/disc_acc_expert", "r2r/disc_acc_policy", "r2r/ranking_term", "r2r/disc_term",
-                "r2r/reward", "r2r/relabel_seconds"):
+                "r2r/reward", "r2r/relabel_seconds", "r2r/ranking_term_std", "r2r/disc_term_std"):
         assert key in header
+    # the spreads are those of the terms of every stored next state under the current reward
+    callback.update_discriminator()
+    buffer = model.replay_buffer
+    stored = buffer.buffer_size if buffer.full else buffer.pos
+    terms = callback.reward_fn(buffer.next_observations[:stored].reshape(-1, *buffer.obs_shape))
+    logged = model.logger.name_to_value
+    assert logged["r2r/disc_term_std"] == pytest.approx(float(terms.disc_term.std()), rel=1e-5)
+    assert logged["r2r/ranking_term_std"] == pytest.approx(float(terms.ranking_term.std()), rel=1e-5)
+    assert logged["r2r/disc_term_std"] > 0
