@@ -12,7 +12,7 @@ object to goal), and on the held-out expert videos:
 A D whose term is flat or unrelated to the task on policy states leaves `rank2reward` with its ranking term
 alone, however accurate D is. The ranking term's own correlation is shown beside it.
 
-    python benchmarks/metaworld_disc_probe.py RUN [RUN ...]   # writes benchmarks/results/metaworld_disc_probe.json
+    python benchmarks/metaworld_disc_probe.py RUN [RUN ...]   # adds to benchmarks/results/metaworld_disc_probe.json
 """
 
 from __future__ import annotations
@@ -151,8 +151,14 @@ if __name__ == "__main__":
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_disc_probe.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    results = [probe(run, args.seed) for run in args.runs]
+    # the runs probed before stay in the file; a run probed again replaces its entry
+    kept = json.loads(args.out.read_text()) if args.out.is_file() else {"commands": [], "results": []}
+    commands = kept.get("commands", [kept["command"]] if "command" in kept else [])
+    commands.append("python benchmarks/metaworld_disc_probe.py " + " ".join(str(r) for r in args.runs))
+    results = {entry["run"]: entry for entry in kept["results"]}
+    for run in args.runs:
+        entry = probe(run, args.seed)
+        results[entry["run"]] = entry
     tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"command": "python benchmarks/metaworld_disc_probe.py " + " ".join(
-        str(r) for r in args.runs), "results": results}, indent=1))
+    tmp.write_text(json.dumps({"commands": commands, "results": list(results.values())}, indent=1))
     tmp.replace(args.out)
