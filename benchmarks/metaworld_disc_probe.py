@@ -27,12 +27,12 @@ import numpy as np
 import torch
 
 from sb3_rank2reward import Ranker
+from sb3_rank2reward.buffers import n_stored
 from sb3_rank2reward.data import read_expert, read_ranker_expert
 from sb3_rank2reward.discriminator import Discriminator, DiscriminatorTrainer, ExpertSampler
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.trunk import split_ranker
 
-CONV_MAP = "conv map (3136)"
 RECENT = 10_000  # the buffer's last transitions: the states of the policy as it ends
 # how far a state is from done, from Meta-World's 39-d observation: hand obs[0:3], object obs[4:7], goal obs[36:39]
 DISTANCES = {
@@ -43,18 +43,14 @@ DISTANCES = {
 }
 
 
-def identity(f: np.ndarray) -> np.ndarray:
-    return f
-
-
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
     """Rank correlation (ties broken by order: the terms here are continuous)."""
     ranks_a, ranks_b = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
     return float(np.corrcoef(ranks_a, ranks_b)[0, 1])
 
 
-def inputs(ranker: Ranker) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
-    """What a D could read, computed from the cached conv map (64x7x7 flattened) of the ranker's trunk."""
+def other_inputs(ranker: Ranker) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+    """What else a D could read, computed from the cached conv map (64x7x7 flattened) of the ranker's trunk."""
     projection = ranker.net.head[0]
     assert isinstance(projection, torch.nn.Linear)  # the split ranker's head starts with the trunk's projection
 
@@ -67,7 +63,7 @@ def inputs(ranker: Ranker) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
     def projected(f: np.ndarray) -> np.ndarray:
         return torch.relu(projection(torch.as_tensor(f, dtype=torch.float32))).numpy()
 
-    return {"conv map (3136)": lambda f: f, "pooled conv map (576)": pooled, "projection (256)": projected}
+    return {"pooled conv map (576)": pooled, "projection (256)": projected}
 
 
 def train_fresh(expert: list[np.ndarray], negatives: np.ndarray, steps: int, batch: int, use_mixup: bool,
@@ -101,9 +97,9 @@ def probe(run: Path, seed: int) -> dict:
         features = arrays["reward_inputs"][:, 0]
     with open(checkpoint / "replay_buffer.pkl", "rb") as f:  # the run's own file, written by SB3
         buffer = pickle.load(f)
-    n = buffer.buffer_size if buffer.full else buffer.pos
-    states = buffer.next_observations[:n, 0]
-    features = features[:n]
+    n = n_stored(buffer)
+    chronological = (np.arange(n) + buffer.pos) % n if buffer.full else np.arange(n)  # a full buffer has wrapped
+    states, features = buffer.next_observations[chronological, 0], features[chronological]
     ranking = LearnedReward(ranker, None, "ranking_only").ranking_term(features)  # gail's runs keep no cache of it
     recent = slice(max(0, n - RECENT), n)
     name, distance = DISTANCES[task]
@@ -113,13 +109,17 @@ def probe(run: Path, seed: int) -> dict:
     steps = int(meta["n_updates"]) * int(config["disc_gradient_steps"])
     batch = int(config["disc_batch_size"])
     trained = Discriminator.load(checkpoint / "disc")
-    discs: dict[str, tuple[Discriminator, Callable[[np.ndarray], np.ndarray]]] = {"as trained": (trained, identity)}
+    # each input once: (expert trajectories, buffer features, held-out expert frames)
+    views = {"": (expert, features, held_out)}
+    for input_name, transform in other_inputs(ranker).items():
+        views[input_name] = ([transform(e) for e in expert], transform(features),
+                             None if held_out is None else transform(held_out))
+    discs = {"as trained": (trained, views[""])}
     for label, use_mixup in (("plain", False), ("mixup", True)):
-        discs[label] = train_fresh(expert, features, steps, batch, use_mixup, seed, like=trained), identity
-        for name, transform in inputs(ranker).items():
-            if name != CONV_MAP:
-                discs[f"{label}, {name}"] = train_fresh([transform(e) for e in expert], transform(features), steps,
-                                                        batch, use_mixup, seed), transform
+        for input_name, view in views.items():
+            like = trained if input_name == "" else None  # the run's own architecture on its own input
+            discs[f"{label}, {input_name}" if input_name else label] = (
+                train_fresh(view[0], view[1], steps, batch, use_mixup, seed, like=like), view)
     out = {"run": str(run), "task": task, "method": config["method"], "alpha": config["alpha"],
            "buffer_states": int(n), "recent_states": int(recent.stop - recent.start), "distance": name,
            "ranking_term": {"mean": float(ranking[recent].mean()),
@@ -127,16 +127,17 @@ def probe(run: Path, seed: int) -> dict:
                             "spearman_vs_closeness": spearman(ranking[recent], done_ness),
                             "spearman_vs_closeness_all": spearman(ranking, done_all)},
            "discriminators": {}}
-    for label, (disc, transform) in discs.items():
+    for label, (disc, (_, view_features, view_held_out)) in discs.items():
         reward = LearnedReward(None, disc, "airl")  # logit D alone; rank correlations hold for gail's D too
-        term = reward.disc_term(transform(features[recent]))
+        term_all = reward.disc_term(view_features)
+        term = term_all[recent]
         row = {"policy_acc": float((term < 0).mean()), "disc_term_mean": float(term.mean()),
                "disc_term_p5_p95": [float(x) for x in np.percentile(term, [5, 95])],
                "spearman_vs_closeness": spearman(term, done_ness),
-               "spearman_vs_closeness_all": spearman(reward.disc_term(transform(features)), done_all),
+               "spearman_vs_closeness_all": spearman(term_all, done_all),
                "reward_spearman_vs_closeness": spearman(ranking[recent] + config["alpha"] * term, done_ness)}
-        if held_out is not None:
-            expert_term = reward.disc_term(transform(held_out))
+        if view_held_out is not None:
+            expert_term = reward.disc_term(view_held_out)
             row.update(expert_test_acc=float((expert_term > 0).mean()), expert_test_term_mean=float(expert_term.mean()))
         out["discriminators"][label] = row
         print(f"{run.name} {config['method']} {label}: " + ", ".join(
@@ -153,7 +154,7 @@ if __name__ == "__main__":
     torch.set_num_threads(1)
     # the runs probed before stay in the file; a run probed again replaces its entry
     kept = json.loads(args.out.read_text()) if args.out.is_file() else {"commands": [], "results": []}
-    commands = kept.get("commands", [kept["command"]] if "command" in kept else [])
+    commands = kept["commands"]
     commands.append("python benchmarks/metaworld_disc_probe.py " + " ".join(str(r) for r in args.runs))
     results = {entry["run"]: entry for entry in kept["results"]}
     for run in args.runs:

@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 from stable_baselines3.her import HerReplayBuffer
 
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardVecWrapper, Rank2RewardWrapper, fit_ranker
-from sb3_rank2reward.buffers import check_relabel_support, stored_reward_inputs
+from sb3_rank2reward.buffers import check_relabel_support, n_stored, stored_reward_inputs
 
 
 def tiny() -> dict:
@@ -218,8 +218,7 @@ def test_metrics_reach_the_sb3_logger(tmp_path, pendulum_ranker, pendulum_disc, 
     # the spreads are those of the terms of every stored next state under the current reward
     callback.update_discriminator()
     buffer = model.replay_buffer
-    stored = buffer.buffer_size if buffer.full else buffer.pos
-    terms = callback.reward_fn(buffer.next_observations[:stored].reshape(-1, *buffer.obs_shape))
+    terms = callback.reward_fn(buffer.next_observations[: n_stored(buffer)].reshape(-1, *buffer.obs_shape))
     logged = model.logger.name_to_value
     assert logged["r2r/disc_term_std"] == pytest.approx(float(terms.disc_term.std()), rel=1e-5)
     assert logged["r2r/ranking_term_std"] == pytest.approx(float(terms.ranking_term.std()), rel=1e-5)
