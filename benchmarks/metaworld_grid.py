@@ -52,6 +52,8 @@ VARIANTS = {  # method+variant -> extra train options
     # D's update frequency (default: 20 gradient steps every 2000 env steps, as the authors' code)
     "dfreq500": ["--disc-train-freq", "500"],
     "dfreq5000": ["--disc-train-freq", "5000"],
+    # logit D floored at -2 (D >= 0.12): the states D calls the policy's are ordered by the ranking term alone
+    "floor-2": ["--disc-logit-floor", "-2"],
 }
 # variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
 # method with one has videos and a ranker of its own

@@ -55,9 +55,11 @@ class RewardLink:
         copies = env.get_attr("reward_fn")  # the objects themselves in-process, unpickled copies from subprocesses
         self.reward_fn = copies[0] if reward_fn is None else reward_fn
         for other in copies:
-            if (other.method, other.alpha) != (self.reward_fn.method, self.reward_fn.alpha):
-                raise ValueError("sub-environments use different reward methods or alphas: "
-                                 f"{(self.reward_fn.method, self.reward_fn.alpha)} vs {(other.method, other.alpha)}")
+            mine = (self.reward_fn.method, self.reward_fn.alpha, self.reward_fn.disc_logit_floor)
+            theirs = (other.method, other.alpha, other.disc_logit_floor)
+            if theirs != mine:
+                raise ValueError("sub-environments use different rewards (method, alpha, disc_logit_floor): "
+                                 f"{mine} vs {theirs}")
         self.env = env
         in_process = isinstance(env.unwrapped, DummyVecEnv)
         self.stale = [i for i, r in enumerate(copies) if not in_process or r.disc is not self.reward_fn.disc]

@@ -24,6 +24,16 @@ METHODS = ("rank2reward", "ranking_only", "gail", "airl", "vice", "env")
 DISC_METHODS = ("rank2reward", "gail", "airl", "vice")  # the methods whose reward contains D
 
 
+def check_disc_logit_floor(floor: float | None) -> None:
+    """
+    Refuse a floor for ``logit D`` outside ``[-LOGIT_CLIP, LOGIT_CLIP)`` (``None``, no floor, is fine).
+
+    :param floor: the lowest value of ``logit D`` in the reward
+    """
+    if floor is not None and not -LOGIT_CLIP <= floor < LOGIT_CLIP:
+        raise ValueError(f"disc_logit_floor must lie in [{-LOGIT_CLIP:.2f}, {LOGIT_CLIP:.2f}), not {floor}")
+
+
 @dataclass
 class RewardTerms:
     """
@@ -81,6 +91,9 @@ class LearnedReward:
     :param disc: the discriminator (needed by ``rank2reward``, ``gail`` and ``airl``)
     :param method: one of :data:`METHODS`
     :param alpha: weight of the discriminator term in ``rank2reward``
+    :param disc_logit_floor: clip ``logit D`` from below at this value (default: ``-11.51``, the clip of ``D`` at
+        ``1e-5``). A floor above it stops D's term from ranking the states D already calls the policy's: those all
+        get the floor, and only the ranking term orders them
     """
 
     def __init__(
@@ -89,11 +102,14 @@ class LearnedReward:
         disc: Discriminator | None,
         method: str = "rank2reward",
         alpha: float = 1.0,
+        disc_logit_floor: float | None = None,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, not {method!r}")
+        check_disc_logit_floor(disc_logit_floor)
         self.method = method
         self.alpha = float(alpha)
+        self.disc_logit_floor = None if disc_logit_floor is None else float(disc_logit_floor)
         self.uses_ranker = method in ("rank2reward", "ranking_only")
         self.uses_disc = method in DISC_METHODS
         if self.uses_ranker and ranker is None:
@@ -161,7 +177,8 @@ class LearnedReward:
         """``logit D(s')`` (``D(s')`` for ``gail``, ``log D(s')`` for ``vice``; zeros without a discriminator)."""
         if self.disc is None:
             return np.zeros(len(states), dtype=np.float32)
-        logit = self.disc.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)
+        low = -LOGIT_CLIP if self.disc_logit_floor is None else self.disc_logit_floor
+        logit = self.disc.score(states).clamp(low, LOGIT_CLIP)
         if self.method == "gail":
             return torch.sigmoid(logit).numpy()
         if self.method == "vice":

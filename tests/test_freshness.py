@@ -12,7 +12,14 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 from stable_baselines3.her import HerReplayBuffer
 
-from sb3_rank2reward import Discriminator, DiscriminatorCallback, Rank2RewardVecWrapper, Rank2RewardWrapper, fit_ranker
+from sb3_rank2reward import (
+    Discriminator,
+    DiscriminatorCallback,
+    LearnedReward,
+    Rank2RewardVecWrapper,
+    Rank2RewardWrapper,
+    fit_ranker,
+)
 from sb3_rank2reward.buffers import check_relabel_support, n_stored, stored_reward_inputs
 
 
@@ -223,3 +230,17 @@ def test_metrics_reach_the_sb3_logger(tmp_path, pendulum_ranker, pendulum_disc, 
     assert logged["r2r/disc_term_std"] == pytest.approx(float(terms.disc_term.std()), rel=1e-5)
     assert logged["r2r/ranking_term_std"] == pytest.approx(float(terms.ranking_term.std()), rel=1e-5)
     assert logged["r2r/disc_term_std"] > 0
+
+
+def test_rewards_stay_fresh_with_a_floor_on_logit_d(pendulum_ranker, pendulum_disc, pendulum_demos):
+    reward = LearnedReward(pendulum_ranker, pendulum_disc, disc_logit_floor=0.0)
+    env = pendulum_env(None, None, reward=reward)
+    model = SAC("MlpPolicy", env, buffer_size=120, **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32)
+    counter = check_before_every_gradient_step(model, callback)
+    model.learn(400, callback=callback)
+    assert model.replay_buffer.full and counter["train_calls"] > 0
+    n = assert_fresh(model, callback)
+    states = stored_reward_inputs(model.replay_buffer, reward.spec, callback.reward_inputs)[:n]
+    logits = reward.disc.score(states.reshape(-1, *reward.spec.input_shape)).numpy()
+    assert (logits < 0.0).any(), "the floor must be active on some stored states for the test to mean anything"

@@ -69,3 +69,18 @@ def test_one_forward_pass_per_network(pendulum_ranker, pendulum_disc, states, mo
         monkeypatch.setattr(model.net, "forward", lambda x, f=original: calls.append(len(x)) or f(x))
     LearnedReward(pendulum_ranker, pendulum_disc)(states)
     assert calls == [len(states), len(states)]
+
+
+def test_disc_logit_floor(pendulum_ranker, pendulum_disc, states):
+    log_p, logit_d, _ = expected_parts(pendulum_ranker, pendulum_disc, states)
+    floor = float(np.median(logit_d))  # half of the states below it, half above
+    floored = np.maximum(logit_d, floor)
+    assert (logit_d < floor).any() and (logit_d > floor).any()
+    terms = LearnedReward(pendulum_ranker, pendulum_disc, alpha=0.5, disc_logit_floor=floor)(states)
+    np.testing.assert_allclose(terms.disc_term, floored, atol=1e-6)
+    np.testing.assert_allclose(terms.reward, log_p + 0.5 * floored, atol=1e-6)
+    gail = LearnedReward(None, pendulum_disc, "gail", disc_logit_floor=floor)(states)
+    np.testing.assert_allclose(gail.reward, torch.sigmoid(torch.from_numpy(floored)).numpy(), atol=1e-6)
+    for bad in (LOGIT_CLIP, -20.0, float("nan")):
+        with pytest.raises(ValueError, match="disc_logit_floor must lie in"):
+            LearnedReward(pendulum_ranker, pendulum_disc, disc_logit_floor=bad)

@@ -196,3 +196,18 @@ def test_a_run_started_before_a_setting_existed_resumes_with_its_default(state_r
     args[args.index("--steps") + 1] = "240"
     assert main([*args, "--resume"]) == 0
     assert main([*args, "--resume", "--disc-input", "frames"]) == 2, "a non-default value is still a change"
+
+
+def test_disc_logit_floor_reaches_every_reward_of_the_run(state_ranker, tmp_path):
+    config = TrainConfig(env="Pendulum-v1", ranker=str(state_ranker), out=str(tmp_path / "run"), steps=120,
+                         learning_starts=60, eval_freq=120, eval_episodes=1, max_episode_steps=30,
+                         disc_train_freq=60, disc_gradient_steps=5, batch_size=32, disc_batch_size=32,
+                         net_arch=[32, 32], disc_logit_floor=-2.0)
+    run = TrainingRun(config)
+    try:
+        run.train()
+        rewards = [run.reward, run.eval_env.reward_fn, run.model.get_env().envs[0].get_wrapper_attr("reward_fn")]
+        assert [r.disc_logit_floor for r in rewards] == [-2.0, -2.0, -2.0]
+    finally:
+        run.close()
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["disc_logit_floor"] == -2.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from sb3_rank2reward.reward import METHODS
+from sb3_rank2reward.reward import METHODS, check_disc_logit_floor
 from sb3_rank2reward.trunk import DISC_INPUTS
 
 ALGOS = ("sac", "td3", "tqc", "ppo")
@@ -41,6 +41,8 @@ class TrainConfig:
         relabelling); ``"frames"``, D has a CNN of its own on the frames
     :param disc_mixup: train D on mixup of expert and policy states (``lam ~ Beta(1, 1)``), which keeps its
         logits graded instead of saturated
+    :param disc_logit_floor: clip ``logit D`` from below at this value (default: at ``-11.51``, D clipped at
+        ``1e-5``); with a higher floor, the states D calls the policy's are ordered by the ranking term alone
     :param learning_starts: off-policy learners: random steps before learning
     :param learning_rate: the learner's learning rate
     :param batch_size: the learner's batch size
@@ -78,6 +80,7 @@ class TrainConfig:
     disc_batch_size: int = field(default=256, metadata={"group": "discriminator"})
     disc_input: str = field(default="trunk", metadata={"group": "discriminator", "choices": DISC_INPUTS})
     disc_mixup: bool = field(default=False, metadata={"group": "discriminator"})
+    disc_logit_floor: float | None = field(default=None, metadata={"group": "discriminator"})
     learning_starts: int = field(default=1000, metadata={"group": "learner"})
     learning_rate: float = field(default=3e-4, metadata={"group": "learner", "flag": "--lr"})
     batch_size: int = field(default=256, metadata={"group": "learner"})
@@ -99,6 +102,7 @@ class TrainConfig:
                      "disc_gradient_steps", "disc_batch_size", "batch_size"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, not {getattr(self, name)}")
+        check_disc_logit_floor(self.disc_logit_floor)
         if self.method != "env" and self.ranker is None:
             raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
 

@@ -137,7 +137,8 @@ class TrainingRun:
         assert self.ranker is not None  # TrainConfig requires --ranker for every method but env
         disc = (Discriminator.like(self.ranker, hidden_sizes=self.disc_hidden, seed=config.seed)
                 if config.method != "ranking_only" else None)
-        return LearnedReward(self.ranker, disc, method=config.method, alpha=config.alpha)
+        return LearnedReward(self.ranker, disc, method=config.method, alpha=config.alpha,
+                             disc_logit_floor=config.disc_logit_floor)
 
     def _algo_kwargs(self) -> dict[str, Any]:
         config = self.config
