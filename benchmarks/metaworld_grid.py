@@ -13,7 +13,8 @@ A method may carry variants after '+' signs: `rank2reward+frames` is rank2reward
 CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features;
 `rank2reward+fixed+alpha0.1` starts every episode, recorded or in RL, from one task variation (one goal and
 object position; its own videos and ranker) and weights D by 0.1; `+topview` records with the topview camera;
-`+noise` records the expert with action noise (std 0.5), so that one-variation videos are not one episode repeated.
+`+noise` records the expert with action noise (std 0.5), so that one-variation videos are not one episode repeated;
+`+horizon` gives D expert videos recorded to the RL episodes' 150 steps (the ranker's end 10 steps after success).
 
     python benchmarks/metaworld_grid.py --calibrate --steps 60000          # env oracle on reach-v3, 3 seeds
     python benchmarks/metaworld_grid.py --steps 30000 --workers 2
@@ -66,6 +67,12 @@ DEMO_VARIANTS = {
     "noise": ["--action-noise", "0.5"],  # the scripted expert is deterministic: vary the episodes of one variation
     "demos10": ["--episodes", "12"],  # fewer demos: 12 episodes, 10 of them to train on (default: 40, 32)
 }
+# variants of D's expert videos only (record-demos options): the default videos' ranker, D's positives recorded anew
+EXPERT_VARIANTS = {
+    # to the RL horizon: the default videos end 10 steps after success (about 70 of 150 steps on button-press), so
+    # the policy's time at the goal after success is a state D never sees in the expert's data
+    "horizon": ["--max-steps", "150", "--steps-after-success", "150"],
+}
 RECORD_DEMOS_OPTIONS = {**RECORDING_VARIANTS, **DEMO_VARIANTS}  # every variant's record-demos options
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 GRID_HEADING = "####"  # sections under "### The grid", the last of the page
@@ -87,25 +94,39 @@ def sb3_r2r(args: list[str], log: Path | None = None) -> None:
                        stderr=subprocess.STDOUT if log else None)
 
 
+def ensure_videos(name: str, task: str, options: list[str], args: argparse.Namespace) -> Path:
+    """Record the expert videos ``name`` (40 episodes) unless they exist; return their folder."""
+    videos = args.root / "videos" / name
+    if not (videos / "train").exists():
+        partial = videos.with_name(f"{name}.partial")  # renamed when complete: a stopped recording is redone
+        shutil.rmtree(partial, ignore_errors=True)
+        sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", *options,
+                 "--out", str(partial)])
+        partial.replace(videos)
+    return videos
+
+
 def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...] = ()) -> tuple[Path, Path]:
     name = "-".join([task, *recording])
-    videos, ranker = args.root / "videos" / name, args.root / "rankers" / f"{name}-bce"
     options = [option for variant in recording for option in RECORD_DEMOS_OPTIONS[variant]]
-    if not (videos / "train").exists():
-        sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", *options,
-                 "--out", str(videos)])
+    videos, ranker = ensure_videos(name, task, options, args), args.root / "rankers" / f"{name}-bce"
     if not (ranker / "weights.pt").exists():
         sb3_r2r(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2000", "--val-fraction", "0.1",
                  "--resume", "--threads", "1"])
     return videos / "train", ranker
 
 
-def split_method(method: str) -> tuple[str, list[str], tuple[str, ...]]:
-    """``"rank2reward+fixed+alpha0.1"`` -> the base method, its extra train options, its recording variants."""
+def split_method(method: str) -> tuple[str, list[str], tuple[str, ...], tuple[str, ...]]:
+    """
+    ``"rank2reward+fixed+alpha0.1"`` -> the base method, its extra train options, its recording variants and its
+    variants of D's expert videos.
+    """
     name, *variants = method.split("+")
-    extra, recording = [], []
+    extra, recording, expert = [], [], []
     for variant in variants:
-        if variant in RECORDING_VARIANTS:
+        if variant in EXPERT_VARIANTS:
+            expert.append(variant)
+        elif variant in RECORDING_VARIANTS:
             recording.append(variant)
             extra += RECORDING_VARIANTS[variant]
         elif variant in DEMO_VARIANTS:
@@ -114,8 +135,10 @@ def split_method(method: str) -> tuple[str, list[str], tuple[str, ...]]:
             extra += VARIANTS[variant]
         else:
             raise SystemExit(f"error: unknown variant {variant!r} of {method!r} "
-                             f"(known: {sorted([*VARIANTS, *RECORD_DEMOS_OPTIONS])})")
-    return name, extra, tuple(sorted(recording))
+                             f"(known: {sorted([*VARIANTS, *RECORD_DEMOS_OPTIONS, *EXPERT_VARIANTS])})")
+    if expert and recording:
+        raise SystemExit(f"error: {method!r}: a variant of D's expert videos goes with the default recording only")
+    return name, extra, tuple(sorted(recording)), tuple(sorted(expert))
 
 
 def cell_name(steps: int, task: str, method: str, seed: int) -> Path:
@@ -210,10 +233,13 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
     if not take_lock(run):
         return
     try:
-        base, extra, recording = split_method(method)
+        base, extra, recording, expert_variants = split_method(method)
         reward = []
         if base != "env":
             expert, ranker = ensure_ranker(task, args, recording)
+            if expert_variants:
+                options = [option for variant in expert_variants for option in EXPERT_VARIANTS[variant]]
+                expert = ensure_videos("-".join([task, *expert_variants]), task, options, args) / "train"
             reward = ["--ranker", str(ranker), "--expert", str(expert)]
         start = time.perf_counter()
         sb3_r2r(["train", "--env", task, *reward, "--method", base, *extra, "--seed", str(seed),
@@ -416,11 +442,16 @@ if __name__ == "__main__":
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
                         help="where finished cells' small files are kept (committed)")
     args = parser.parse_args()
-    recordings = {split_method(method)[2] for method in args.methods}
-    if args.prepare:
+    learned = [split_method(method) for method in args.methods if split_method(method)[0] != "env"]
+    if not (args.report or args.snapshot or args.calibrate):
+        # videos and rankers before the workers start, as the cells share them
         for task in args.tasks:
-            for recording in sorted(recordings):
+            for recording in sorted({parts[2] for parts in learned}):
                 ensure_ranker(task, args, recording)
+            for variants in sorted({parts[3] for parts in learned} - {()}):
+                options = [option for variant in variants for option in EXPERT_VARIANTS[variant]]
+                ensure_videos("-".join([task, *variants]), task, options, args)
+    if args.prepare:
         raise SystemExit(0)
     if args.calibrate:
         calibration(args)

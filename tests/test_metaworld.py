@@ -149,3 +149,16 @@ def test_train_starts_from_the_fixed_variation_the_videos_were_recorded_with(tmp
     assert _recording(TrainConfig(env="reach-v3", out=str(tmp_path / "run"), ranker=str(videos),
                                   fixed_variation=8)).fixed_variation == 8, "the command line overrides"
     assert main(["record-demos", "--env", "pendulum", "--fixed-variation", "1", "--out", str(tmp_path / "p")]) == 2
+
+
+def test_episodes_recorded_to_the_full_horizon(tmp_path):
+    """--steps-after-success as large as --max-steps: every episode runs to the RL horizon (D's expert frames)."""
+    videos = tmp_path / "videos"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "2", "--size", "32", "--test-fraction", "0",
+                 "--max-steps", "60", "--steps-after-success", "60", "--out", str(videos)]) == 0
+    frames, _, _ = read_trajectories(videos / "train")
+    lengths = [len(t) for t in frames]
+    assert lengths == [61, 61], "the first frame and one per step, up to --max-steps"
+    with pytest.raises(ValueError, match="steps_after_success"):
+        record_metaworld_demos("reach-v3", 1, steps_after_success=-1)
+    assert main(["record-demos", "--env", "pendulum", "--steps-after-success", "5", "--out", str(tmp_path / "p")]) == 2

@@ -39,6 +39,8 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
             raise ValueError("--fixed-variation: Meta-World tasks only, not pendulum")
         if args.action_noise:
             raise ValueError("--action-noise: Meta-World tasks only, not pendulum")
+        if args.steps_after_success is not None:
+            raise ValueError("--steps-after-success: Meta-World tasks only, not pendulum")
         recording = Recording(env="Pendulum-v1", frame_size=args.size)
         demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
         resize = FramePreprocessing(size=(args.size, args.size))
@@ -49,6 +51,8 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
 
         episodes = record_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
                                           size=args.size, max_steps=args.max_steps,
+                                          steps_after_success=(10 if args.steps_after_success is None
+                                                               else args.steps_after_success),
                                           fixed_variation=args.fixed_variation, action_noise=args.action_noise)
         recording = Recording(env=args.env, camera=args.camera, frame_size=args.size,
                               fixed_variation=args.fixed_variation,
@@ -88,6 +92,10 @@ def add_record_demos_command(commands: argparse._SubParsersAction) -> None:
     record.add_argument("--camera", default="corner2", help="Meta-World camera name")
     record.add_argument("--size", type=int, default=84, help="frame size in pixels")
     record.add_argument("--max-steps", type=int, default=200, help="Meta-World: longest episode")
+    record.add_argument("--steps-after-success", type=int, metavar="N",
+                        help="Meta-World: steps recorded after the first success (default: 10). As many as "
+                        "--max-steps records every episode to the full --max-steps, the horizon of the RL "
+                        "episodes, for the discriminator's expert frames (train --expert)")
     record.add_argument("--seed", type=int, default=1000)
     record.add_argument("--fixed-variation", type=int, metavar="SEED",
                         help="Meta-World: start every episode from the one task variation (goal and object "

@@ -35,9 +35,9 @@ def record_metaworld_demos(
     """
     Record successful scripted-expert episodes: frames (correctly oriented) and states.
 
-    An episode ends ``steps_after_success`` steps after the first success, or fails at ``max_steps`` and is
-    dropped. The scripted experts are deterministic: from one task variation (``fixed_variation``) every episode
-    is the same unless ``action_noise`` varies them.
+    An episode ends ``steps_after_success`` steps after the first success (at ``max_steps`` at the latest), or
+    fails at ``max_steps`` and is dropped. The scripted experts are deterministic: from one task variation
+    (``fixed_variation``) every episode is the same unless ``action_noise`` varies them.
 
     :param task: the Meta-World task
     :param n_episodes: successful episodes wanted
@@ -56,6 +56,8 @@ def record_metaworld_demos(
     """
     if not np.isfinite(action_noise) or action_noise < 0:
         raise ValueError(f"action_noise must be a finite number >= 0, got {action_noise}")
+    if steps_after_success < 0:
+        raise ValueError(f"steps_after_success must be >= 0, got {steps_after_success}")
     policy = expert_policy(task)
     rng = np.random.default_rng(seed)
     env = make_metaworld_env(task, seed=seed, camera=camera, size=size, max_episode_steps=max_steps + 1,
