@@ -2,6 +2,7 @@
 
 import csv
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -211,3 +212,21 @@ def test_disc_logit_floor_reaches_every_reward_of_the_run(state_ranker, tmp_path
     finally:
         run.close()
     assert json.loads((tmp_path / "run" / "config.json").read_text())["disc_logit_floor"] == -2.0
+
+
+def test_short_expert_videos_against_long_episodes_are_warned_about(state_ranker, tmp_path):
+    from sb3_rank2reward.training.run import warn_if_expert_ends_early
+
+    short = tmp_path / "short.npz"
+    np.savez(short, **{f"t{i}": s[:15] for i, s in enumerate(collect_pendulum_demos(2, seed=7)["states"])})
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(tmp_path / "run"), *TINY]
+    with pytest.warns(UserWarning, match=r"expert trajectories are 15 frames long \(median\) while episodes run 40"):
+        assert main([*args, "--expert", str(short)]) == 0
+    trajectories = [np.zeros((41, 3), np.float32)] * 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warn_if_expert_ends_early(trajectories, 40)  # as long as an episode: no warning
+        warn_if_expert_ends_early(trajectories[:1] * 0, 40)  # no trajectories
+        warn_if_expert_ends_early([np.zeros((5, 3))], None)  # episode length unknown
+    with pytest.warns(UserWarning, match="--steps-after-success 150"):
+        warn_if_expert_ends_early([np.zeros((71, 3))] * 3, 150)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import MISSING, asdict, fields
 from pathlib import Path
@@ -57,6 +58,32 @@ def _learner_class(algo: str) -> type[BaseAlgorithm]:
     return learners[algo]
 
 
+SHORT_EXPERT = 0.8  # warn when D's expert trajectories are shorter than this share of an episode
+
+
+def warn_if_expert_ends_early(expert: list[np.ndarray], episode_steps: int | None) -> None:
+    """
+    Warn when D's expert trajectories are much shorter than the learner's episodes.
+
+    States the policy reaches after the expert's videos have ended (such as holding the goal once the task is
+    done) are then rare among D's positives, and its term penalizes them: on Meta-World button-press, videos
+    that end 10 steps after success against 150-step episodes. Only episodes that run on after the task is done
+    are concerned.
+
+    :param expert: D's expert trajectories (one array of states or features each)
+    :param episode_steps: the learner's episode length in steps (``None``: unknown, no check)
+    """
+    if episode_steps is None or not expert:
+        return
+    frames = float(np.median([len(e) for e in expert]))
+    if frames < SHORT_EXPERT * (episode_steps + 1):
+        warnings.warn(f"the discriminator's expert trajectories are {frames:.0f} frames long (median) while episodes "
+                      f"run {episode_steps} steps: if an episode goes on after the task is done, D counts the "
+                      "states after the videos end as the policy's and its term penalizes holding the goal. "
+                      "Pass --expert videos that run as long as an episode (Meta-World: record-demos --max-steps "
+                      f"{episode_steps} --steps-after-success {episode_steps})", UserWarning, stacklevel=2)
+
+
 def _max_episode_steps(config: TrainConfig) -> int | None:
     if config.max_episode_steps is None and is_metaworld_task(config.env):
         return 150  # the expert videos end 10 steps after success (36-118 steps in); Meta-World's 500 wastes budget
@@ -92,7 +119,7 @@ class TrainingRun:
         self.recording = _recording(config)
         self.reward = self._reward()
         render = self.reward.reads_camera
-        steps = _max_episode_steps(config)
+        steps = self.episode_steps = _max_episode_steps(config)
 
         def make(rank: int) -> Callable[[], gym.Env]:
             def thunk() -> gym.Env:
@@ -179,8 +206,13 @@ class TrainingRun:
             return None
         config = self.config
         assert config.ranker is not None and self.ranker is not None  # a reward with D has a ranker
+        expert = read_ranker_expert(config.ranker, self.ranker, config.expert)
+        if config.method != "vice":  # vice's positives are the final frames alone
+            spec = self.eval_env.spec
+            steps = self.episode_steps or (spec.max_episode_steps if spec is not None else None)
+            warn_if_expert_ends_early(expert, steps)
         return DiscriminatorCallback(
-            read_ranker_expert(config.ranker, self.ranker, config.expert), reward_fn=self.reward,
+            expert, reward_fn=self.reward,
             train_freq=config.disc_train_freq,
             gradient_steps=config.disc_gradient_steps, batch_size=config.disc_batch_size,
             learning_starts=config.disc_learning_starts, use_mixup=config.disc_mixup, seed=config.seed,
