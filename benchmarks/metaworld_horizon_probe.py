@@ -62,8 +62,8 @@ def probe(run: Path, horizon_expert: Path, seed: int) -> dict:
     for label, expert in experts.items():
         disc = train_fresh(expert, features, steps, batch, False, seed, like=like)
         logit = LearnedReward(None, disc, "airl").disc_term(features)
-        expert_frames = np.concatenate(expert)
-        row = {"expert_frames": len(expert_frames), "mean_video_frames": float(np.mean([len(e) for e in expert])),
+        lengths = [len(e) for e in expert]
+        row = {"expert_frames": sum(lengths), "mean_video_frames": float(np.mean(lengths)),
                "logit_pressed": float(logit[at_goal].mean()), "logit_not_pressed": float(logit[~at_goal].mean()),
                "policy_acc_pressed": float((logit[at_goal] < 0).mean()),
                "policy_acc_not_pressed": float((logit[~at_goal] < 0).mean())}
