@@ -6,6 +6,7 @@ import json
 import os
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -169,8 +170,10 @@ def recorded_input(ranker_dir: str | os.PathLike) -> tuple[Path, int | None]:
 
 def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = False) -> list[np.ndarray]:
     """
-    Expert trajectories as ``model`` takes them: arrays as they are; videos decoded with the model's saved
-    preprocessing and encoded by its frozen encoder, if it has one.
+    Expert trajectories for a discriminator, as ``model`` takes them: arrays as they are; videos decoded with the
+    model's saved preprocessing and encoded by its frozen encoder, if it has one. Still ends are kept even where
+    the preprocessing trims them for ranking (``trim_idle``): a still end is the expert holding the goal, the very
+    state ``D`` must count as the expert's.
 
     :param path: arrays (see :func:`load_trajectory_arrays`) or a folder of videos
     :param model: the network the trajectories are for (a ranker or a discriminator)
@@ -181,7 +184,7 @@ def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = Fa
         raise FileNotFoundError(f"{path}: expert data not found")
     if is_array_input(path):
         return load_trajectory_arrays(path)
-    preprocessing = model.preprocessing
+    preprocessing = replace(model.preprocessing, trim_idle=None)
     frames, _, _ = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=model.input_encoder)
     return frames
 
@@ -190,7 +193,7 @@ def read_ranker_expert(ranker_dir: str | os.PathLike, ranker: RewardModel, exper
                        ) -> list[np.ndarray]:
     """
     Expert trajectories for a discriminator beside a ranker: ``expert`` if given, else the input the ranker was
-    fitted on (:func:`recorded_input`), read as the ranker reads its input (:func:`read_expert`).
+    fitted on (:func:`recorded_input`), read as the ranker reads its input, still ends kept (:func:`read_expert`).
 
     :param ranker_dir: the ranker's directory
     :param ranker: the loaded ranker (or the head of its split)

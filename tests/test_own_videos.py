@@ -14,6 +14,7 @@ import pytest
 
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.cli import main
+from sb3_rank2reward.data import read_ranker_expert
 from sb3_rank2reward.experts import collect_pendulum_demos
 from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.video import (
@@ -84,7 +85,11 @@ def test_idle_ends_are_trimmed_and_reported(tmp_path, capsys):
     assert "c1.mp4: turned 90 degrees (display matrix), trimmed 5 idle frames at the start, 7 at the end" in printed
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["videos"][str(tmp_path / "v" / "c0.mp4")] == {"rotation": 90, "trimmed": [5, 7], "frames": 10}
-    assert Ranker.load(out).frame_preprocessing["trim_idle"] == 0.1, "eval-ranker and D's data trim the same"
+    ranker = Ranker.load(out)
+    assert ranker.frame_preprocessing["trim_idle"] == 0.1, "eval-ranker trims the same"
+    expert = read_ranker_expert(out, ranker)
+    assert [len(e) for e in expert] == [22, 22, 22], "D's expert keeps the still ends: the expert holding the goal"
+    np.testing.assert_array_equal(expert[0], untrimmed[0])
 
 
 def test_trimming_a_video_where_nothing_moves_names_it(tmp_path):
