@@ -43,6 +43,8 @@ from pathlib import Path
 import numpy as np
 from docs_block import write_docs_block
 
+from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS as EPISODE_STEPS  # Meta-World episodes in `train`
+
 TASKS = ["reach-v3", "button-press-v3", "drawer-open-v3", "push-v3"]
 METHODS = ["rank2reward", "gail", "ranking_only", "env"]
 VARIANTS = {  # method+variant -> extra train options
@@ -78,7 +80,6 @@ KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell 
 GRID_HEADING = "####"  # sections under "### The grid", the last of the page
 CAL_START, CAL_END = "<!-- metaworld-calibration:start -->", "<!-- metaworld-calibration:end -->"
 CALIBRATION_TASK, CALIBRATION_TARGET = "reach-v3", 0.8
-EPISODE_STEPS = 150  # Meta-World episodes in `train`
 HOME = Path.home() / "sb3-r2r-runs"
 # one thread each for torch, BLAS and Mesa's llvmpipe: two cells on two cores must not oversubscribe them
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "LP_NUM_THREADS": "1",
@@ -100,7 +101,8 @@ def ensure_videos(name: str, task: str, options: list[str], args: argparse.Names
     if not (videos / "train").exists():
         partial = videos.with_name(f"{name}.partial")  # renamed when complete: a stopped recording is redone
         shutil.rmtree(partial, ignore_errors=True)
-        sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", *options,
+        # --horizon 0: the grid passes D's expert videos explicitly (variant +horizon records its own)
+        sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", "--horizon", "0", *options,
                  "--out", str(partial)])
         partial.replace(videos)
     return videos

@@ -39,10 +39,10 @@ if __name__ == "__main__":
         videos, other = args.root / "videos" / task, args.root / "videos" / f"{task}-{args.other_camera}"
         if not (videos / "test").exists():
             run(["record-demos", "--env", task, "--episodes", str(args.episodes), "--camera", args.camera,
-                 "--out", str(videos)])
+                 "--horizon", "0", "--out", str(videos)])
         if not (other / "test").exists():
             run(["record-demos", "--env", task, "--episodes", "10", "--test-fraction", "1", "--seed", "5000",
-                 "--camera", args.other_camera, "--out", str(other)])
+                 "--camera", args.other_camera, "--horizon", "0", "--out", str(other)])
         ranker = args.root / "rankers" / f"{task}-{args.loss}"
         start = time.perf_counter()
         run(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", str(args.steps),

@@ -296,7 +296,7 @@ def bench_voc(scratch: Path, steps: int, root: Path) -> dict:
     cli = [sys.executable, "-m", "sb3_rank2reward.cli"]
     if not (videos / "test").exists():
         subprocess.run([*cli, "record-demos", "--env", "reach-v3", "--episodes", "40", "--camera", "corner2",
-                        "--out", str(videos)], env=ENV, check=True)
+                        "--horizon", "0", "--out", str(videos)], env=ENV, check=True)
     store = root / "store" / "reach-v3"
     subprocess.run([*cli, "index-videos", str(videos / "train"), "--out", str(store)], env=ENV, check=True)
     # Both fits run at once: their reward quality does not depend on speed, and on a shared machine two

@@ -14,7 +14,8 @@ import numpy as np
 
 from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
-from sb3_rank2reward.video import natural_key, read_trajectories
+from sb3_rank2reward.video import Recording, natural_key, read_trajectories
+from sb3_rank2reward.video.recording import HORIZON_FOLDER
 
 Trajectories = Sequence[np.ndarray] | Sequence[Mapping[str, np.ndarray]]
 
@@ -189,21 +190,41 @@ def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = Fa
     return frames
 
 
+def discriminator_expert_path(ranker_dir: str | os.PathLike, expert: str | None = None) -> tuple[Path, int | None]:
+    """
+    Where a discriminator beside a ranker takes its expert trajectories from: ``expert`` if given; else the
+    input the ranker was fitted on (:func:`recorded_input`) or, where ``record-demos`` wrote the same episodes
+    run on to the RL horizon beside it (``OUT/horizon/train`` for ``OUT/train``), those: holding the goal after
+    success is then among the expert's states.
+
+    :param ranker_dir: the ranker's directory
+    :param expert: expert videos or arrays to use instead
+    :return: the path, and the number of trajectories the ranker found in its input (``None``: not recorded, or
+        ``expert`` given)
+    """
+    if expert is not None:
+        return Path(expert), None
+    path, expected = recorded_input(ranker_dir)
+    recording = Recording.load(path.parent)
+    horizon = path.parent / HORIZON_FOLDER / path.name
+    if recording is not None and recording.horizon and horizon.is_dir():
+        return horizon, expected
+    return path, expected
+
+
 def read_ranker_expert(ranker_dir: str | os.PathLike, ranker: RewardModel, expert: str | None = None
                        ) -> list[np.ndarray]:
     """
-    Expert trajectories for a discriminator beside a ranker: ``expert`` if given, else the input the ranker was
-    fitted on (:func:`recorded_input`), read as the ranker reads its input, still ends kept (:func:`read_expert`).
+    Expert trajectories for a discriminator beside a ranker (from :func:`discriminator_expert_path`), read as the
+    ranker reads its input, still ends kept (:func:`read_expert`).
 
     :param ranker_dir: the ranker's directory
     :param ranker: the loaded ranker (or the head of its split)
     :param expert: expert videos or arrays to use instead
     """
-    if expert is not None:
-        return read_expert(expert, ranker)
-    path, expected = recorded_input(ranker_dir)
+    path, expected = discriminator_expert_path(ranker_dir, expert)
     frames = read_expert(path, ranker)
     if expected is not None and len(frames) != expected:
-        warnings.warn(f"{path}: {len(frames)} expert trajectories, but the ranker was fitted on {expected} from "
-                      "there; pass --expert if these are not the right ones", stacklevel=2)
+        warnings.warn(f"{path}: {len(frames)} expert trajectories, but the ranker was fitted on {expected}; pass "
+                      "--expert if these are not the right ones", stacklevel=2)
     return frames

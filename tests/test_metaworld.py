@@ -49,7 +49,7 @@ def test_reward_during_rl_sees_frames_preprocessed_as_the_rankers_training_frame
     assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker_dir), "--steps", "3", "--val-fraction", "0",
                  "--crop", "8", "4", "48", "56", "--size", "32"]) == 0
     recording = Recording.load(ranker_dir)
-    assert recording == Recording(env="reach-v3", camera="corner2", frame_size=64), "kept with the ranker"
+    assert recording == Recording(env="reach-v3", camera="corner2", frame_size=64, horizon=150), "kept with the ranker"
     ranker = Ranker.load(ranker_dir)
     preprocessing = FramePreprocessing.from_json(ranker.frame_preprocessing)
     (recorded,), _, _ = read_trajectories(videos / "train", preprocessing)
@@ -118,7 +118,7 @@ def test_action_noise_varies_the_episodes_of_one_variation_and_is_recorded(tmp_p
     assert main(["record-demos", "--env", "reach-v3", "--episodes", "1", "--size", "32", "--test-fraction", "0",
                  "--fixed-variation", "0", "--action-noise", "0.5", "--out", str(videos)]) == 0
     assert Recording.load(videos) == Recording(env="reach-v3", camera="corner2", frame_size=32, fixed_variation=0,
-                                               expert_action_noise=0.5)
+                                               expert_action_noise=0.5, horizon=150)
     assert main(["record-demos", "--env", "pendulum", "--action-noise", "0.1", "--out", str(tmp_path / "p")]) == 2
     assert main(["record-demos", "--env", "reach-v3", "--action-noise", "nan", "--out", str(tmp_path / "q")]) == 2
 
@@ -134,7 +134,8 @@ def test_train_starts_from_the_fixed_variation_the_videos_were_recorded_with(tmp
     videos = tmp_path / "videos"
     assert main(["record-demos", "--env", "reach-v3", "--episodes", "1", "--size", "32", "--test-fraction", "0",
                  "--fixed-variation", "3", "--max-steps", "150", "--save-states", "--out", str(videos)]) == 0
-    assert Recording.load(videos) == Recording(env="reach-v3", camera="corner2", frame_size=32, fixed_variation=3)
+    assert Recording.load(videos) == Recording(env="reach-v3", camera="corner2", frame_size=32, fixed_variation=3,
+                                               horizon=150)
     (states_file,) = (videos / "train").glob("*.states.npy")
     recorded_goal = np.load(states_file)[0, -3:]
     # `train` takes the variation from the ranker's recording (fit-ranker copies recording.json): here, the videos'
@@ -155,10 +156,49 @@ def test_episodes_recorded_to_the_full_horizon(tmp_path):
     """--steps-after-success as large as --max-steps: every episode runs to the RL horizon (D's expert frames)."""
     videos = tmp_path / "videos"
     assert main(["record-demos", "--env", "reach-v3", "--episodes", "2", "--size", "32", "--test-fraction", "0",
-                 "--max-steps", "60", "--steps-after-success", "60", "--out", str(videos)]) == 0
+                 "--max-steps", "60", "--steps-after-success", "60", "--horizon", "0", "--out", str(videos)]) == 0
     frames, _, _ = read_trajectories(videos / "train")
     lengths = [len(t) for t in frames]
     assert lengths == [61, 61], "the first frame and one per step, up to --max-steps"
+    assert not (videos / "horizon").exists(), "--horizon 0: no videos for D beside them"
     with pytest.raises(ValueError, match="steps_after_success"):
         record_metaworld_demos("reach-v3", 1, steps_after_success=-1)
     assert main(["record-demos", "--env", "pendulum", "--steps-after-success", "5", "--out", str(tmp_path / "p")]) == 2
+
+
+def test_ranker_frames_do_not_depend_on_the_horizon():
+    """The episode run on to the horizon begins with the ranker's video, frame for frame, even with action noise."""
+    kwargs = dict(seed=5, size=32, max_steps=150, action_noise=0.3)
+    (short,) = record_metaworld_demos("reach-v3", 1, **kwargs)
+    (long,) = record_metaworld_demos("reach-v3", 1, horizon=130, **kwargs)
+    end = short["ranker_frames"]
+    assert end == len(short["frames"]) == short["success_step"] + 11 and long["ranker_frames"] == end
+    assert len(long["frames"]) == 131, "the first frame and one per step, to the horizon"
+    np.testing.assert_array_equal(long["frames"][:end], short["frames"])
+    np.testing.assert_array_equal(long["states"][:end], short["states"])
+    assert np.abs(np.diff(long["states"][end - 1 :, :3], axis=0)).max() > 0, "the expert goes on acting"
+    with pytest.raises(ValueError, match="horizon"):
+        record_metaworld_demos("reach-v3", 1, horizon=-1)
+
+
+def test_record_demos_writes_the_discriminators_videos_and_train_takes_them(tmp_path):
+    from sb3_rank2reward.data import discriminator_expert_path
+    from sb3_rank2reward.video import Recording
+
+    videos, ranker = tmp_path / "videos", tmp_path / "ranker"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "3", "--size", "32", "--test-fraction", "0.34",
+                 "--horizon", "90", "--save-states", "--out", str(videos)]) == 0
+    assert Recording.load(videos).horizon == 90
+    for split, count in (("train", 2), ("test", 1)):
+        short, _, _ = read_trajectories(videos / split)
+        long, _, _ = read_trajectories(videos / "horizon" / split)
+        assert len(short) == len(long) == count
+        assert all(len(lo) == max(91, len(sh)) for sh, lo in zip(short, long, strict=True))
+        states = sorted((videos / "horizon" / split).glob("*.states.npy"))
+        assert [len(np.load(f)) for f in states] == [len(lo) for lo in long]
+    assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "4",
+                 "--val-fraction", "0"]) == 0
+    path, expected = discriminator_expert_path(ranker)
+    assert (path.resolve(), expected) == ((videos / "horizon" / "train").resolve(), 2), "train's default for D"
+    assert discriminator_expert_path(ranker, str(videos / "train"))[0] == videos / "train", "--expert overrides"
+    assert main(["record-demos", "--env", "pendulum", "--horizon", "50", "--out", str(tmp_path / "p")]) == 2

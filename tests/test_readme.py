@@ -1,5 +1,6 @@
 """The README's "first hour" commands run as written (with smaller budgets): videos -> ranker -> curves -> agent."""
 
+import json
 import os
 import shlex
 from pathlib import Path
@@ -45,3 +46,6 @@ def test_first_hour_commands_give_a_ranker_a_curve_and_an_agent(tmp_path):
     assert (tmp_path / "rankers/reach/eval/curves.png").stat().st_size > 1000
     assert (tmp_path / "runs/reach/learning_curve.png").is_file()
     assert (tmp_path / "runs/reach/eval.csv").read_text().count("\n") >= 2
+    result = json.loads((tmp_path / "runs/reach/result.json").read_text())
+    assert result["disc_expert"] == str((tmp_path / "videos/reach/horizon/train").resolve()), \
+        "D learns from the episodes run on to the horizon, which record-demos wrote beside the ranker's videos"

@@ -228,5 +228,5 @@ def test_short_expert_videos_against_long_episodes_are_warned_about(state_ranker
         warn_if_expert_ends_early(trajectories, 40)  # as long as an episode: no warning
         warn_if_expert_ends_early(trajectories[:1] * 0, 40)  # no trajectories
         warn_if_expert_ends_early([np.zeros((5, 3))], None)  # episode length unknown
-    with pytest.warns(UserWarning, match="--steps-after-success 150"):
+    with pytest.warns(UserWarning, match="record-demos --horizon 150 writes them"):
         warn_if_expert_ends_early([np.zeros((71, 3))] * 3, 150)

@@ -9,9 +9,11 @@ import numpy as np
 import torch
 
 from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
+from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS
 from sb3_rank2reward.experts import collect_pendulum_demos
 from sb3_rank2reward.reward import METHODS
 from sb3_rank2reward.video import FramePreprocessing, Recording, write_video
+from sb3_rank2reward.video.recording import HORIZON_FOLDER
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -41,6 +43,8 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
             raise ValueError("--action-noise: Meta-World tasks only, not pendulum")
         if args.steps_after_success is not None:
             raise ValueError("--steps-after-success: Meta-World tasks only, not pendulum")
+        if args.horizon is not None:
+            raise ValueError("--horizon: Meta-World tasks only, not pendulum (its videos run the whole episode)")
         recording = Recording(env="Pendulum-v1", frame_size=args.size)
         demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
         resize = FramePreprocessing(size=(args.size, args.size))
@@ -49,22 +53,30 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
     else:
         from sb3_rank2reward.experts.metaworld import record_metaworld_demos  # needs metaworld: imported on use
 
+        horizon = DEFAULT_EPISODE_STEPS if args.horizon is None else args.horizon
         episodes = record_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
                                           size=args.size, max_steps=args.max_steps,
                                           steps_after_success=(10 if args.steps_after_success is None
                                                                else args.steps_after_success),
-                                          fixed_variation=args.fixed_variation, action_noise=args.action_noise)
+                                          fixed_variation=args.fixed_variation, action_noise=args.action_noise,
+                                          horizon=horizon)
         recording = Recording(env=args.env, camera=args.camera, frame_size=args.size,
                               fixed_variation=args.fixed_variation,
-                              expert_action_noise=args.action_noise or None)
+                              expert_action_noise=args.action_noise or None, horizon=horizon or None)
     n_test = round(args.test_fraction * len(episodes))
     for i, episode in enumerate(episodes):
         split = "test" if i >= len(episodes) - n_test else "train"
-        write_video(out / split / f"{args.env}_{i:04d}.mp4", episode["frames"], fps=args.video_fps)
-        if args.save_states:
-            np.save(out / split / f"{args.env}_{i:04d}.states.npy", episode["states"])
+        end = episode.get("ranker_frames", len(episode["frames"]))
+        folders = [(out / split, end)] + ([(out / HORIZON_FOLDER / split, None)] if recording.horizon else [])
+        for folder, stop in folders:
+            write_video(folder / f"{args.env}_{i:04d}.mp4", episode["frames"][:stop], fps=args.video_fps)
+            if args.save_states:
+                np.save(folder / f"{args.env}_{i:04d}.states.npy", episode["states"][:stop])
     recording.save(out)  # how to render live frames like these: read by fit-ranker, kept with the ranker
     print(f"wrote {len(episodes) - n_test} train and {n_test} test videos of {args.env} to {out}")
+    if recording.horizon:
+        print(f"wrote the same episodes run on to {recording.horizon} steps, the discriminator's expert videos, to "
+              f"{out / HORIZON_FOLDER} (train uses them by default)")
     return 0
 
 
@@ -94,8 +106,11 @@ def add_record_demos_command(commands: argparse._SubParsersAction) -> None:
     record.add_argument("--max-steps", type=int, default=200, help="Meta-World: longest episode")
     record.add_argument("--steps-after-success", type=int, metavar="N",
                         help="Meta-World: steps recorded after the first success (default: 10). As many as "
-                        "--max-steps records every episode to the full --max-steps, the horizon of the RL "
-                        "episodes, for the discriminator's expert frames (train --expert)")
+                        "--max-steps records every episode to the full --max-steps")
+    record.add_argument("--horizon", type=int, metavar="N",
+                        help="Meta-World: also write each episode run on to N steps into OUT/horizon/, the "
+                        "discriminator's expert videos, which `train` takes by default: holding the goal after "
+                        "success is then an expert state (default: 150, the length of train's episodes; 0: none)")
     record.add_argument("--seed", type=int, default=1000)
     record.add_argument("--fixed-variation", type=int, metavar="SEED",
                         help="Meta-World: start every episode from the one task variation (goal and object "

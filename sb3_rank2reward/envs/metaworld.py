@@ -10,6 +10,9 @@ import numpy as np
 from gymnasium.core import ActType, ObsType
 
 DEFAULT_CAMERA = "corner2"
+# the episode length of `train` on Meta-World tasks, and so the horizon of record-demos' videos for D: the scripted
+# experts succeed 36 to 118 steps in, and Meta-World's own 500 spends the budget on holding the goal
+DEFAULT_EPISODE_STEPS = 150
 
 
 def needs_flip(camera: str) -> bool:

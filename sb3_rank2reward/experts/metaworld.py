@@ -31,13 +31,18 @@ def record_metaworld_demos(
     max_attempts: int | None = None,
     fixed_variation: int | None = None,
     action_noise: float = 0.0,
+    horizon: int = 0,
 ) -> list[dict]:
     """
     Record successful scripted-expert episodes: frames (correctly oriented) and states.
 
-    An episode ends ``steps_after_success`` steps after the first success (at ``max_steps`` at the latest), or
-    fails at ``max_steps`` and is dropped. The scripted experts are deterministic: from one task variation
-    (``fixed_variation``) every episode is the same unless ``action_noise`` varies them.
+    An episode's video for the ranker ends ``steps_after_success`` steps after the first success (at ``max_steps``
+    at the latest); an episode with no success by ``max_steps`` is dropped. With a ``horizon``, a successful
+    episode then runs on to that many steps (if it has not yet), for the discriminator's expert videos: states
+    such as holding the goal, which an RL episode of that length reaches. The scripted experts are deterministic:
+    from one task variation (``fixed_variation``) every episode is the same unless ``action_noise`` varies them.
+    The noise of the steps past the ranker's end comes from a generator of its own, so the ranker's frames do not
+    depend on ``horizon``.
 
     :param task: the Meta-World task
     :param n_episodes: successful episodes wanted
@@ -51,17 +56,21 @@ def record_metaworld_demos(
         :func:`~sb3_rank2reward.envs.metaworld.make_metaworld_env`); ``None``: positions drawn at each reset
     :param action_noise: standard deviation of Gaussian noise added to each expert action (actions range over
         [-1, 1]; the sum is clipped to that range), seeded by ``seed``; 0: the expert as scripted
-    :return: one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)`` and
-        ``success_step``
+    :param horizon: run each successful episode on to at least this many steps (0: end it with the ranker's video)
+    :return: one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)``,
+        ``success_step`` and ``ranker_frames``, the length of the ranker's video (``frames[:ranker_frames]``;
+        ``T`` itself without a ``horizon``)
     """
     if not np.isfinite(action_noise) or action_noise < 0:
         raise ValueError(f"action_noise must be a finite number >= 0, got {action_noise}")
     if steps_after_success < 0:
         raise ValueError(f"steps_after_success must be >= 0, got {steps_after_success}")
+    if horizon < 0:
+        raise ValueError(f"horizon must be >= 0 steps, got {horizon}")
     policy = expert_policy(task)
-    rng = np.random.default_rng(seed)
-    env = make_metaworld_env(task, seed=seed, camera=camera, size=size, max_episode_steps=max_steps + 1,
-                             fixed_variation=fixed_variation)
+    rng, rng_past_end = np.random.default_rng(seed), np.random.default_rng([seed, 1])
+    env = make_metaworld_env(task, seed=seed, camera=camera, size=size,
+                             max_episode_steps=max(max_steps, horizon) + 1, fixed_variation=fixed_variation)
     assert isinstance(env.action_space, gym.spaces.Box)  # Meta-World's actions: a Box, [-1, 1] per dimension
     low, high = env.action_space.low, env.action_space.high
     episodes: list[dict] = []
@@ -71,24 +80,28 @@ def record_metaworld_demos(
                 break
             obs, _ = env.reset()
             frames: list[Any] = [env.render()]
-            states, success_step = [obs], None
-            for step in range(max_steps):
+            states, success_step, ranker_steps = [obs], None, max_steps
+            for step in range(max(max_steps, horizon)):
                 action = policy.get_action(obs)
                 if action_noise > 0:
-                    action = np.clip(action + rng.normal(0.0, action_noise, size=action.shape), low, high)
+                    noise = (rng if step < ranker_steps else rng_past_end).normal(0.0, action_noise, action.shape)
+                    action = np.clip(action + noise, low, high)
                 obs, _, terminated, truncated, info = env.step(action)
                 frames.append(env.render())
                 states.append(obs)
                 if success_step is None and info["success"]:
                     success_step = step + 1
-                if success_step is not None and step + 1 >= success_step + steps_after_success:
+                    ranker_steps = min(success_step + steps_after_success, max_steps)
+                if success_step is None and step + 1 >= max_steps:
+                    break
+                if success_step is not None and step + 1 >= max(ranker_steps, horizon):
                     break
                 if terminated or truncated:
                     break
             if success_step is None:
                 continue
             episodes.append({"frames": np.stack(frames), "states": np.stack(states).astype(np.float32),
-                             "success_step": success_step})
+                             "success_step": success_step, "ranker_frames": min(ranker_steps + 1, len(frames))})
     finally:
         env.close()
         del env

@@ -22,9 +22,9 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_rank2reward.callbacks import DiscriminatorCallback
-from sb3_rank2reward.data import read_ranker_expert
+from sb3_rank2reward.data import discriminator_expert_path, read_ranker_expert
 from sb3_rank2reward.discriminator import Discriminator
-from sb3_rank2reward.envs.metaworld import is_metaworld_task
+from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, is_metaworld_task
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.termination import TerminationBiasCheck
@@ -80,13 +80,14 @@ def warn_if_expert_ends_early(expert: list[np.ndarray], episode_steps: int | Non
         warnings.warn(f"the discriminator's expert trajectories are {frames:.0f} frames long (median) while episodes "
                       f"run {episode_steps} steps: if an episode goes on after the task is done, D counts the "
                       "states after the videos end as the policy's and its term penalizes holding the goal. "
-                      "Pass --expert videos that run as long as an episode (Meta-World: record-demos --max-steps "
-                      f"{episode_steps} --steps-after-success {episode_steps})", UserWarning, stacklevel=2)
+                      "Pass --expert videos that run as long as an episode (Meta-World: record-demos --horizon "
+                      f"{episode_steps} writes them to OUT/horizon/, which train takes by default)", UserWarning,
+                      stacklevel=2)
 
 
 def _max_episode_steps(config: TrainConfig) -> int | None:
     if config.max_episode_steps is None and is_metaworld_task(config.env):
-        return 150  # the expert videos end 10 steps after success (36-118 steps in); Meta-World's 500 wastes budget
+        return DEFAULT_EPISODE_STEPS
     return config.max_episode_steps
 
 
@@ -117,6 +118,7 @@ class TrainingRun:
         if self.ranker is not None and config.disc_input == "trunk" and can_split(self.ranker):
             self.ranker = split_ranker(self.ranker)
         self.recording = _recording(config)
+        self.disc_expert: Path | None = None  # where D's expert trajectories come from (set with D's callback)
         self.reward = self._reward()
         render = self.reward.reads_camera
         steps = self.episode_steps = _max_episode_steps(config)
@@ -206,6 +208,7 @@ class TrainingRun:
             return None
         config = self.config
         assert config.ranker is not None and self.ranker is not None  # a reward with D has a ranker
+        self.disc_expert, _ = discriminator_expert_path(config.ranker, config.expert)
         expert = read_ranker_expert(config.ranker, self.ranker, config.expert)
         if config.method != "vice":  # vice's positives are the final frames alone
             spec = self.eval_env.spec
@@ -248,6 +251,7 @@ class TrainingRun:
         self._write_progress(evaluation.rows)
         self._save_final(disc_callback)
         result = {"config": asdict(config), "final": evaluation.rows[-1], "evaluations": evaluation.rows,
+                  "disc_expert": None if self.disc_expert is None else str(self.disc_expert.resolve()),
                   "seconds_this_session": time.perf_counter() - start}
         (self.out / RESULT_FILE).write_text(json.dumps(result, indent=2))
         return result

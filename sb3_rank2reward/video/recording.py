@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 RECORDING_FILE = "recording.json"
+HORIZON_FOLDER = "horizon"  # record-demos' OUT/horizon/SPLIT: the episodes of OUT/SPLIT, run on to the RL horizon
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,8 @@ class Recording:
         episode started from; ``None``: positions drawn afresh at every reset
     :param expert_action_noise: the standard deviation of the noise added to the scripted expert's actions
         (record-demos' ``--action-noise``), kept as a record; ``None``: none, or not recorded by record-demos
+    :param horizon: the steps the episodes of ``horizon/`` beside the videos run (record-demos' ``--horizon``):
+        the same episodes, run on after the videos' end, as the discriminator's expert; ``None``: none recorded
     """
 
     env: str
@@ -31,6 +34,7 @@ class Recording:
     frame_size: int | None = None
     fixed_variation: int | None = None
     expert_action_noise: float | None = None
+    horizon: int | None = None
 
     def to_json(self) -> dict:
         """The fields as a JSON-serialisable dict."""
