@@ -1,5 +1,7 @@
 """Scripted Meta-World experts recorded to videos (small sizes, few episodes)."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -202,3 +204,50 @@ def test_record_demos_writes_the_discriminators_videos_and_train_takes_them(tmp_
     assert (path.resolve(), expected) == ((videos / "horizon" / "train").resolve(), 2), "train's default for D"
     assert discriminator_expert_path(ranker, str(videos / "train"))[0] == videos / "train", "--expert overrides"
     assert main(["record-demos", "--env", "pendulum", "--horizon", "50", "--out", str(tmp_path / "p")]) == 2
+
+
+def test_record_demos_writes_episodes_as_they_come_and_nothing_if_stopped(tmp_path, monkeypatch, capsys):
+    """One episode in memory at a time; a recording that fails midway leaves the output folder as it was."""
+    import weakref
+
+    import sb3_rank2reward.experts.metaworld as recorder
+
+    alive: list[weakref.ref] = []
+
+    def episodes(task, n_episodes, **kwargs):
+        for i in range(n_episodes):
+            assert all(ref() is None for ref in alive[:-1]), "episodes already written are not kept"
+            frames = np.full((12, 16, 16, 3), 10 * i, np.uint8)
+            alive.append(weakref.ref(frames))
+            yield {"frames": frames, "states": np.zeros((12, 39), np.float32), "success_step": 5, "ranker_frames": 8}
+        raise ValueError(f"{task}: only {n_episodes} of {n_episodes + 1} expert episodes succeeded")
+
+    monkeypatch.setattr(recorder, "iter_metaworld_demos", episodes)
+    out = tmp_path / "videos"
+    (out / "train").mkdir(parents=True)
+    (out / "train" / "mine.mp4").write_bytes(b"kept")
+    args = ["record-demos", "--env", "reach-v3", "--episodes", "4", "--test-fraction", "0.25", "--out", str(out)]
+    assert main(args) == 2, "one error line, no traceback"
+    assert "error: reach-v3: only 4 of 5 expert episodes succeeded" in capsys.readouterr().err
+    assert len(alive) == 4
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["mine.mp4", "train", "videos"], "nothing else, no partial"
+
+    def complete(task, n_episodes, **kwargs):
+        yield from itertools.islice(episodes(task, n_episodes + 1), n_episodes)
+
+    monkeypatch.setattr(recorder, "iter_metaworld_demos", complete)
+    assert main(args) == 0
+    written = sorted(str(p.relative_to(out)) for p in out.rglob("*.mp4"))
+    assert written == ["horizon/test/reach-v3_0003.mp4", *[f"horizon/train/reach-v3_000{i}.mp4" for i in range(3)],
+                       "test/reach-v3_0003.mp4", "train/mine.mp4", *[f"train/reach-v3_000{i}.mp4" for i in range(3)]]
+    lengths = [len(t) for t in read_trajectories(out / "test")[0] + read_trajectories(out / "horizon" / "test")[0]]
+    assert lengths == [8, 12], "the ranker's video ends at ranker_frames, the horizon's runs the whole episode"
+    assert not list(tmp_path.glob(".*partial"))
+
+
+def test_an_expert_that_cannot_succeed_in_time_is_one_error_line(tmp_path, capsys):
+    out = tmp_path / "videos"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "1", "--size", "16", "--max-steps", "3",
+                 "--out", str(out)]) == 2
+    assert "only 0 of 1 expert episodes succeeded within 3 steps (3 tried); allow more steps" in capsys.readouterr().err
+    assert not out.exists() and not list(tmp_path.iterdir())

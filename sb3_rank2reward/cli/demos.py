@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -48,36 +51,65 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
         recording = Recording(env="Pendulum-v1", frame_size=args.size)
         demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
         resize = FramePreprocessing(size=(args.size, args.size))
-        episodes = [{"frames": resize.batch(f), "states": s} for f, s in zip(demos["frames"], demos["states"],
-                                                                             strict=True)]
+        episodes: Iterable[dict] = [{"frames": resize.batch(f), "states": s}
+                                    for f, s in zip(demos["frames"], demos["states"], strict=True)]
     else:
-        from sb3_rank2reward.experts.metaworld import record_metaworld_demos  # needs metaworld: imported on use
+        from sb3_rank2reward.experts.metaworld import iter_metaworld_demos  # needs metaworld: imported on use
 
         horizon = DEFAULT_EPISODE_STEPS if args.horizon is None else args.horizon
-        episodes = record_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
-                                          size=args.size, max_steps=args.max_steps,
-                                          steps_after_success=(10 if args.steps_after_success is None
-                                                               else args.steps_after_success),
-                                          fixed_variation=args.fixed_variation, action_noise=args.action_noise,
-                                          horizon=horizon)
+        episodes = iter_metaworld_demos(args.env, args.episodes, seed=args.seed, camera=args.camera,
+                                        size=args.size, max_steps=args.max_steps,
+                                        steps_after_success=(10 if args.steps_after_success is None
+                                                             else args.steps_after_success),
+                                        fixed_variation=args.fixed_variation, action_noise=args.action_noise,
+                                        horizon=horizon)
         recording = Recording(env=args.env, camera=args.camera, frame_size=args.size,
                               fixed_variation=args.fixed_variation,
                               expert_action_noise=args.action_noise or None, horizon=horizon or None)
-    n_test = round(args.test_fraction * len(episodes))
-    for i, episode in enumerate(episodes):
-        split = "test" if i >= len(episodes) - n_test else "train"
-        end = episode.get("ranker_frames", len(episode["frames"]))
-        folders = [(out / split, end)] + ([(out / HORIZON_FOLDER / split, None)] if recording.horizon else [])
-        for folder, stop in folders:
-            write_video(folder / f"{args.env}_{i:04d}.mp4", episode["frames"][:stop], fps=args.video_fps)
-            if args.save_states:
-                np.save(folder / f"{args.env}_{i:04d}.states.npy", episode["states"][:stop])
-    recording.save(out)  # how to render live frames like these: read by fit-ranker, kept with the ranker
-    print(f"wrote {len(episodes) - n_test} train and {n_test} test videos of {args.env} to {out}")
+    n_test = round(args.test_fraction * args.episodes)
+    _write_episodes(episodes, out, recording, args.env, n_train=args.episodes - n_test, fps=args.video_fps,
+                    save_states=args.save_states)
+    print(f"wrote {args.episodes - n_test} train and {n_test} test videos of {args.env} to {out}")
     if recording.horizon:
         print(f"wrote the same episodes run on to {recording.horizon} steps, the discriminator's expert videos, to "
               f"{out / HORIZON_FOLDER} (train uses them by default)")
     return 0
+
+
+def _write_episodes(episodes: Iterable[dict], out: Path, recording: Recording, name: str, n_train: int,
+                    fps: float, save_states: bool) -> None:
+    """
+    Write each episode as it comes (only one is held in memory) into a folder beside ``out``, and move the files
+    into ``out`` once all are written: a recording that fails or is stopped leaves nothing in ``out``.
+
+    :param episodes: dicts with ``frames``, ``states`` and, for Meta-World, ``ranker_frames``
+    :param out: the recording's folder (``train``, ``test``, ``horizon`` and ``recording.json`` go in it)
+    :param recording: how the videos were made (its ``horizon`` decides whether ``horizon/`` is written)
+    :param name: the file names' prefix
+    :param n_train: the first ``n_train`` episodes go to ``train``, the rest to ``test``
+    :param fps: the videos' frame rate
+    :param save_states: also write each episode's states (``.states.npy``)
+    """
+    partial = out.with_name(f".{out.name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    try:
+        for i, episode in enumerate(episodes):
+            split = "train" if i < n_train else "test"
+            end = episode.get("ranker_frames", len(episode["frames"]))
+            folders = [(partial / split, end)]
+            if recording.horizon:
+                folders.append((partial / HORIZON_FOLDER / split, len(episode["frames"])))
+            for folder, stop in folders:
+                write_video(folder / f"{name}_{i:04d}.mp4", episode["frames"][:stop], fps=fps)
+                if save_states:
+                    np.save(folder / f"{name}_{i:04d}.states.npy", episode["states"][:stop])
+        recording.save(partial)  # how to render live frames like these: read by fit-ranker, kept with the ranker
+        for file in sorted(f for f in partial.rglob("*") if f.is_file()):
+            target = out / file.relative_to(partial)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(file, target)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
 
 
 def add_demo_command(commands: argparse._SubParsersAction) -> None:

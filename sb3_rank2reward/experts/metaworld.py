@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -20,7 +21,7 @@ def expert_policy(task: str) -> Any:
     return ENV_POLICY_MAP[task]()  # type: ignore[abstract]  # the map holds concrete subclasses of Policy
 
 
-def record_metaworld_demos(
+def iter_metaworld_demos(
     task: str,
     n_episodes: int,
     seed: int = 0,
@@ -32,9 +33,10 @@ def record_metaworld_demos(
     fixed_variation: int | None = None,
     action_noise: float = 0.0,
     horizon: int = 0,
-) -> list[dict]:
+) -> Iterator[dict]:
     """
-    Record successful scripted-expert episodes: frames (correctly oriented) and states.
+    Record successful scripted-expert episodes one at a time, as they are made: frames (correctly oriented) and
+    states. Only the episode being recorded is held in memory.
 
     An episode's video for the ranker ends ``steps_after_success`` steps after the first success (at ``max_steps``
     at the latest); an episode with no success by ``max_steps`` is dropped. With a ``horizon``, a successful
@@ -51,13 +53,13 @@ def record_metaworld_demos(
     :param size: frame size
     :param max_steps: the most steps an episode may take
     :param steps_after_success: steps recorded after the first success
-    :param max_attempts: give up after this many episodes (default ``3 * n_episodes``)
+    :param max_attempts: give up after this many episodes (default ``3 * n_episodes``), with a ``ValueError``
     :param fixed_variation: every episode starts from this seed's one task variation (see
         :func:`~sb3_rank2reward.envs.metaworld.make_metaworld_env`); ``None``: positions drawn at each reset
     :param action_noise: standard deviation of Gaussian noise added to each expert action (actions range over
         [-1, 1]; the sum is clipped to that range), seeded by ``seed``; 0: the expert as scripted
     :param horizon: run each successful episode on to at least this many steps (0: end it with the ranker's video)
-    :return: one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)``,
+    :return: yields one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)``,
         ``success_step`` and ``ranker_frames``, the length of the ranker's video (``frames[:ranker_frames]``;
         ``T`` itself without a ``horizon``)
     """
@@ -73,10 +75,10 @@ def record_metaworld_demos(
                              max_episode_steps=max(max_steps, horizon) + 1, fixed_variation=fixed_variation)
     assert isinstance(env.action_space, gym.spaces.Box)  # Meta-World's actions: a Box, [-1, 1] per dimension
     low, high = env.action_space.low, env.action_space.high
-    episodes: list[dict] = []
+    recorded = 0
     try:
         for _ in range(max_attempts or 3 * n_episodes):
-            if len(episodes) == n_episodes:
+            if recorded == n_episodes:
                 break
             obs, _ = env.reset()
             frames: list[Any] = [env.render()]
@@ -100,12 +102,25 @@ def record_metaworld_demos(
                     break
             if success_step is None:
                 continue
-            episodes.append({"frames": np.stack(frames), "states": np.stack(states).astype(np.float32),
-                             "success_step": success_step, "ranker_frames": min(ranker_steps + 1, len(frames))})
+            recorded += 1
+            yield {"frames": np.stack(frames), "states": np.stack(states).astype(np.float32),
+                   "success_step": success_step, "ranker_frames": min(ranker_steps + 1, len(frames))}
     finally:
         env.close()
         del env
         gc.collect()  # an old rendering context collected later would blank the next env's frames
-    if len(episodes) < n_episodes:
-        raise RuntimeError(f"{task}: only {len(episodes)} of {n_episodes} expert episodes succeeded")
-    return episodes
+    if recorded < n_episodes:
+        raise ValueError(f"{task}: only {recorded} of {n_episodes} expert episodes succeeded within {max_steps} "
+                         f"steps ({max_attempts or 3 * n_episodes} tried); allow more steps (--max-steps) or less "
+                         "action noise (--action-noise)")
+
+
+def record_metaworld_demos(task: str, n_episodes: int, **kwargs: Any) -> list[dict]:
+    """
+    The episodes of :func:`iter_metaworld_demos`, as a list (all of them in memory).
+
+    :param task: the Meta-World task
+    :param n_episodes: successful episodes wanted
+    :param kwargs: see :func:`iter_metaworld_demos`
+    """
+    return list(iter_metaworld_demos(task, n_episodes, **kwargs))
