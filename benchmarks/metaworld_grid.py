@@ -118,6 +118,14 @@ def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...
     return videos / "train", ranker
 
 
+def ensure_expert_videos(task: str, args: argparse.Namespace, recording: tuple[str, ...],
+                         expert: tuple[str, ...]) -> Path:
+    """D's own expert videos (variants ``expert``), recorded like the ranker's (variants ``recording``)."""
+    options = [option for variant in recording for option in RECORD_DEMOS_OPTIONS[variant]]
+    options += [option for variant in expert for option in EXPERT_VARIANTS[variant]]
+    return ensure_videos("-".join([task, *recording, *expert]), task, options, args) / "train"
+
+
 def split_method(method: str) -> tuple[str, list[str], tuple[str, ...], tuple[str, ...]]:
     """
     ``"rank2reward+fixed+alpha0.1"`` -> the base method, its extra train options, its recording variants and its
@@ -138,8 +146,6 @@ def split_method(method: str) -> tuple[str, list[str], tuple[str, ...], tuple[st
         else:
             raise SystemExit(f"error: unknown variant {variant!r} of {method!r} "
                              f"(known: {sorted([*VARIANTS, *RECORD_DEMOS_OPTIONS, *EXPERT_VARIANTS])})")
-    if expert and recording:
-        raise SystemExit(f"error: {method!r}: a variant of D's expert videos goes with the default recording only")
     return name, extra, tuple(sorted(recording)), tuple(sorted(expert))
 
 
@@ -240,8 +246,7 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
         if base != "env":
             expert, ranker = ensure_ranker(task, args, recording)
             if expert_variants:
-                options = [option for variant in expert_variants for option in EXPERT_VARIANTS[variant]]
-                expert = ensure_videos("-".join([task, *expert_variants]), task, options, args) / "train"
+                expert = ensure_expert_videos(task, args, recording, expert_variants)
             reward = ["--ranker", str(ranker), "--expert", str(expert)]
         start = time.perf_counter()
         sb3_r2r(["train", "--env", task, *reward, "--method", base, *extra, "--seed", str(seed),
@@ -450,9 +455,8 @@ if __name__ == "__main__":
         for task in args.tasks:
             for recording in sorted({parts[2] for parts in learned}):
                 ensure_ranker(task, args, recording)
-            for variants in sorted({parts[3] for parts in learned} - {()}):
-                options = [option for variant in variants for option in EXPERT_VARIANTS[variant]]
-                ensure_videos("-".join([task, *variants]), task, options, args)
+            for recording, expert in sorted({parts[2:] for parts in learned if parts[3]}):
+                ensure_expert_videos(task, args, recording, expert)
     if args.prepare:
         raise SystemExit(0)
     if args.calibrate:
