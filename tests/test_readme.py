@@ -32,7 +32,7 @@ def smaller(args: list[str]) -> list[str]:
     return args
 
 
-def test_first_hour_commands_give_a_ranker_a_curve_and_an_agent(tmp_path):
+def test_first_hour_commands_give_a_ranker_a_curve_and_an_agent(tmp_path, capsys):
     pytest.importorskip("metaworld")
     commands = first_hour_commands()
     assert [c[0] for c in commands] == ["record-demos", "fit-ranker", "eval-ranker", "train"]
@@ -46,6 +46,8 @@ def test_first_hour_commands_give_a_ranker_a_curve_and_an_agent(tmp_path):
     assert (tmp_path / "rankers/reach/eval/curves.png").stat().st_size > 1000
     assert (tmp_path / "runs/reach/learning_curve.png").is_file()
     assert (tmp_path / "runs/reach/eval.csv").read_text().count("\n") >= 2
+    horizon = (tmp_path / "videos/reach/horizon/train").resolve()
+    assert f"discriminator: 2 expert trajectories from {horizon} (median 151 frames)" in capsys.readouterr().out
     result = json.loads((tmp_path / "runs/reach/result.json").read_text())
-    assert result["disc_expert"] == str((tmp_path / "videos/reach/horizon/train").resolve()), \
+    assert result["disc_expert"] == str(horizon), \
         "D learns from the episodes run on to the horizon, which record-demos wrote beside the ranker's videos"

@@ -208,8 +208,11 @@ class TrainingRun:
             return None
         config = self.config
         assert config.ranker is not None and self.ranker is not None  # a reward with D has a ranker
-        self.disc_expert, _ = discriminator_expert_path(config.ranker, config.expert)
+        self.disc_expert = discriminator_expert_path(config.ranker, config.expert)[0].resolve()
         expert = read_ranker_expert(config.ranker, self.ranker, config.expert)
+        if config.verbose:
+            print(f"discriminator: {len(expert)} expert trajectories from {self.disc_expert} "
+                  f"(median {np.median([len(e) for e in expert]):.0f} frames)", flush=True)
         if config.method != "vice":  # vice's positives are the final frames alone
             spec = self.eval_env.spec
             steps = self.episode_steps or (spec.max_episode_steps if spec is not None else None)
@@ -251,7 +254,7 @@ class TrainingRun:
         self._write_progress(evaluation.rows)
         self._save_final(disc_callback)
         result = {"config": asdict(config), "final": evaluation.rows[-1], "evaluations": evaluation.rows,
-                  "disc_expert": None if self.disc_expert is None else str(self.disc_expert.resolve()),
+                  "disc_expert": None if self.disc_expert is None else str(self.disc_expert),
                   "seconds_this_session": time.perf_counter() - start}
         (self.out / RESULT_FILE).write_text(json.dumps(result, indent=2))
         return result
