@@ -17,7 +17,7 @@ object position; its own videos and ranker) and weights D by 0.1; `+topview` rec
 `+horizon` gives D expert videos recorded to the RL episodes' 150 steps (the ranker's end 10 steps after success).
 
     python benchmarks/metaworld_grid.py --calibrate --steps 60000          # env oracle on reach-v3, 3 seeds
-    python benchmarks/metaworld_grid.py --steps 30000 --workers 2
+    python benchmarks/metaworld_grid.py --steps 30000 --workers 2            # runs the cells, prints their table
     python benchmarks/metaworld_grid.py --steps 30000 --report             # table, figures, json from the kept cells
     python benchmarks/metaworld_grid.py --steps 65000 --extend-from 30000  # the same cells, on to 65000 steps
     python benchmarks/metaworld_grid.py --steps 65000 --snapshot           # evaluations so far of unfinished cells
@@ -284,7 +284,11 @@ def at_budget(curve: list[dict], budget: int) -> list[dict]:
     return [row for row in curve if row["timesteps"] <= budget]
 
 
-def report(args: argparse.Namespace) -> None:
+def report(args: argparse.Namespace, write: bool = True) -> None:
+    """
+    The table of the kept cells of ``args``' tasks, methods and seeds; with ``write``, also its json, figures and
+    docs block. A grid run in pieces prints its piece's table only: written, it would replace the whole grid's.
+    """
     budget = args.at or args.steps
     cells = read_cells(args.results, args.steps, args.tasks, args.methods, args.seeds)
     cells = {key: [at_budget(c, budget) for c in curves] for key, curves in cells.items()}
@@ -325,6 +329,9 @@ def report(args: argparse.Namespace) -> None:
                         "corr_learned_true": corr.tolist()})
     table = "\n".join(lines)
     print(table)
+    if not write:
+        print("(printed only: --report writes the table, figures and json of the tasks, methods and seeds given)")
+        return
     out = args.results.parent / f"metaworld_steps{args.steps}_at{budget}.json"
     out.write_text(json.dumps({"run_steps": args.steps, "budget": budget, "cells": results}, indent=2))
     figures = [(task, plot_task(cells, task, args, budget)) for task in args.tasks
@@ -473,4 +480,4 @@ if __name__ == "__main__":
         with ThreadPoolExecutor(args.workers) as pool:
             for future in [pool.submit(run_cell, *cell, args) for cell in cells[index::count]]:
                 future.result()
-    report(args)
+    report(args, write=args.report)
