@@ -306,7 +306,8 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
              "D acc expert / policy | D term | corr(learned, true) |", "|---|---|---|---|---|---|---|---|---|"]
     for (task, method), curves in cells.items():
         if not curves:
-            lines.append(f"| {task} | {method} | 0 | not run yet | | | | | |")
+            if "+" not in method:  # the grid's own methods show what is missing; a variant not run is left out
+                lines.append(f"| {task} | {method} | 0 | not run yet | | | | | |")
             continue
         last = [c[-1] for c in curves]
         anyst = np.array([r["success_any"] for r in last])

@@ -2,10 +2,11 @@
 Does a trained policy exploit the ranking term? For runs of `sb3-r2r train` on Meta-World: the final policy and
 the scripted expert, 10 deterministic episodes each from the same new start states, in the env the run trained
 in (live camera frames through the run's ranker). Per episode: the ranking return (the sum of `log p_RF(s')`),
-the true return, success at any step, and where the hand ends against the task's object (obs[4:7]: the button,
-the drawer handle, the puck). A policy whose ranking return is above the expert's while it fails the task has
-found states the ranker scores higher than the demonstrations' own: the spurious optimum that `D` is there to
-remove.
+the true return, success at any step, where the hand ends against the task's object (obs[4:7]: the button,
+the drawer handle, the puck), and the distance Meta-World's success test measures (``info["obj_to_target"]``:
+fingertips to goal on reach, button or handle to its goal), at the end and at its closest. A policy whose
+ranking return is above the expert's while it fails the task has found states the ranker scores higher than the
+demonstrations' own: the spurious optimum that `D` is there to remove.
 
     python benchmarks/metaworld_policy_check.py RUN [RUN ...]   # writes benchmarks/results/metaworld_policy_check.json
 """
@@ -49,18 +50,20 @@ def episodes(run: Path, n: int) -> dict[str, dict]:
             rows = []
             for episode in range(n):
                 obs, _ = env.reset(seed=START_SEED + episode)
-                ranking, true_return, success, done = [], 0.0, False, False
+                ranking, true_return, success, done, to_target = [], 0.0, False, False, []
                 while not done:
                     action = model.predict(obs, deterministic=True)[0] if who == "policy" else expert.get_action(obs)
                     obs, reward, terminated, truncated, info = env.step(action)
                     ranking.append(float(reward))
                     true_return += float(info[ENV_REWARD_KEY])
                     success = success or bool(info["success"])
+                    to_target.append(float(info["obj_to_target"]))  # what Meta-World's success test measures
                     done = terminated or truncated
                 rows.append({"ranking_return": sum(ranking), "true_return": true_return, "success_any": success,
                              "log_p_rf_at": {str(s): ranking[s - 1] for s in STEPS if s <= len(ranking)},
                              "hand": obs[:3].tolist(), "object": obs[4:7].tolist(),
-                             "hand_object_cm": float(np.linalg.norm(obs[:3] - obs[4:7]) * 100)})
+                             "hand_object_cm": float(np.linalg.norm(obs[:3] - obs[4:7]) * 100),
+                             "to_target_cm_end": to_target[-1] * 100, "to_target_cm_min": min(to_target) * 100})
             out[who] = {"episodes": rows}
     finally:
         env.close()
@@ -82,7 +85,9 @@ def summary(result: dict) -> list[str]:
                      + " / ".join(f"{at[s]:.2f}" for s in STEPS) + " | "
                      f"{np.mean([r['true_return'] for r in rows]):.0f} | "
                      f"{np.mean([r['success_any'] for r in rows]):.1f} | "
-                     f"{np.mean([r['hand_object_cm'] for r in rows]):.1f} |")
+                     f"{np.mean([r['hand_object_cm'] for r in rows]):.1f} | "
+                     f"{np.mean([r['to_target_cm_end'] for r in rows]):.1f} / "
+                     f"{np.mean([r['to_target_cm_min'] for r in rows]):.1f} |")
     return lines
 
 
@@ -95,8 +100,9 @@ if __name__ == "__main__":
     torch.set_num_threads(1)
     results = [episodes(run, args.episodes) for run in args.runs]
     print("| task | run | who | ranking return | log p_RF at step " + " / ".join(map(str, STEPS))
-          + " | true return | success (any step) | hand to object at the end (cm) |")
-    print("|---|---|---|---|---|---|---|---|")
+          + " | true return | success (any step) | hand to object at the end (cm) "
+          + "| success distance at the end / closest (cm) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for result in results:
         print("\n".join(summary(result)))
     tmp = args.out.with_name(f".{args.out.name}.tmp")
