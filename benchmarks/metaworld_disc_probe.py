@@ -90,7 +90,7 @@ def probe(run: Path, seed: int) -> dict:
     config = json.loads((run / "config.json").read_text())
     task, checkpoint = config["env"], run / "checkpoint"
     ranker = split_ranker(Ranker.load(config["ranker"]))
-    expert = read_ranker_expert(config["ranker"], ranker, config.get("expert"))
+    expert, _ = read_ranker_expert(config["ranker"], ranker, config.get("expert"))
     held_out = np.concatenate(read_expert(Path(config.get("expert") or "").parent / "test", ranker)) \
         if config.get("expert") else None
     with np.load(checkpoint / "callback" / "callback_arrays.npz") as arrays:

@@ -41,7 +41,7 @@ def probe(run: Path, horizon_expert: Path, seed: int) -> dict:
         raise SystemExit(f"error: {run}: button-press-v3 runs only, not {config['env']}")
     checkpoint = run / "checkpoint"
     ranker = split_ranker(Ranker.load(config["ranker"]))
-    experts = {"run's expert videos": read_ranker_expert(config["ranker"], ranker, config.get("expert")),
+    experts = {"run's expert videos": read_ranker_expert(config["ranker"], ranker, config.get("expert"))[0],
                "videos to the RL horizon": read_expert(horizon_expert, ranker)}
     with np.load(checkpoint / "callback" / "callback_arrays.npz") as arrays:
         features = arrays["reward_inputs"][:, 0]

@@ -213,7 +213,7 @@ def discriminator_expert_path(ranker_dir: str | os.PathLike, expert: str | None 
 
 
 def read_ranker_expert(ranker_dir: str | os.PathLike, ranker: RewardModel, expert: str | None = None
-                       ) -> list[np.ndarray]:
+                       ) -> tuple[list[np.ndarray], Path]:
     """
     Expert trajectories for a discriminator beside a ranker (from :func:`discriminator_expert_path`), read as the
     ranker reads its input, still ends kept (:func:`read_expert`).
@@ -221,10 +221,11 @@ def read_ranker_expert(ranker_dir: str | os.PathLike, ranker: RewardModel, exper
     :param ranker_dir: the ranker's directory
     :param ranker: the loaded ranker (or the head of its split)
     :param expert: expert videos or arrays to use instead
+    :return: the trajectories, and the path they were read from
     """
     path, expected = discriminator_expert_path(ranker_dir, expert)
     frames = read_expert(path, ranker)
     if expected is not None and len(frames) != expected:
         warnings.warn(f"{path}: {len(frames)} expert trajectories, but the ranker was fitted on {expected}; pass "
                       "--expert if these are not the right ones", stacklevel=2)
-    return frames
+    return frames, path

@@ -87,7 +87,7 @@ def test_idle_ends_are_trimmed_and_reported(tmp_path, capsys):
     assert metrics["videos"][str(tmp_path / "v" / "c0.mp4")] == {"rotation": 90, "trimmed": [5, 7], "frames": 10}
     ranker = Ranker.load(out)
     assert ranker.frame_preprocessing["trim_idle"] == 0.1, "eval-ranker trims the same"
-    expert = read_ranker_expert(out, ranker)
+    expert, _ = read_ranker_expert(out, ranker)
     assert [len(e) for e in expert] == [22, 22, 22], "D's expert keeps the still ends: the expert holding the goal"
     np.testing.assert_array_equal(expert[0], untrimmed[0])
 

@@ -22,7 +22,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_rank2reward.callbacks import DiscriminatorCallback
-from sb3_rank2reward.data import discriminator_expert_path, read_ranker_expert
+from sb3_rank2reward.data import read_ranker_expert
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, is_metaworld_task
 from sb3_rank2reward.ranker import Ranker
@@ -208,8 +208,8 @@ class TrainingRun:
             return None
         config = self.config
         assert config.ranker is not None and self.ranker is not None  # a reward with D has a ranker
-        self.disc_expert = discriminator_expert_path(config.ranker, config.expert)[0].resolve()
-        expert = read_ranker_expert(config.ranker, self.ranker, config.expert)
+        expert, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
+        self.disc_expert = path.resolve()
         if config.verbose:
             print(f"discriminator: {len(expert)} expert trajectories from {self.disc_expert} "
                   f"(median {np.median([len(e) for e in expert]):.0f} frames)", flush=True)
