@@ -7,12 +7,15 @@ object to goal), and on the held-out expert videos:
 
 - ``as trained``: the run's own D at its last checkpoint;
 - ``plain`` and ``mixup``: a fresh D trained on the final buffer (negatives uniform over all of it) with
-  the run's own schedule of gradient steps (updates x steps per update), with and without mixup.
+  the run's own schedule of gradient steps (updates x steps per update), with and without mixup;
+- ``plain, last N`` (``--windows N ...``): as ``plain``, negatives from the buffer's last N states only (the
+  policy as it ends, ``train --disc-policy-window N``).
 
 A D whose term is flat or unrelated to the task on policy states leaves `rank2reward` with its ranking term
 alone, however accurate D is. The ranking term's own correlation is shown beside it.
 
-    python benchmarks/metaworld_disc_probe.py RUN [RUN ...]   # adds to benchmarks/results/metaworld_disc_probe.json
+    python benchmarks/metaworld_disc_probe.py RUN [RUN ...] [--windows N ...]   # adds to
+                                                        # benchmarks/results/metaworld_disc_probe.json
 """
 
 from __future__ import annotations
@@ -86,7 +89,7 @@ def train_fresh(expert: list[np.ndarray], negatives: np.ndarray, steps: int, bat
     return disc
 
 
-def probe(run: Path, seed: int) -> dict:
+def probe(run: Path, seed: int, windows: list[int]) -> dict:
     config = json.loads((run / "config.json").read_text())
     task, checkpoint = config["env"], run / "checkpoint"
     ranker = split_ranker(Ranker.load(config["ranker"]))
@@ -120,6 +123,9 @@ def probe(run: Path, seed: int) -> dict:
             like = trained if input_name == "" else None  # the run's own architecture on its own input
             discs[f"{label}, {input_name}" if input_name else label] = (
                 train_fresh(view[0], view[1], steps, batch, use_mixup, seed, like=like), view)
+    for window in windows:
+        discs[f"plain, last {window}"] = (train_fresh(expert, features[-window:], steps, batch, False, seed,
+                                                      like=trained), views[""])
     out = {"run": str(run), "task": task, "method": config["method"], "alpha": config["alpha"],
            "buffer_states": int(n), "recent_states": int(recent.stop - recent.start), "distance": name,
            "ranking_term": {"mean": float(ranking[recent].mean()),
@@ -149,16 +155,19 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("runs", nargs="+", type=Path, help="run folders of finished `sb3-r2r train` runs")
     parser.add_argument("--seed", type=int, default=0, help="seeds the fresh discriminators")
+    parser.add_argument("--windows", nargs="*", type=int, default=[],
+                        help="also fresh Ds with negatives from the buffer's last N states, for each N")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_disc_probe.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     # the runs probed before stay in the file; a run probed again replaces its entry
     kept = json.loads(args.out.read_text()) if args.out.is_file() else {"commands": [], "results": []}
     commands = kept["commands"]
-    commands.append("python benchmarks/metaworld_disc_probe.py " + " ".join(str(r) for r in args.runs))
+    windows = f" --windows {' '.join(map(str, args.windows))}" if args.windows else ""
+    commands.append("python benchmarks/metaworld_disc_probe.py " + " ".join(str(r) for r in args.runs) + windows)
     results = {entry["run"]: entry for entry in kept["results"]}
     for run in args.runs:
-        entry = probe(run, args.seed)
+        entry = probe(run, args.seed, args.windows)
         results[entry["run"]] = entry
     tmp = args.out.with_suffix(".tmp")
     tmp.write_text(json.dumps({"commands": commands, "results": list(results.values())}, indent=1))

@@ -55,6 +55,8 @@ VARIANTS = {  # method+variant -> extra train options
     # D's update frequency (default: 20 gradient steps every 2000 env steps, as the authors' code)
     "dfreq500": ["--disc-train-freq", "500"],
     "dfreq5000": ["--disc-train-freq", "5000"],
+    # D's negatives from the policy's last 5000 states, not the whole buffer: the paper's d^pi is the policy's now
+    "window5000": ["--disc-policy-window", "5000"],
     # logit D floored at -2 (D >= 0.12): the states D calls the policy's are ordered by the ranking term alone
     "floor-2": ["--disc-logit-floor", "-2"],
 }

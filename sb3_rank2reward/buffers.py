@@ -124,9 +124,24 @@ def relabel(
 
 
 def sample_reward_inputs(
-    buffer: ReplayBuffer, spec: InputSpec, reward_inputs: RewardInputBuffer | None, n: int, rng: np.random.Generator
+    buffer: ReplayBuffer,
+    spec: InputSpec,
+    reward_inputs: RewardInputBuffer | None,
+    n: int,
+    rng: np.random.Generator,
+    recent: int | None = None,
 ) -> np.ndarray:
-    """``n`` reward inputs drawn uniformly from all stored transitions, shape ``(n, *spec.input_shape)``."""
+    """
+    ``n`` reward inputs drawn uniformly from the stored transitions, shape ``(n, *spec.input_shape)``.
+
+    :param recent: draw from the most recent this many transitions only (counted over sub-environments, rounded
+        up to whole time slots); default: from all of them
+    """
     states = stored_reward_inputs(buffer, spec, reward_inputs)
+    if recent is not None and recent < states.shape[0] * buffer.n_envs:
+        slots = -(-recent // buffer.n_envs)
+        # the newest slot is the one before ``pos``, in a buffer that has wrapped too
+        chosen = (buffer.pos - 1 - rng.integers(0, slots, size=n)) % len(states)
+        return states[chosen, rng.integers(0, buffer.n_envs, size=n)]
     flat = states.reshape(-1, *spec.input_shape)
     return flat[rng.integers(0, len(flat), size=n)]

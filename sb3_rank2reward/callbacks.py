@@ -27,6 +27,8 @@ from sb3_rank2reward.discriminator import DiscriminatorTrainer, ExpertSampler
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper
 
+ON_POLICY_WINDOW = 100_000  # an on-policy learner keeps no buffer: the states D's negatives come from, by default
+
 
 class RewardLink:
     """
@@ -89,7 +91,8 @@ class DiscriminatorCallback(BaseCallback):
     - Off-policy learners (SAC, TD3, DDPG, TQC, DQN): after each update, every reward in the replay buffer is
       recomputed from its stored next state, in ``on_rollout_end``, which SB3 calls right before ``train()``;
       so every gradient step sees the current reward. The frozen ranker's terms are kept beside the buffer, so
-      relabelling only runs the discriminator. Negatives are drawn uniformly from the whole buffer.
+      relabelling only runs the discriminator. Negatives are drawn uniformly from the whole buffer, as in the
+      authors' code, or from its most recent ``policy_window`` transitions.
     - On-policy learners (PPO, A2C): returns are computed before ``on_rollout_end``, so the update happens
       there and the new D shapes the next rollout. Negatives come from the last ``policy_window`` states.
 
@@ -108,7 +111,9 @@ class DiscriminatorCallback(BaseCallback):
     :param learning_rate: Adam learning rate of D
     :param weight_decay: Adam weight decay of D
     :param use_mixup: mixup of expert and policy states
-    :param policy_window: on-policy only: how many recent states to draw negatives from
+    :param policy_window: how many of the most recent policy states (summed over sub-environments) D's negatives
+        are drawn from: the policy as it is now rather than as it was (the paper's ``d^pi``). Default: the
+        whole replay buffer (off-policy), the last 100,000 states (on-policy)
     :param vice_final_frames: ``method="vice"`` only: positives are the last this many frames of each expert
         trajectory
     :param seed: seeds the sampling of batches
@@ -130,7 +135,7 @@ class DiscriminatorCallback(BaseCallback):
         learning_rate: float = 3e-4,
         weight_decay: float = 0.0,
         use_mixup: bool = False,
-        policy_window: int = 100_000,
+        policy_window: int | None = None,
         vice_final_frames: int = 5,
         seed: int = 0,
         reward_fn: LearnedReward | None = None,
@@ -141,6 +146,8 @@ class DiscriminatorCallback(BaseCallback):
         if min(train_freq, gradient_steps, batch_size) <= 0:
             raise ValueError("train_freq, gradient_steps and batch_size must be positive, not "
                              f"{train_freq}, {gradient_steps} and {batch_size}")
+        if policy_window is not None and policy_window < batch_size:
+            raise ValueError(f"policy_window must be at least batch_size ({batch_size}), not {policy_window}")
         self.given_reward_fn = reward_fn
         self.expert_source = expert
         self.train_freq = train_freq
@@ -159,7 +166,7 @@ class DiscriminatorCallback(BaseCallback):
         self.trainer: DiscriminatorTrainer | None = None
         self.reward_inputs: RewardInputBuffer | None = None
         self.ranking: RankingCache | None = None
-        self.recent: deque[np.ndarray] = deque(maxlen=policy_window)
+        self.recent: deque[np.ndarray] = deque(maxlen=ON_POLICY_WINDOW if policy_window is None else policy_window)
         self.resume_from = None if resume_from is None else Path(resume_from)
 
     @property
@@ -292,7 +299,7 @@ class DiscriminatorCallback(BaseCallback):
         assert spec is not None  # a reward with a discriminator has an input
         if self.off_policy:
             return sample_reward_inputs(self._replay_buffer, spec, self.reward_inputs,
-                                        self.batch_size, self.rng)
+                                        self.batch_size, self.rng, recent=self.policy_window)
         index = self.rng.integers(0, len(self.recent), size=self.batch_size)
         return np.stack([self.recent[i] for i in index])
 

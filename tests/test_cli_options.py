@@ -26,16 +26,18 @@ def test_every_train_setting_is_an_option_with_the_dataclass_default_and_help():
 def test_train_options_reach_the_config():
     args = build_parser().parse_args(["train", "--env", "Pendulum-v1", "--out", "run", "--ranker", "r", "--lr", "1e-3",
                                       "--net-arch", "64", "64", "--disc-mixup", "--method", "gail",
-                                      "--buffer-size", "500"])
+                                      "--buffer-size", "500", "--disc-policy-window", "5000"])
     config = settings_from_args(TrainConfig, args)
-    assert (config.learning_rate, config.net_arch, config.disc_mixup, config.method, config.buffer_size) == (
-        1e-3, [64, 64], True, "gail", 500)
+    assert (config.learning_rate, config.net_arch, config.disc_mixup, config.method, config.buffer_size,
+            config.disc_policy_window) == (1e-3, [64, 64], True, "gail", 500, 5000)
 
 
 @pytest.mark.parametrize("argv, message", [
     (["fit-ranker", "{tmp}", "--out", "{tmp}/r", "--every", "0"], "every must be >= 1"),
     (["train", "--env", "Pendulum-v1", "--out", "{tmp}/run", "--method", "env", "--steps", "0"],
      "steps must be positive"),
+    (["train", "--env", "Pendulum-v1", "--out", "{tmp}/run", "--ranker", "{tmp}", "--disc-policy-window", "100"],
+     "disc_policy_window must be at least disc_batch_size (256), not 100"),
 ])
 def test_bad_option_values_end_in_one_error_line(tmp_path, capsys, argv, message):
     (tmp_path / "clip").mkdir()

@@ -20,7 +20,7 @@ from sb3_rank2reward import (
     Rank2RewardWrapper,
     fit_ranker,
 )
-from sb3_rank2reward.buffers import check_relabel_support, n_stored, stored_reward_inputs
+from sb3_rank2reward.buffers import check_relabel_support, n_stored, sample_reward_inputs, stored_reward_inputs
 
 
 def tiny() -> dict:
@@ -244,3 +244,43 @@ def test_rewards_stay_fresh_with_a_floor_on_logit_d(pendulum_ranker, pendulum_di
     states = stored_reward_inputs(model.replay_buffer, reward.spec, callback.reward_inputs)[:n]
     logits = reward.disc.score(states.reshape(-1, *reward.spec.input_shape)).numpy()
     assert (logits < 0.0).any(), "the floor must be active on some stored states for the test to mean anything"
+
+
+def test_sampling_from_the_most_recent_transitions_of_a_wrapped_buffer():
+    buffer = ReplayBuffer(20, gym.spaces.Box(-1e6, 1e6, (1,)), gym.spaces.Box(-1, 1, (1,)), n_envs=2)  # 10 slots
+    for step in range(13):  # wraps: slots 0-2 hold steps 10-12, the newest
+        obs = np.array([[step * 2.0], [step * 2.0 + 1]], dtype=np.float32)
+        buffer.add(obs, obs, np.zeros((2, 1)), np.zeros(2), np.zeros(2), [{}, {}])
+    spec = LearnedReward(None, Discriminator.from_expert([np.zeros((3, 1))]), "gail").spec
+    rng = np.random.default_rng(0)
+    drawn = sample_reward_inputs(buffer, spec, None, 2000, rng, recent=7)[:, 0]
+    assert set(drawn) == set(range(18, 26)), "the last 4 slots, steps 9-12 (7 transitions, rounded up to slots)"
+    everything = sample_reward_inputs(buffer, spec, None, 2000, rng)[:, 0]
+    assert set(everything) == set(range(6, 26))
+    assert set(sample_reward_inputs(buffer, spec, None, 500, rng, recent=100)[:, 0]) == set(range(6, 26))
+
+
+def test_negatives_come_from_the_policy_window(pendulum_ranker, pendulum_disc, pendulum_demos, monkeypatch):
+    from sb3_rank2reward.discriminator import DiscriminatorTrainer
+
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc, n_envs=2), buffer_size=120, **tiny())
+    window, seen = 40, []
+    original = DiscriminatorTrainer.step
+
+    def step(self, expert, policy):
+        buffer = model.replay_buffer
+        chronological = (np.arange(n_stored(buffer)) + buffer.pos) % n_stored(buffer)
+        latest = buffer.next_observations[chronological[-window // 2:]].reshape(-1, *buffer.obs_shape)
+        assert all((latest == row).all(axis=1).any() for row in policy), "a negative from outside the window"
+        seen.append(n_stored(buffer) * buffer.n_envs)
+        return original(self, expert, policy)
+
+    monkeypatch.setattr(DiscriminatorTrainer, "step", step)
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32,
+                                     policy_window=window)
+    counter = check_before_every_gradient_step(model, callback)
+    model.learn(400, callback=callback)
+    assert model.replay_buffer.full and counter["train_calls"] > 0
+    assert max(seen) == 120 > window, "the buffer must hold more than the window for the test to mean anything"
+    with pytest.raises(ValueError, match="policy_window must be at least batch_size"):
+        DiscriminatorCallback(pendulum_demos["states"], batch_size=32, policy_window=16)

@@ -199,19 +199,22 @@ def test_a_run_started_before_a_setting_existed_resumes_with_its_default(state_r
     assert main([*args, "--resume", "--disc-input", "frames"]) == 2, "a non-default value is still a change"
 
 
-def test_disc_logit_floor_reaches_every_reward_of_the_run(state_ranker, tmp_path):
+def test_disc_logit_floor_and_window_reach_every_part_of_the_run(state_ranker, tmp_path):
     config = TrainConfig(env="Pendulum-v1", ranker=str(state_ranker), out=str(tmp_path / "run"), steps=120,
                          learning_starts=60, eval_freq=120, eval_episodes=1, max_episode_steps=30,
                          disc_train_freq=60, disc_gradient_steps=5, batch_size=32, disc_batch_size=32,
-                         net_arch=[32, 32], disc_logit_floor=-2.0)
+                         net_arch=[32, 32], disc_logit_floor=-2.0, disc_policy_window=64)
     run = TrainingRun(config)
     try:
+        callback = run._disc_callback()
+        assert callback is not None and callback.policy_window == 64
         run.train()
         rewards = [run.reward, run.eval_env.reward_fn, run.model.get_env().envs[0].get_wrapper_attr("reward_fn")]
         assert [r.disc_logit_floor for r in rewards] == [-2.0, -2.0, -2.0]
     finally:
         run.close()
-    assert json.loads((tmp_path / "run" / "config.json").read_text())["disc_logit_floor"] == -2.0
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert (saved["disc_logit_floor"], saved["disc_policy_window"]) == (-2.0, 64)
 
 
 def test_short_expert_videos_against_long_episodes_are_warned_about(state_ranker, tmp_path):

@@ -43,6 +43,8 @@ class TrainConfig:
         logits graded instead of saturated
     :param disc_logit_floor: clip ``logit D`` from below at this value (default: at ``-11.51``, D clipped at
         ``1e-5``); with a higher floor, the states D calls the policy's are ordered by the ranking term alone
+    :param disc_policy_window: draw D's negatives from the policy's most recent this many states (default: the
+        whole replay buffer, as the authors; on-policy learners the last 100,000)
     :param learning_starts: off-policy learners: random steps before learning
     :param learning_rate: the learner's learning rate
     :param batch_size: the learner's batch size
@@ -81,6 +83,7 @@ class TrainConfig:
     disc_input: str = field(default="trunk", metadata={"group": "discriminator", "choices": DISC_INPUTS})
     disc_mixup: bool = field(default=False, metadata={"group": "discriminator"})
     disc_logit_floor: float | None = field(default=None, metadata={"group": "discriminator"})
+    disc_policy_window: int | None = field(default=None, metadata={"group": "discriminator"})
     learning_starts: int = field(default=1000, metadata={"group": "learner"})
     learning_rate: float = field(default=3e-4, metadata={"group": "learner", "flag": "--lr"})
     batch_size: int = field(default=256, metadata={"group": "learner"})
@@ -103,6 +106,9 @@ class TrainConfig:
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, not {getattr(self, name)}")
         check_disc_logit_floor(self.disc_logit_floor)
+        if self.disc_policy_window is not None and self.disc_policy_window < self.disc_batch_size:
+            raise ValueError(f"disc_policy_window must be at least disc_batch_size ({self.disc_batch_size}), "
+                             f"not {self.disc_policy_window}")
         if self.method != "env" and self.ranker is None:
             raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
 
