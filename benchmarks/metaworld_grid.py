@@ -299,20 +299,23 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
                                               "reaches a full replay buffer, so it is what a run of that length gives)")
     lines = [f"SAC from state, {budget} environment steps{prefix}, 150-step episodes, 10 evaluation episodes from "
              "fixed start states. Mean ± std over seeds, per-seed values in brackets. "
-             "Success at any step is Meta-World's convention; the paper reports return. D's accuracies are those "
+             "Success at any step is Meta-World's convention; the paper reports return; last 3 evals is its mean over "
+             "the last three evaluations (10k steps), steadier than one. D's accuracies are those "
              "of its last update (training batches); D term is the discriminator's part of the learned return "
              "(learned minus ranking return) per step of the evaluation episodes, so a D that has gone flat "
              "shows as 0; corr is the Pearson correlation of learned and true return over each run's "
              "evaluations (mean over seeds).", "",
-             "| task | method | seeds | success (any step) | success (final step) | true return | "
-             "D acc expert / policy | D term | corr(learned, true) |", "|---|---|---|---|---|---|---|---|---|"]
+             "| task | method | seeds | success (any step) | last 3 evals | success (final step) | true return | "
+             "D acc expert / policy | D term | corr(learned, true) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for (task, method), curves in cells.items():
         if not curves:
             if "+" not in method:  # the grid's own methods show what is missing; a variant not run is left out
-                lines.append(f"| {task} | {method} | 0 | not run yet | | | | | |")
+                lines.append(f"| {task} | {method} | 0 | not run yet | | | | | | |")
             continue
         last = [c[-1] for c in curves]
         anyst = np.array([r["success_any"] for r in last])
+        # success at one evaluation swings by 0.3 between neighbours: the mean of the last three is steadier
+        last3 = np.array([np.mean([r["success_any"] for r in c[-3:]]) for c in curves])
         final = np.array([r["success_final"] for r in last])
         ret = np.array([r["true_return"] for r in last])
         acc_e = np.array([r.get("disc_acc_expert", np.nan) for r in last])
@@ -322,15 +325,16 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
         disc = "—" if np.isnan(acc_e).all() else f"{np.nanmean(acc_e):.2f} / {np.nanmean(acc_p):.2f}"
         d_term = np.array([(r["learned_return"] - r.get("ranking_return", 0.0)) / EPISODE_STEPS for r in last])
         lines.append(f"| {task} | {method} | {len(curves)} | {mean_std(anyst)} [{', '.join(f'{v:.1f}' for v in anyst)}]"
-                     f" | {mean_std(final)} | {mean_std(ret, 0)} | {disc} | "
+                     f" | {mean_std(last3)} | {mean_std(final)} | {mean_std(ret, 0)} | {disc} | "
                      f"{'—' if np.isnan(acc_e).all() else mean_std(d_term)} | "
                      f"{'—' if np.isnan(corr).all() else f'{np.nanmean(corr):.2f}'} |")
         results.append({"task": task, "method": method, "seeds": len(curves), "success_any": anyst.tolist(),
+                        "success_any_last3": last3.tolist(),
                         "success_final": final.tolist(), "true_return": ret.tolist(),
                         "disc_acc_expert": acc_e.tolist(), "disc_acc_policy": acc_p.tolist(),
                         "disc_term_per_step": d_term.tolist(),
                         "corr_learned_true": corr.tolist()})
-    table = "\n".join(lines)
+    table = "\n".join([*lines, "", *against_gail(results, args.tasks)])
     print(table)
     if not write:
         print("(printed only: --report writes the table, figures and json of the tasks, methods and seeds given)")
@@ -344,6 +348,44 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
     # around them stay as they are
     mark = f"metaworld-grid-steps{args.steps}-at{budget}"
     write_docs_block(f"<!-- {mark}:start -->", f"<!-- {mark}:end -->", block, f"{GRID_HEADING} {budget} steps")
+
+
+def verdict(ours: np.ndarray, theirs: np.ndarray) -> str:
+    """``ahead`` / ``behind`` when the means differ by more than the two seed spreads (std) together."""
+    if ours.mean() - ours.std() > theirs.mean() + theirs.std():
+        return "ahead"
+    if ours.mean() + ours.std() < theirs.mean() - theirs.std():
+        return "behind"
+    return "within the spread"
+
+
+def against_gail(results: list[dict], tasks: list[str]) -> list[str]:
+    """
+    Each rank2reward cell against gail with the same variants (same videos, same D): the grid's second target,
+    rank2reward ahead of gail beyond the seed spread, checked per task for success at any step and true return.
+    """
+    by_key = {(r["task"], r["method"]): r for r in results}
+    lines = ["Rank2Reward against GAIL with the same variants (same videos, same D), at least 2 seeds each; "
+             "ahead / behind: the means differ by more than the two stds together.", "",
+             "| task | variants | seeds | success (any step) | | true return | |", "|---|---|---|---|---|---|---|"]
+    ahead: dict[str, set[str]] = {"success": set(), "return": set()}
+    for (task, method), ours in by_key.items():
+        name, _, variants = method.partition("+")
+        theirs = by_key.get((task, "+".join(["gail", variants]) if variants else "gail"))
+        if name != "rank2reward" or theirs is None or min(ours["seeds"], theirs["seeds"]) < 2:
+            continue
+        cols = []
+        for key, digits, target in (("success_any", 2, "success"), ("true_return", 0, "return")):
+            a, b = np.array(ours[key]), np.array(theirs[key])
+            cols += [f"{mean_std(a, digits)} vs {mean_std(b, digits)}", verdict(a, b)]
+            if verdict(a, b) == "ahead":
+                ahead[target].add(task)
+        lines.append(f"| {task} | {variants or 'default'} | {ours['seeds']} / {theirs['seeds']} | {' | '.join(cols)} |")
+    lines += ["", f"Ahead beyond the spread, with some variant: on success at any step on {len(ahead['success'])} "
+              f"of {len(tasks)} tasks, on true return on {len(ahead['return'])} of {len(tasks)} "
+              "(the grid's target: 3 of its 4). A variant found after the default failed is a finding to confirm on "
+              "new seeds, not a test passed."]
+    return lines
 
 
 def plot_task(cells: dict, task: str, args: argparse.Namespace, budget: int) -> str:
