@@ -27,9 +27,11 @@ def _pairs(n: int = 8) -> tuple[torch.Tensor, torch.Tensor]:
     return earlier, later
 
 
-def _ddp_step_worker(rank: int, port: int, out: str) -> None:
+def _ddp_step_worker(rank: int, store_file: str, out: str) -> None:
     torch.set_num_threads(1)
-    torch.distributed.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
+    # a file store, not TCP: with TCP rank 0 hosts the store, and when it exits first the other rank's
+    # teardown can abort ("terminate called without an active exception", exit code -6)
+    torch.distributed.init_process_group("gloo", init_method=f"file://{store_file}", rank=rank, world_size=2)
     ranker = _tiny_ranker()
     module = torch.nn.parallel.DistributedDataParallel(PairLoss(ranker, use_mixup=False))
     optimizer = torch.optim.Adam(ranker.parameters(), lr=1e-3)
@@ -40,6 +42,7 @@ def _ddp_step_worker(rank: int, port: int, out: str) -> None:
     optimizer.step()
     if rank == 0:
         torch.save(ranker.state_dict(), out)
+    torch.distributed.barrier()  # neither rank leaves while the other is still in the step
     torch.distributed.destroy_process_group()
 
 

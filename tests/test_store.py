@@ -172,10 +172,9 @@ def _free_port() -> int:
 
 
 def test_one_ddp_step_on_two_halves_equals_one_step_on_the_whole_batch(tmp_path):
-    out = str(tmp_path / "ddp.pt")
-    port = _free_port()
+    out, store_file = str(tmp_path / "ddp.pt"), str(tmp_path / "ddp.store")
     context = multiprocessing.get_context("spawn")
-    workers = [context.Process(target=_ddp_step_worker, args=(r, port, out)) for r in range(2)]
+    workers = [context.Process(target=_ddp_step_worker, args=(r, store_file, out)) for r in range(2)]
     for w in workers:
         w.start()
     for w in workers:
