@@ -8,6 +8,8 @@ eval.csv and config.json are copied into benchmarks/results/metaworld/ (a few KB
 outlive the run folders; checkpoints, logs, videos and rankers stay in --root (outside the repository).
 `--workers 2` runs two cells at once (a lock file per cell keeps two launches from running the same cell);
 `--shard I/N` runs every N-th cell from the I-th (0-based), so N machines (or a job array) share a grid.
+`--queue FILE` runs the cells a file lists, in its order: the committed `benchmarks/metaworld_queue.txt` is the
+grid's plan, so that what runs next survives the machine.
 
 A method may carry variants after '+' signs: `rank2reward+frames` is rank2reward with a discriminator that has a
 CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features;
@@ -21,6 +23,7 @@ object position; its own videos and ranker) and weights D by 0.1; `+topview` rec
     python benchmarks/metaworld_grid.py --steps 30000 --report             # table, figures, json from the kept cells
     python benchmarks/metaworld_grid.py --steps 65000 --extend-from 30000  # the same cells, on to 65000 steps
     python benchmarks/metaworld_grid.py --steps 65000 --snapshot           # evaluations so far of unfinished cells
+    python benchmarks/metaworld_grid.py --steps 65000 --queue benchmarks/metaworld_queue.txt --workers 2
 
 The rewards read 84x84 corner2 camera frames through a ranker fitted on 40 recorded scripted-expert episodes
 (32 train, 8 test; 2000 steps; recorded and fitted by the printed commands if missing); the policy acts from
@@ -468,6 +471,24 @@ def run_calibration_seed(name: Path, seed: int, args: argparse.Namespace) -> Non
         (run / ".lock").unlink(missing_ok=True)
 
 
+def read_queue(path: Path) -> list[tuple[str, str, int]]:
+    """The cells a queue file lists: one ``TASK METHOD SEED`` per line; blank lines and ``#`` comments skipped."""
+    if not path.is_file():
+        raise SystemExit(f"error: queue file {path} does not exist")
+    cells = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        words = line.split("#", 1)[0].split()
+        if not words:
+            continue
+        if len(words) != 3 or not words[2].isdigit():
+            raise SystemExit(f"error: {path}:{number}: expected 'TASK METHOD SEED', got {line.strip()!r}")
+        split_method(words[1])  # an unknown variant stops the queue before anything runs
+        cells.append((words[0], words[1], int(words[2])))
+    if not cells:
+        raise SystemExit(f"error: queue file {path} lists no cells")
+    return cells
+
+
 def parse_shard(text: str) -> tuple[int, int]:
     index, _, count = text.partition("/")
     try:
@@ -488,6 +509,9 @@ if __name__ == "__main__":
     parser.add_argument("--extend-from", type=int, metavar="STEPS",
                         help="start each cell not yet begun as a copy of its run of this smaller budget (in --root), "
                         "resumed from that run's last checkpoint: a longer budget without rerunning the first steps")
+    parser.add_argument("--queue", type=Path, metavar="FILE",
+                        help="run the cells listed in FILE, in its order (one 'TASK METHOD SEED' per line, "
+                        "# comments), instead of every --tasks x --methods x --seeds cell")
     parser.add_argument("--eval-freq", type=int, default=5000)
     parser.add_argument("--workers", type=int, default=1, help="cells run at once (one core each)")
     parser.add_argument("--shard", type=parse_shard, default=(0, 1), help="I/N: run every N-th cell from the I-th")
@@ -501,21 +525,25 @@ if __name__ == "__main__":
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
                         help="where finished cells' small files are kept (committed)")
     args = parser.parse_args()
-    learned = [split_method(method) for method in args.methods if split_method(method)[0] != "env"]
+    if args.queue:
+        cells = read_queue(args.queue)
+        # the table printed at the end covers the queue's tasks, methods and seeds
+        args.tasks, args.methods, args.seeds = ([*dict.fromkeys(c[i] for c in cells)] for i in range(3))
+    else:  # task-major: each task's methods and seeds complete before the next task starts
+        cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
     if not (args.report or args.snapshot or args.calibrate):
         # videos and rankers before the workers start, as the cells share them
-        for task in args.tasks:
-            for recording in sorted({parts[2] for parts in learned}):
-                ensure_ranker(task, args, recording)
-            for recording, expert in sorted({parts[2:] for parts in learned if parts[3]}):
+        learned = sorted({(task, *split_method(method)[2:]) for task, method, _ in cells
+                          if split_method(method)[0] != "env"})
+        for task, recording, expert in learned:
+            ensure_ranker(task, args, recording)
+            if expert:
                 ensure_expert_videos(task, args, recording, expert)
     if args.prepare:
         raise SystemExit(0)
     if args.calibrate:
         calibration(args)
         raise SystemExit(0)
-    # task-major: each task's methods and seeds complete before the next task starts
-    cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
     if args.snapshot:
         for cell in cells:
             snapshot(*cell, args)
