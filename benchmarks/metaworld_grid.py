@@ -33,6 +33,7 @@ Meta-World's 39-d state with the goal visible.
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import os
 import shlex
@@ -40,7 +41,9 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -100,16 +103,26 @@ def sb3_r2r(args: list[str], log: Path | None = None) -> None:
                        stderr=subprocess.STDOUT if log else None)
 
 
+@contextmanager
+def preparing(root: Path, name: str) -> Iterator[None]:
+    """Hold ``root/locks/name.lock``: two launches (or workers) that need the same videos or ranker make it once."""
+    (root / "locks").mkdir(parents=True, exist_ok=True)
+    with open(root / "locks" / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or when a killed holder's process ends
+        yield
+
+
 def ensure_videos(name: str, task: str, options: list[str], args: argparse.Namespace) -> Path:
     """Record the expert videos ``name`` (40 episodes) unless they exist; return their folder."""
     videos = args.root / "videos" / name
-    if not (videos / "train").exists():
-        partial = videos.with_name(f"{name}.partial")  # renamed when complete: a stopped recording is redone
-        shutil.rmtree(partial, ignore_errors=True)
-        # --horizon 0: the grid passes D's expert videos explicitly (variant +horizon records its own)
-        sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", "--horizon", "0", *options,
-                 "--out", str(partial)])
-        partial.replace(videos)
+    with preparing(args.root, f"videos-{name}"):
+        if not (videos / "train").exists():
+            partial = videos.with_name(f"{name}.partial")  # renamed when complete: a stopped recording is redone
+            shutil.rmtree(partial, ignore_errors=True)
+            # --horizon 0: the grid passes D's expert videos explicitly (variant +horizon records its own)
+            sb3_r2r(["record-demos", "--env", task, "--episodes", "40", "--camera", "corner2", "--horizon", "0",
+                     *options, "--out", str(partial)])
+            partial.replace(videos)
     return videos
 
 
@@ -117,9 +130,10 @@ def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...
     name = "-".join([task, *recording])
     options = [option for variant in recording for option in RECORD_DEMOS_OPTIONS[variant]]
     videos, ranker = ensure_videos(name, task, options, args), args.root / "rankers" / f"{name}-bce"
-    if not (ranker / "weights.pt").exists():
-        sb3_r2r(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2000", "--val-fraction", "0.1",
-                 "--resume", "--threads", "1"])
+    with preparing(args.root, f"ranker-{name}"):
+        if not (ranker / "weights.pt").exists():
+            sb3_r2r(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2000",
+                     "--val-fraction", "0.1", "--resume", "--threads", "1"])
     return videos / "train", ranker
 
 
@@ -531,8 +545,8 @@ if __name__ == "__main__":
         args.tasks, args.methods, args.seeds = ([*dict.fromkeys(c[i] for c in cells)] for i in range(3))
     else:  # task-major: each task's methods and seeds complete before the next task starts
         cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
-    if not (args.report or args.snapshot or args.calibrate):
-        # videos and rankers before the workers start, as the cells share them
+    if args.prepare or not (args.queue or args.report or args.snapshot or args.calibrate):
+        # videos and rankers before the workers start (a queue's cells make theirs as they come, under a lock)
         learned = sorted({(task, *split_method(method)[2:]) for task, method, _ in cells
                           if split_method(method)[0] != "env"})
         for task, recording, expert in learned:
