@@ -413,15 +413,18 @@ def plot_task(cells: dict, task: str, args: argparse.Namespace, budget: int) -> 
     import matplotlib.pyplot as plt
 
     fig, (ax_success, ax_return) = plt.subplots(1, 2, figsize=(9, 3.2))
-    for method in args.methods:
+    # the grid's own methods, and variants with 2 or more seeds: one-seed variants are in the table
+    shown = ([m for m in args.methods if cells[(task, m)] and ("+" not in m or len(cells[(task, m)]) >= 2)]
+             or [m for m in args.methods if cells[(task, m)]])  # a task with one-seed variants only shows them
+    colors = plt.get_cmap("tab10" if len(shown) <= 10 else "tab20")
+    for index, method in enumerate(shown):
         curves = cells[(task, method)]
-        if not curves:
-            continue
         n = min(len(c) for c in curves)
         steps = [r["timesteps"] for r in curves[0][:n]]
         for ax, key in ((ax_success, "success_any"), (ax_return, "true_return")):
             values = np.array([[r[key] for r in c[:n]] for c in curves])
-            (line,) = ax.plot(steps, values.mean(0), marker=".", label=f"{method} ({len(curves)} seeds)")
+            (line,) = ax.plot(steps, values.mean(0), marker=".", color=colors(index),
+                              label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
             ax.fill_between(steps, values.min(0), values.max(0), alpha=0.15, color=line.get_color())
     ax_success.set(title=task, xlabel="environment steps", ylabel="success at any step", ylim=(-0.05, 1.05))
     ax_return.set(title=task, xlabel="environment steps", ylabel="true return")
