@@ -1,0 +1,96 @@
+"""The Meta-World grid script's bookkeeping: its queue file, its locks, and its comparison with gail."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def grid():
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # the script imports its sibling docs_block
+    try:
+        yield importlib.import_module("metaworld_grid")
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+
+
+def test_the_committed_queue_parses_and_lists_each_cell_once(grid):
+    cells = grid.read_queue(ROOT / "benchmarks" / "metaworld_queue.txt")
+    assert len(cells) == len(set(cells)) > 0
+    assert all(task.endswith("-v3") and seed in (0, 1, 2) for task, _, seed in cells)
+
+
+def test_a_queue_keeps_its_order_and_skips_comments(grid, tmp_path):
+    queue = tmp_path / "queue.txt"
+    queue.write_text("# plan\n\npush-v3 gail+horizon 1  # second seed\nreach-v3 env+fixed 0\n")
+    assert grid.read_queue(queue) == [("push-v3", "gail+horizon", 1), ("reach-v3", "env+fixed", 0)]
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("reach-v3 rank2reward\n", "queue.txt:1: expected 'TASK METHOD SEED'"),
+    ("# only a comment\n", "lists no cells"),
+    ("reach-v3 rank2reward+bogus 0\n", "unknown variant 'bogus'"),
+])
+def test_a_bad_queue_stops_with_one_error_line(grid, tmp_path, text, message):
+    queue = tmp_path / "queue.txt"
+    queue.write_text(text)
+    with pytest.raises(SystemExit, match=message):
+        grid.read_queue(queue)
+
+
+def test_a_second_launch_waits_while_the_first_prepares(grid, tmp_path):
+    inside: list[str] = []
+    first_in, release = threading.Event(), threading.Event()
+
+    def first() -> None:
+        with grid.preparing(tmp_path, "videos-reach-v3"):
+            inside.append("first")
+            first_in.set()
+            release.wait(10)
+            inside.append("first leaving")
+
+    def second() -> None:
+        with grid.preparing(tmp_path, "videos-reach-v3"):
+            inside.append("second")
+
+    a = threading.Thread(target=first)
+    a.start()
+    first_in.wait(10)
+    b = threading.Thread(target=second)
+    b.start()
+    time.sleep(0.3)
+    assert inside == ["first"], "the second entered while the first held the lock"
+    release.set()
+    a.join(10)
+    b.join(10)
+    assert inside == ["first", "first leaving", "second"]
+
+
+def test_ahead_only_beyond_both_spreads(grid):
+    assert grid.verdict(np.array([1.0, 0.8, 0.9]), np.array([0.4, 0.0, 0.9])) == "ahead"
+    assert grid.verdict(np.array([0.9, 0.0, 0.9]), np.array([0.0, 0.4, 0.4])) == "within the spread"
+    assert grid.verdict(np.array([0.0, 0.0, 0.0]), np.array([0.8, 0.7, 0.4])) == "behind"
+
+
+def test_rank2reward_is_compared_with_gail_of_the_same_variants(grid):
+    def cell(task, method, success, seeds=3):
+        return {"task": task, "method": method, "seeds": seeds, "success_any": success,
+                "true_return": [100.0] * seeds}
+
+    results = [cell("button-press-v3", "rank2reward+horizon", [1.0, 0.9, 1.0]),
+               cell("button-press-v3", "gail+horizon", [0.0, 0.1, 0.0]),
+               cell("button-press-v3", "gail", [1.0, 1.0, 1.0]),  # another D: not rank2reward+horizon's pair
+               cell("push-v3", "rank2reward", [1.0], seeds=1), cell("push-v3", "gail", [0.0], seeds=1)]
+    lines = grid.against_gail(results, ["button-press-v3", "push-v3"])
+    rows = [line for line in lines if line.startswith("| button-press") or line.startswith("| push")]
+    assert len(rows) == 1 and "| horizon |" in rows[0] and "| ahead |" in rows[0], rows
+    assert "on success at any step on 1 of 2 tasks, on true return on 0 of 2" in lines[-1]
