@@ -388,14 +388,15 @@ def against_gail(results: list[dict], tasks: list[str]) -> list[str]:
     ahead: dict[str, set[str]] = {"success": set(), "return": set()}
     for (task, method), ours in by_key.items():
         name, _, variants = method.partition("+")
-        theirs = by_key.get((task, "+".join(["gail", variants]) if variants else "gail"))
+        theirs = by_key.get((task, f"gail+{variants}" if variants else "gail"))
         if name != "rank2reward" or theirs is None or min(ours["seeds"], theirs["seeds"]) < 2:
             continue
         cols = []
         for key, digits, target in (("success_any", 2, "success"), ("true_return", 0, "return")):
             a, b = np.array(ours[key]), np.array(theirs[key])
-            cols += [f"{mean_std(a, digits)} vs {mean_std(b, digits)}", verdict(a, b)]
-            if verdict(a, b) == "ahead":
+            outcome = verdict(a, b)
+            cols += [f"{mean_std(a, digits)} vs {mean_std(b, digits)}", outcome]
+            if outcome == "ahead":
                 ahead[target].add(task)
         lines.append(f"| {task} | {variants or 'default'} | {ours['seeds']} / {theirs['seeds']} | {' | '.join(cols)} |")
     lines += ["", f"Ahead beyond the spread, with some variant: on success at any step on {len(ahead['success'])} "
