@@ -9,7 +9,8 @@ outlive the run folders; checkpoints, logs, videos and rankers stay in --root (o
 `--workers 2` runs two cells at once (a lock file per cell keeps two launches from running the same cell);
 `--shard I/N` runs every N-th cell from the I-th (0-based), so N machines (or a job array) share a grid.
 `--queue FILE` runs the cells a file lists, in its order: the committed `benchmarks/metaworld_queue.txt` is the
-grid's plan, so that what runs next survives the machine.
+grid's plan, so that what runs next survives the machine. Each worker reads the file again before it takes a
+cell, so the plan can be edited while the grid runs.
 
 A method may carry variants after '+' signs: `rank2reward+frames` is rank2reward with a discriminator that has a
 CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features;
@@ -507,6 +508,25 @@ def read_queue(path: Path) -> list[tuple[str, str, int]]:
     return cells
 
 
+def next_queued(path: Path, tried: set, args: argparse.Namespace) -> tuple[str, str, int] | None:
+    """
+    The first cell of the queue file, read afresh, that is neither finished nor in ``tried``: the plan may be
+    edited while the grid runs. A file made invalid meanwhile stops the worker with its ``error:`` line.
+    """
+    index, count = args.shard
+    for cell in read_queue(path)[index::count]:
+        if cell not in tried and not finished(args.results / cell_name(args.steps, *cell), args.steps):
+            return cell
+    return None
+
+
+def run_queue(path: Path, tried: set, args: argparse.Namespace) -> None:
+    """One worker of a queue: take the next cell until none is left (a cell another worker holds is passed over)."""
+    while (cell := next_queued(path, tried, args)) is not None:
+        tried.add(cell)  # shared by the workers of one launch: each cell is tried once, failed or not
+        run_cell(*cell, args)
+
+
 def parse_shard(text: str) -> tuple[int, int]:
     index, _, count = text.partition("/")
     try:
@@ -566,7 +586,12 @@ if __name__ == "__main__":
         for cell in cells:
             snapshot(*cell, args)
         raise SystemExit(0)
-    if not args.report:
+    if args.queue and not args.report:
+        tried: set = set()
+        with ThreadPoolExecutor(args.workers) as pool:
+            for future in [pool.submit(run_queue, args.queue, tried, args) for _ in range(args.workers)]:
+                future.result()
+    elif not args.report:
         index, count = args.shard
         with ThreadPoolExecutor(args.workers) as pool:
             for future in [pool.submit(run_cell, *cell, args) for cell in cells[index::count]]:

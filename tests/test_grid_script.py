@@ -94,3 +94,28 @@ def test_rank2reward_is_compared_with_gail_of_the_same_variants(grid):
     rows = [line for line in lines if line.startswith("| button-press") or line.startswith("| push")]
     assert len(rows) == 1 and "| horizon |" in rows[0] and "| ahead |" in rows[0], rows
     assert "on success at any step on 1 of 2 tasks, on true return on 0 of 2" in lines[-1]
+
+
+def test_a_queue_is_read_again_before_each_cell(grid, tmp_path, monkeypatch):
+    queue = tmp_path / "queue.txt"
+    queue.write_text("reach-v3 env 0\nreach-v3 env 1\n")
+    ran: list[tuple[str, str, int]] = []
+
+    def run_cell(task: str, method: str, seed: int, args) -> None:
+        ran.append((task, method, seed))
+        if len(ran) == 1:  # the plan edited while the first cell runs: a new cell first, seed 1 dropped
+            queue.write_text("reach-v3 env 0\npush-v3 env 0\n")
+
+    monkeypatch.setattr(grid, "run_cell", run_cell)
+    args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1))
+    grid.run_queue(queue, set(), args)
+    assert ran == [("reach-v3", "env", 0), ("push-v3", "env", 0)]
+
+
+def test_a_queue_passes_over_finished_cells(grid, tmp_path, monkeypatch):
+    queue = tmp_path / "queue.txt"
+    queue.write_text("reach-v3 env 0\nreach-v3 env 1\n")
+    args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1))
+    monkeypatch.setattr(grid, "finished", lambda run, steps: run.name == "seed0")
+    assert grid.next_queued(queue, set(), args) == ("reach-v3", "env", 1)
+    assert grid.next_queued(queue, {("reach-v3", "env", 1)}, args) is None
