@@ -404,6 +404,13 @@ def against_gail(results: list[dict], tasks: list[str]) -> list[str]:
               f"of {len(tasks)} tasks, on true return on {len(ahead['return'])} of {len(tasks)} "
               "(the grid's target: 3 of its 4). A variant found after the default failed is a finding to confirm on "
               "new seeds, not a test passed."]
+    # a task the env reward does not learn at this budget cannot tell two learned rewards apart
+    oracle = [f"{task} {mean_std(np.array(r['success_any']))} / {mean_std(np.array(r['true_return']), 0)} "
+              f"({r['seeds']} seed{'s' if r['seeds'] > 1 else ''})"
+              for task in tasks if (r := by_key.get((task, "env"))) and r["seeds"]]
+    if oracle:
+        lines += ["", "For scale, SAC on the task's own reward (env), success at any step / true return: "
+                  + "; ".join(oracle) + "."]
     return lines
 
 

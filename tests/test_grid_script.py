@@ -96,6 +96,13 @@ def test_rank2reward_is_compared_with_gail_of_the_same_variants(grid):
     assert "on success at any step on 1 of 2 tasks, on true return on 0 of 2" in lines[-1]
 
 
+def test_the_comparison_shows_the_env_oracle_for_scale(grid):
+    results = [{"task": "push-v3", "method": "env", "seeds": 1, "success_any": [0.0], "true_return": [20.0]},
+               {"task": "reach-v3", "method": "env", "seeds": 0, "success_any": [], "true_return": []}]
+    lines = grid.against_gail(results, ["push-v3", "reach-v3"])
+    assert lines[-1].endswith("push-v3 0.00 ± 0.00 / 20 ± 0 (1 seed).")
+
+
 def test_a_queue_is_read_again_before_each_cell(grid, tmp_path, monkeypatch):
     queue = tmp_path / "queue.txt"
     queue.write_text("reach-v3 env 0\nreach-v3 env 1\n")
