@@ -423,8 +423,9 @@ def plot_task(cells: dict, task: str, args: argparse.Namespace, budget: int) -> 
 
     fig, (ax_success, ax_return) = plt.subplots(1, 2, figsize=(9, 3.2))
     # the grid's own methods, and variants with 2 or more seeds: one-seed variants are in the table
-    shown = ([m for m in args.methods if cells[(task, m)] and ("+" not in m or len(cells[(task, m)]) >= 2)]
-             or [m for m in args.methods if cells[(task, m)]])  # a task with one-seed variants only shows them
+    shown = [m for m in args.methods if cells[(task, m)] and ("+" not in m or len(cells[(task, m)]) >= 2)]
+    if all(m.startswith("env") for m in shown):  # no learned reward qualifies: show the one-seed variants too
+        shown = [m for m in args.methods if cells[(task, m)]]
     colors = plt.get_cmap("tab10" if len(shown) <= 10 else "tab20")
     for index, method in enumerate(shown):
         curves = cells[(task, method)]
