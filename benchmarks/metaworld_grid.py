@@ -594,14 +594,12 @@ if __name__ == "__main__":
         for cell in cells:
             snapshot(*cell, args)
         raise SystemExit(0)
-    if args.queue and not args.report:
-        tried: set = set()
-        with ThreadPoolExecutor(args.workers) as pool:
-            for future in [pool.submit(run_queue, args.queue, tried, args) for _ in range(args.workers)]:
-                future.result()
-    elif not args.report:
+    if not args.report:
         index, count = args.shard
+        # a queue's workers each take its next cell in turn; otherwise the shard's cells are handed out up front
+        jobs = ([(run_queue, args.queue, set(), args)] * args.workers if args.queue
+                else [(run_cell, *cell, args) for cell in cells[index::count]])
         with ThreadPoolExecutor(args.workers) as pool:
-            for future in [pool.submit(run_cell, *cell, args) for cell in cells[index::count]]:
+            for future in [pool.submit(*job) for job in jobs]:
                 future.result()
     report(args, write=args.report)
