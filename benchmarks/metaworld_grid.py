@@ -42,9 +42,10 @@ import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -405,9 +406,11 @@ def against_gail(results: list[dict], tasks: list[str]) -> list[str]:
               "(the grid's target: 3 of its 4). A variant found after the default failed is a finding to confirm on "
               "new seeds, not a test passed."]
     # a task the env reward does not learn at this budget cannot tell two learned rewards apart
-    oracle = [f"{task} {mean_std(np.array(r['success_any']))} / {mean_std(np.array(r['true_return']), 0)} "
-              f"({r['seeds']} seed{'s' if r['seeds'] > 1 else ''})"
-              for task in tasks if (r := by_key.get((task, "env"))) and r["seeds"]]
+    # env+VARIANT (e.g. env+fixed) is the oracle for the learned rewards trained with that variant's videos
+    oracle = [f"{task}{'' if method == 'env' else f' ({method})'} {mean_std(np.array(r['success_any']))} / "
+              f"{mean_std(np.array(r['true_return']), 0)} ({r['seeds']} seed{'s' if r['seeds'] > 1 else ''})"
+              for task in tasks for (t, method), r in by_key.items()
+              if t == task and method.partition("+")[0] == "env" and r["seeds"]]
     if oracle:
         lines += ["", "For scale, SAC on the task's own reward (env), success at any step / true return: "
                   + "; ".join(oracle) + "."]
@@ -597,9 +600,11 @@ if __name__ == "__main__":
     if not args.report:
         index, count = args.shard
         # a queue's workers each take its next cell in turn; otherwise the shard's cells are handed out up front
-        jobs = ([(run_queue, args.queue, set(), args)] * args.workers if args.queue
-                else [(run_cell, *cell, args) for cell in cells[index::count]])
+        # (one set of tried cells, shared by the queue's workers)
+        jobs: list[Callable[[], None]] = (
+            [partial(run_queue, args.queue, set(), args)] * args.workers if args.queue
+            else [partial(run_cell, *cell, args) for cell in cells[index::count]])
         with ThreadPoolExecutor(args.workers) as pool:
-            for future in [pool.submit(*job) for job in jobs]:
+            for future in [pool.submit(job) for job in jobs]:
                 future.result()
     report(args, write=args.report)

@@ -98,9 +98,12 @@ def test_rank2reward_is_compared_with_gail_of_the_same_variants(grid):
 
 def test_the_comparison_shows_the_env_oracle_for_scale(grid):
     results = [{"task": "push-v3", "method": "env", "seeds": 1, "success_any": [0.0], "true_return": [20.0]},
-               {"task": "reach-v3", "method": "env", "seeds": 0, "success_any": [], "true_return": []}]
+               {"task": "reach-v3", "method": "env", "seeds": 0, "success_any": [], "true_return": []},
+               {"task": "reach-v3", "method": "env+fixed", "seeds": 2, "success_any": [1.0, 0.0],
+                "true_return": [1300.0, 1100.0]}]
     lines = grid.against_gail(results, ["push-v3", "reach-v3"])
-    assert lines[-1].endswith("push-v3 0.00 ± 0.00 / 20 ± 0 (1 seed).")
+    assert lines[-1].endswith("push-v3 0.00 ± 0.00 / 20 ± 0 (1 seed); "
+                              "reach-v3 (env+fixed) 0.50 ± 0.50 / 1200 ± 100 (2 seeds).")
 
 
 def test_a_queue_is_read_again_before_each_cell(grid, tmp_path, monkeypatch):
