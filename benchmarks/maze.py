@@ -21,6 +21,7 @@ import os
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -102,7 +103,7 @@ if __name__ == "__main__":
     config = {"steps": args.steps, "demos": args.demos, "ranker_steps": args.ranker_steps, "alpha": args.alpha,
               "disc_freq": args.disc_freq, "eval_episodes": args.eval_episodes, "demo_seed": DEMO_SEED,
               "eval_seed": EVAL_SEED, "sac": {"learning_rate": 1e-3, "net_arch": [64, 64]}}
-    results = {"config": config, "runs": []}
+    results: dict[str, Any] = {"config": config, "runs": []}
     if args.out.exists():
         results = json.loads(args.out.read_text())
         if results["config"] != config:
@@ -134,6 +135,7 @@ if __name__ == "__main__":
             disc = Discriminator.like(ranker, seed=seed)
             env = Rank2RewardWrapper(gym.make(MAZE_ID), ranker, disc, method=method, alpha=args.alpha)
             model = SAC("MlpPolicy", env, learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64]), seed=seed)
+            assert model.replay_buffer is not None  # SAC makes its buffer on construction
             callback = DiscriminatorCallback(paths, train_freq=args.disc_freq, seed=seed)
             # Two calls to learn() (the second continues the first) stop right after the first D update, where
             # the "before RL" landscape is taken; the runs of every method are split alike.

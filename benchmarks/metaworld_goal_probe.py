@@ -18,7 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -31,9 +33,10 @@ from sb3_rank2reward.trunk import can_split, split_ranker
 from sb3_rank2reward.video import Recording
 
 
-def expert_end_states(env, task: str, episodes: int) -> list[dict]:
+def expert_end_states(env: gym.Env, task: str, episodes: int) -> list[dict]:
     """Run the scripted expert; keep each episode's final simulator state, goal and hand position."""
-    expert, base = expert_policy(task), env.unwrapped
+    expert = expert_policy(task)
+    base: Any = env.unwrapped  # a Meta-World SawyerXYZEnv: its attributes are not on gym.Env
     ends = []
     for episode in range(episodes):
         obs, _ = env.reset(seed=900 + episode)
@@ -53,16 +56,18 @@ def ordering(own: np.ndarray, other: np.ndarray) -> dict:
             "std_over_frames": float(np.std(np.concatenate([own, other])))}
 
 
-def frame_at(env, end: dict, goal: np.ndarray) -> np.ndarray:
+def frame_at(env: gym.Env, end: dict, goal: np.ndarray) -> np.ndarray:
     """The camera frame with the hand as at ``end`` and the goal marker at ``goal``."""
     import mujoco
 
-    base = env.unwrapped
+    base: Any = env.unwrapped  # a Meta-World SawyerXYZEnv: its attributes are not on gym.Env
     base.data.qpos[:], base.data.qvel[:] = end["qpos"], end["qvel"]
     base.data.mocap_pos[:], base.data.mocap_quat[:] = end["mocap_pos"], end["mocap_quat"]
     mujoco.mj_forward(base.model, base.data)
     base._set_pos_site("goal", goal)  # after the forward pass, which would put it back
-    return env.render()
+    frame = env.render()
+    assert isinstance(frame, np.ndarray)  # render_mode="rgb_array": one frame
+    return frame
 
 
 if __name__ == "__main__":
@@ -80,14 +85,15 @@ if __name__ == "__main__":
     if disc is not None and disc.input_encoder is not None and can_split(ranker):
         ranker = split_ranker(ranker)  # D reads the ranker's trunk: score both through it
     reward = LearnedReward(ranker, disc, "rank2reward" if disc is not None else "ranking_only")
-    camera = CameraFrames.for_model(reward.input_model)
+    camera = CameraFrames.for_model(ranker)  # the reward's input model: both methods use the ranker
     recording = Recording.load(args.ranker)  # the camera and frame size the ranker's videos were recorded with
+    assert recording is not None, f"{args.ranker} has no recording of its videos"
     env = make_task_env(args.task, seed=321, render=True, recording=recording, max_episode_steps=150)
     ends = expert_end_states(env, args.task, args.episodes)
     n = len(ends)
     # scores[term][i, j]: the frame with the hand where episode j ended and the marker at episode i's goal
     scores = {"ranking_term": np.zeros((n, n)), "disc_logit": np.zeros((n, n)), "true_distance": np.zeros((n, n))}
-    frames = {}
+    frames: dict[str, Any] = {}  # Any: with ndarray values, mypy matches np.savez(**frames) against allow_pickle
     for i, target in enumerate(ends):
         inputs = [camera.preprocessing(frame_at(env, ends[j], target["goal"])) for j in range(n)]
         if camera.encoder is not None:
@@ -99,18 +105,19 @@ if __name__ == "__main__":
         scores["true_distance"][i] = [-np.linalg.norm(ends[j]["hand"] - target["goal"]) for j in range(n)]
         if i == 0 and args.save_frames:
             frames = {"own": frame_at(env, ends[0], target["goal"]), "other": frame_at(env, ends[1], target["goal"])}
-    i, j = np.nonzero(~np.eye(n, dtype=bool))
+    marker, hand = np.nonzero(~np.eye(n, dtype=bool))  # every pair (i, j) with i != j
     result = {"task": args.task, "camera": recording.camera, "frame_size": recording.frame_size,
-              "episodes": n, "pairs": len(i), "ranker": str(args.ranker), "disc": str(args.disc) if args.disc else None,
+              "episodes": n, "pairs": len(marker), "ranker": str(args.ranker),
+              "disc": str(args.disc) if args.disc else None,
               "expert_success": float(np.mean([e["success"] for e in ends]))}
     for term, score in scores.items():
         if term == "disc_logit" and disc is None:
             continue
         result[term] = {
             # the same marker: the hand at it against the hand at another episode's goal
-            "hand_at_marker": ordering(score[i, i], score[i, j]),
+            "hand_at_marker": ordering(score[marker, marker], score[marker, hand]),
             # the same arm pose: the marker under the hand against the marker at another episode's goal
-            "marker_under_hand": ordering(score[j, j], score[i, j]),
+            "marker_under_hand": ordering(score[hand, hand], score[marker, hand]),
         }
     print(json.dumps(result, indent=1))
     if args.save_frames:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -37,7 +38,7 @@ def policy_ends(run: Path, episodes: int) -> dict:
             obs, _, terminated, truncated, info = env.step(action)
             success = success or bool(info["success"])
             done = terminated or truncated
-        base = env.unwrapped
+        base: Any = env.unwrapped  # a Meta-World SawyerXYZEnv: its attributes are not on gym.Env
         hands.append(np.array(base.tcp_center))
         goals.append(np.array(base._target_pos))
         successes.append(success)

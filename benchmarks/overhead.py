@@ -20,13 +20,14 @@ import numpy as np
 import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, LearnedReward, Rank2RewardWrapper, fit_ranker
 from sb3_rank2reward.buffers import RankingCache, relabel
 from sb3_rank2reward.experts import collect_pendulum_demos
 
 
-def steps_per_second(env: gym.Env, steps: int, callback=None) -> float:
+def steps_per_second(env: gym.Env, steps: int, callback: BaseCallback | None = None) -> float:
     model = SAC("MlpPolicy", env, seed=0)  # SB3 defaults: the learner most users run
     start = time.perf_counter()
     model.learn(steps, callback=callback)
@@ -37,6 +38,7 @@ def relabel_speed(reward_fn: LearnedReward, n_transitions: int, n_envs: int, cac
                   ) -> float:
     """Best time of a full relabel; ``cached``: with the ranking terms kept beside the buffer, as the callback does."""
     space = gym.make("Pendulum-v1").observation_space
+    assert isinstance(space, gym.spaces.Box)
     # SB3 divides buffer_size by n_envs: this buffer holds n_transitions in all
     buffer = ReplayBuffer(n_transitions, space, gym.make("Pendulum-v1").action_space, n_envs=n_envs)
     rng = np.random.default_rng(0)
@@ -68,7 +70,7 @@ if __name__ == "__main__":
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}")
 
     demos = collect_pendulum_demos(20, seed=1000)
-    ranker, _ = fit_ranker(demos["states"], n_steps=500, progress_bar=False)
+    ranker = fit_ranker(demos["states"], n_steps=500, progress_bar=False)[0]
     plain, wrapped = [], []
     for _ in range(0 if args.relabel_only else args.repeats):
         plain.append(steps_per_second(gym.make("Pendulum-v1"), args.steps))

@@ -59,8 +59,8 @@ if __name__ == "__main__":
     base = float(np.mean(times["default"]))
     result = {name: {"ms_per_gradient_step": values, "ratio_to_default": float(np.mean(values)) / base}
               for name, values in times.items()}
-    for name, row in result.items():
-        print(f"{name}: {', '.join(f'{v:.2f}' for v in row['ms_per_gradient_step'])} ms per gradient step "
-              f"({row['ratio_to_default']:.2f} of the default)")
+    for name, values in times.items():
+        print(f"{name}: {', '.join(f'{v:.2f}' for v in values)} ms per gradient step "
+              f"({result[name]['ratio_to_default']:.2f} of the default)")
     args.out.write_text(json.dumps({"torch": torch.__version__, "threads": 1, "steps": args.steps,
                                     "variants": result}, indent=2))

@@ -26,6 +26,7 @@ import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,8 @@ def write_synthetic_store(root: Path, n_frames: int, length: int = 200, shard_mb
     root.mkdir(parents=True, exist_ok=True)
     per_shard = max(1, int(shard_mb * 2**20 // pool[0].nbytes))
     n_traj = n_frames // length
-    shards, trajectories = [], []
+    shards: list[dict[str, Any]] = []
+    trajectories: list[dict[str, Any]] = []
     for first in range(0, n_traj, per_shard):
         members = list(range(first, min(first + per_shard, n_traj)))
         path = root / shard_name(len(shards))

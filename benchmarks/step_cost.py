@@ -29,7 +29,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "1")
@@ -38,9 +40,14 @@ import mujoco
 import numpy as np
 import torch
 from docs_block import write_docs_block
+from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_rank2reward import DiscriminatorCallback, Rank2RewardWrapper
 from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, relabel
+from sb3_rank2reward.envs.metaworld import UprightRender
 from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.run import TrainingRun
@@ -73,7 +80,7 @@ def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk")
     return {"steps": args.steps, "seconds": seconds, "steps_per_second": args.steps / seconds}
 
 
-def timed(fn, repeats: int) -> float:
+def timed(fn: Callable[[], object], repeats: int) -> float:
     """Mean seconds of one call."""
     fn()
     start = time.perf_counter()
@@ -87,12 +94,16 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as out:
         run = TrainingRun(config(args, out, "rank2reward", disc_input))
         try:
+            assert isinstance(run.env, DummyVecEnv)  # the default vec_env="dummy"
             env = run.env.envs[0]
-            inner = env.unwrapped
+            assert isinstance(env, Monitor) and isinstance(env.env, Rank2RewardWrapper)
+            inner: Any = env.unwrapped  # a Meta-World SawyerXYZEnv: its attributes are not on gym.Env
             env.reset(seed=0)
+            assert run.ranker is not None  # rank2reward loads the ranker
             camera = CameraFrames.for_model(run.ranker)
             reward_fn = run.reward
             task_env = env.env.env  # Monitor -> Rank2RewardWrapper -> the task env
+            assert isinstance(task_env, UprightRender)  # a Meta-World task's env, without fixed_horizon
             render_ms = 1e3 * timed(task_env.render, 200)
             flags = inner.mujoco_renderer._get_viewer("rgb_array").scn.flags
             frame_without = task_env.render()
@@ -110,7 +121,9 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
             reward_ms = 1e3 * timed(reward_of_frame, 200)
             env_step_ms = 1e3 * timed(lambda: inner.step(inner.action_space.sample()), 200)
             model = run.model
+            assert isinstance(model, SAC)  # train's default learner
             disc_callback = run._disc_callback()
+            assert disc_callback is not None  # rank2reward trains D
             model.learn(1500, callback=disc_callback)  # fills the buffer past learning_starts, one D update
             sac_ms = 1e3 * timed(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), 100)
             update_s = timed(lambda: _train_disc_only(disc_callback), 3)
@@ -125,8 +138,9 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
             "reward_input_bytes": int(np.asarray(reward_input).nbytes)}
 
 
-def _train_disc_only(callback) -> None:
+def _train_disc_only(callback: DiscriminatorCallback) -> None:
     """D's gradient steps of one update, without the relabel (timed separately)."""
+    assert callback.trainer is not None  # learn() has set D's trainer up
     for _ in range(callback.gradient_steps):
         callback.trainer.step(callback.expert.positives(callback.batch_size, callback.rng),
                               callback._sample_policy_states())
@@ -137,13 +151,14 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int])
     with tempfile.TemporaryDirectory() as out:
         run = TrainingRun(config(args, out, "rank2reward", disc_input))
         reward_fn, spec = run.reward, run.reward.spec
+        assert run.ranker is not None and spec is not None  # rank2reward: a ranker, so an input
         dtype = run.ranker.input_dtype
         obs_space, action_space = run.env.observation_space, run.env.action_space
         run.close()
         del run
         gc.collect()
     rng = np.random.default_rng(0)
-    result = {}
+    result: dict[str, float] = {}
     for n in sizes:
         buffer = ReplayBuffer(n, obs_space, action_space, n_envs=1)
         buffer.pos, buffer.full = 0, True
@@ -162,7 +177,7 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int])
     return result
 
 
-def concurrent(args: argparse.Namespace, n: int) -> dict[str, float]:
+def concurrent(args: argparse.Namespace, n: int) -> dict[str, Any]:
     """Steps/s of ``n`` trunk runs at once, each its own process with one thread."""
     command = [sys.executable, __file__, "--ranker", str(args.ranker), "--expert", str(args.expert),
                "--steps", str(args.steps), "--learning-starts", str(args.learning_starts), "--only-trunk-throughput"]
@@ -228,13 +243,13 @@ def main() -> None:
         print(json.dumps(throughput(args, "rank2reward", "trunk")))
         return
     if args.relabel_only:  # measure the relabel again into an existing result file
-        result = json.loads(args.out.read_text())
+        result: dict = json.loads(args.out.read_text())
         result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes)
         args.out.write_text(json.dumps(result, indent=2))
         write_docs_block(MARK_START, MARK_END, markdown(result), STEP_COST_HEADING)
         return
     load_before = os.getloadavg()
-    result: dict = {"task": TASK, "torch_threads": 1, "load_average_before": load_before}
+    result = {"task": TASK, "torch_threads": 1, "load_average_before": load_before}
     runs = {"env": ("env", "trunk"), "rank2reward_trunk": ("rank2reward", "trunk"),
             "rank2reward_frames": ("rank2reward", "frames")}
     result["throughput"] = {}

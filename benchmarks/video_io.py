@@ -90,7 +90,7 @@ if __name__ == "__main__":
         files = sorted(corpus.glob("*.mp4"))[: args.decode_videos]
         for file in files:
             (subset / file.name).symlink_to(file)
-        results = {"pyav": [], "reader": []}
+        results: dict[str, list[float]] = {"pyav": [], "reader": []}
         for _ in range(2):  # alternate, so that drift of the machine hits both
             results["pyav"].append(pyav_fps(files))
             results["reader"].append(reader_fps(subset))

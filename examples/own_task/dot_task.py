@@ -75,4 +75,5 @@ def expert_action(obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.clip(0.6 * direction + rng.normal(0.0, 0.2, size=2), -1.0, 1.0).astype(np.float32)
 
 
-gym.register(id="DotToTarget-v0", entry_point=DotToTarget, max_episode_steps=40)
+# gymnasium types entry_point as a callable taking only **kwargs, which rejects any class with named parameters
+gym.register(id="DotToTarget-v0", entry_point=DotToTarget, max_episode_steps=40)  # type: ignore[arg-type]
