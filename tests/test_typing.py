@@ -14,9 +14,10 @@ def test_py_typed_marker_is_in_the_package_and_in_its_package_data():
     assert "py.typed" in config["options.package_data"]["sb3_rank2reward"].split()
 
 
-def test_mypy_checks_the_package_and_runs_in_the_test_command():
+def test_mypy_checks_the_package_its_scripts_and_runs_in_the_test_command():
     config = configparser.ConfigParser()
     config.read(ROOT / "setup.cfg")
-    assert config["mypy"]["files"] == "sb3_rank2reward"
+    checked = ["sb3_rank2reward", "benchmarks", "examples"]
+    assert [name.strip() for name in config["mypy"]["files"].split(",")] == checked
     assert "mypy" in config["options.extras_require"]["test"]
-    assert '-m mypy sb3_rank2reward' in (ROOT / "run").read_text()
+    assert f"-m mypy {' '.join(checked)}" in (ROOT / "run").read_text()
