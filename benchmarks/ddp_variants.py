@@ -45,8 +45,7 @@ def ddp_with_options(*args: Any, **kwargs: Any) -> DistributedDataParallel:
 
 if __name__ == "__main__":
     torch.set_num_threads(1)
-    # a factory in place of the class (the fit only calls it); through vars(), as mypy refuses assigning to a class
-    vars(fit)["DistributedDataParallel"] = ddp_with_options
+    fit.DistributedDataParallel = ddp_with_options  # type: ignore[assignment,misc]  # a factory: fit only calls it
     info = init_distributed(device="cpu")
     store = FrameStore(Path(os.environ["STORE"]))
     batch = int(os.environ.get("BATCH", 96))
