@@ -78,6 +78,7 @@ RECORDING_VARIANTS = {
 DEMO_VARIANTS = {
     "noise": ["--action-noise", "0.5"],  # the scripted expert is deterministic: vary the episodes of one variation
     "demos10": ["--episodes", "12"],  # fewer demos: 12 episodes, 10 of them to train on (default: 40, 32)
+    "demos100": ["--episodes", "125"],  # the paper's 100 demos: 125 episodes, 100 of them to train on
 }
 # variants of D's expert videos only (record-demos options): the default videos' ranker, D's positives recorded anew
 EXPERT_VARIANTS = {
