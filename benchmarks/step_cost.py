@@ -42,6 +42,7 @@ import torch
 from docs_block import write_docs_block
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -64,20 +65,44 @@ def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "t
                        learning_starts=args.learning_starts, verbose=0)
 
 
+class LearningStartTimer(BaseCallback):
+    """Notes the time at which the run's random steps end and SAC's gradient steps begin."""
+
+    def __init__(self, learning_starts: int) -> None:
+        super().__init__()
+        self.learning_starts = learning_starts
+        self.time: float | None = None
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps == self.learning_starts:
+            self.time = time.perf_counter()
+        return True
+
+
 def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk") -> dict[str, float]:
-    """Environment steps per second of a whole `train` run, after its setup."""
+    """
+    Environment steps per second of a whole `train` run after its setup, and of its steps after the random ones.
+
+    The second is what a long run pays per step: the grid's 65k-step cells take 1000 random steps, this run
+    ``--learning-starts`` of ``--steps``, and a random step of `env` costs no rendering and no gradient step.
+    """
     with tempfile.TemporaryDirectory() as out:
         run = TrainingRun(config(args, out, method, disc_input))
         try:
-            callback = run._disc_callback()
+            timer = LearningStartTimer(args.learning_starts)
+            disc_callback = run._disc_callback()
             start = time.perf_counter()
-            run.model.learn(args.steps, callback=callback)
-            seconds = time.perf_counter() - start
+            run.model.learn(args.steps, callback=[timer] if disc_callback is None else [disc_callback, timer])
+            end = time.perf_counter()
         finally:
             run.close()
             del run
             gc.collect()
-    return {"steps": args.steps, "seconds": seconds, "steps_per_second": args.steps / seconds}
+    assert timer.time is not None  # learn() took more than learning_starts steps
+    learning_steps = args.steps - args.learning_starts
+    return {"steps": args.steps, "seconds": end - start, "steps_per_second": args.steps / (end - start),
+            "learning_steps": learning_steps, "learning_seconds": end - timer.time,
+            "learning_steps_per_second": learning_steps / (end - timer.time)}
 
 
 def timed(fn: Callable[[], object], repeats: int) -> float:
@@ -190,14 +215,23 @@ def concurrent(args: argparse.Namespace, n: int) -> dict[str, Any]:
 def markdown(result: dict) -> str:
     """The tables of docs/benchmarks.md."""
     t, r, b = result["throughput"], result["ratio_to_env"], result["breakdown"]
-    load = result["load_average_before"][0], result["load_average_after"][0]
-    lines = [f"One process, one torch thread, reach-v3, {t['env']['steps']} SAC steps each (load average "
-             f"{load[0]:.1f} before, {load[1]:.1f} after, on 2 cores).",
-             "", "| run | steps/s | ratio to `env` |", "|---|---|---|"]
     names = {"env": "`env` (SAC, the env's reward, no rendering)",
              "rank2reward_trunk": "rank2reward, `--disc-input trunk`",
              "rank2reward_frames": "rank2reward, `--disc-input frames`"}
-    lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} |" for k, v in t.items()]
+    learning = result.get("learning_ratio_to_env")  # result files from before it was measured lack it
+    load = result["load_average_before"][0], result["load_average_after"][0]
+    lines = [f"One process, one torch thread, reach-v3, {t['env']['steps']} SAC steps each (load average "
+             f"{load[0]:.1f} before, {load[1]:.1f} after, on 2 cores)."]
+    if learning is None:
+        lines += ["", "| run | steps/s | ratio to `env` |", "|---|---|---|"]
+        lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} |" for k, v in t.items()]
+    else:
+        lines += [f"The first {t['env']['steps'] - t['env']['learning_steps']} steps are random (no gradient step); "
+                  "the steps after them cost what each step of a long run does.",
+                  "", "| run | steps/s, whole run | ratio to `env` | steps/s after the random steps | ratio to `env` |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} | {v['learning_steps_per_second']:.1f} "
+                  f"| {learning[k]:.2f} |" for k, v in t.items()]
     lines += ["", "| per step | trunk | frames |", "|---|---|---|"]
     rows = [("render (84x84, corner2)", "render_ms", "{:.1f} ms"),
             ("render with MuJoCo's reflection pass (off in this package)", "render_with_reflection_ms", "{:.1f} ms"),
@@ -258,6 +292,9 @@ def main() -> None:
         print(f"{name}: {result['throughput'][name]['steps_per_second']:.1f} steps/s", flush=True)
     base = result["throughput"]["env"]["steps_per_second"]
     result["ratio_to_env"] = {k: v["steps_per_second"] / base for k, v in result["throughput"].items()}
+    base = result["throughput"]["env"]["learning_steps_per_second"]
+    result["learning_ratio_to_env"] = {k: v["learning_steps_per_second"] / base
+                                       for k, v in result["throughput"].items()}
     result["breakdown"] = {d: breakdown(args, d) for d in ("trunk", "frames")}
     result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", args.relabel_sizes),
                                  "frames": relabel_seconds(args, "frames", args.frames_relabel_sizes)}
