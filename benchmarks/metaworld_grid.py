@@ -344,6 +344,7 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
                          if len(c) > 2 and method != "env" else np.nan for c in curves])
         disc = "—" if np.isnan(acc_e).all() else f"{np.nanmean(acc_e):.2f} / {np.nanmean(acc_p):.2f}"
         d_term = np.array([(r["learned_return"] - r.get("ranking_return", 0.0)) / EPISODE_STEPS for r in last])
+        speed = [r["timesteps"] / r["wall_seconds"] for r in last if r.get("wall_seconds", 0) > 0]
         lines.append(f"| {task} | {method} | {len(curves)} | {mean_std(anyst)} [{', '.join(f'{v:.1f}' for v in anyst)}]"
                      f" | {mean_std(last3)} | {mean_std(final)} | {mean_std(ret, 0)} | {disc} | "
                      f"{'—' if np.isnan(acc_e).all() else mean_std(d_term)} | "
@@ -353,8 +354,8 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
                         "success_final": final.tolist(), "true_return": ret.tolist(),
                         "disc_acc_expert": acc_e.tolist(), "disc_acc_policy": acc_p.tolist(),
                         "disc_term_per_step": d_term.tolist(),
-                        "corr_learned_true": corr.tolist()})
-    table = "\n".join([*lines, "", *against_gail(results, args.tasks)])
+                        "corr_learned_true": corr.tolist(), "steps_per_second": speed})
+    table = "\n".join([*lines, "", *against_gail(results, args.tasks), "", wall_clock(results)])
     print(table)
     if not write:
         print("(printed only: --report writes the table, figures and json of the tasks, methods and seeds given)")
@@ -416,6 +417,20 @@ def against_gail(results: list[dict], tasks: list[str]) -> list[str]:
         lines += ["", "For scale, SAC on the task's own reward (env), success at any step / true return: "
                   + "; ".join(oracle) + "."]
     return lines
+
+
+def wall_clock(results: list[dict]) -> str:
+    """What a cell costs: median env steps per second of the oracle's cells and of the learned rewards' cells."""
+    groups: dict[str, list[float]] = {"env": [], "learned": []}
+    for r in results:
+        groups["env" if r["method"].partition("+")[0] == "env" else "learned"] += r.get("steps_per_second", [])
+    if not all(groups.values()):
+        return "Wall clock: no timed cells of both kinds yet."
+    env, learned = (float(np.median(groups[k])) for k in ("env", "learned"))
+    return (f"Wall clock of a whole cell, evaluations included, as the grid runs them (one torch thread, two cells at "
+            f"once on 2 cores): SAC on the env's reward {env:.1f} steps/s (median of {len(groups['env'])} cells), "
+            f"on a learned camera reward {learned:.1f} (median of {len(groups['learned'])}): a ratio of "
+            f"{learned / env:.2f}.")
 
 
 def plot_task(cells: dict, task: str, args: argparse.Namespace, budget: int) -> str:

@@ -106,6 +106,17 @@ def test_the_comparison_shows_the_env_oracle_for_scale(grid):
                               "reach-v3 (env+fixed) 0.50 ± 0.50 / 1200 ± 100 (2 seeds).")
 
 
+def test_the_wall_clock_line_compares_the_median_speeds(grid):
+    results = [{"task": "push-v3", "method": "env", "steps_per_second": [50.0, 60.0]},
+               {"task": "push-v3", "method": "env+fixed", "steps_per_second": [40.0]},
+               {"task": "push-v3", "method": "rank2reward+horizon", "steps_per_second": [20.0, 25.0]},
+               {"task": "push-v3", "method": "gail", "steps_per_second": [10.0]}]
+    line = grid.wall_clock(results)
+    assert "env's reward 50.0 steps/s (median of 3 cells)" in line
+    assert "learned camera reward 20.0 (median of 3): a ratio of 0.40." in line
+    assert grid.wall_clock(results[:2]).startswith("Wall clock: no timed cells")
+
+
 def test_a_queue_is_read_again_before_each_cell(grid, tmp_path, monkeypatch):
     queue = tmp_path / "queue.txt"
     queue.write_text("reach-v3 env 0\nreach-v3 env 1\n")
