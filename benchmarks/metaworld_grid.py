@@ -423,7 +423,7 @@ def wall_clock(results: list[dict]) -> str:
     """What a cell costs: median env steps per second of the oracle's cells and of the learned rewards' cells."""
     groups: dict[str, list[float]] = {"env": [], "learned": []}
     for r in results:
-        groups["env" if r["method"].partition("+")[0] == "env" else "learned"] += r.get("steps_per_second", [])
+        groups["env" if r["method"].partition("+")[0] == "env" else "learned"] += r["steps_per_second"]
     if not all(groups.values()):
         return "Wall clock: no timed cells of both kinds yet."
     env, learned = (float(np.median(groups[k])) for k in ("env", "learned"))

@@ -218,20 +218,16 @@ def markdown(result: dict) -> str:
     names = {"env": "`env` (SAC, the env's reward, no rendering)",
              "rank2reward_trunk": "rank2reward, `--disc-input trunk`",
              "rank2reward_frames": "rank2reward, `--disc-input frames`"}
-    learning = result.get("learning_ratio_to_env")  # result files from before it was measured lack it
+    learning = result["learning_ratio_to_env"]
     load = result["load_average_before"][0], result["load_average_after"][0]
     lines = [f"One process, one torch thread, reach-v3, {t['env']['steps']} SAC steps each (load average "
-             f"{load[0]:.1f} before, {load[1]:.1f} after, on 2 cores)."]
-    if learning is None:
-        lines += ["", "| run | steps/s | ratio to `env` |", "|---|---|---|"]
-        lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} |" for k, v in t.items()]
-    else:
-        lines += [f"The first {t['env']['steps'] - t['env']['learning_steps']} steps are random (no gradient step); "
-                  "the steps after them cost what each step of a long run does.",
-                  "", "| run | steps/s, whole run | ratio to `env` | steps/s after the random steps | ratio to `env` |",
-                  "|---|---|---|---|---|"]
-        lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} | {v['learning_steps_per_second']:.1f} "
-                  f"| {learning[k]:.2f} |" for k, v in t.items()]
+             f"{load[0]:.1f} before, {load[1]:.1f} after, on 2 cores).",
+             f"The first {t['env']['steps'] - t['env']['learning_steps']} steps are random (no gradient step); "
+             "the steps after them cost what each step of a long run does.",
+             "", "| run | steps/s, whole run | ratio to `env` | steps/s after the random steps | ratio to `env` |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} | {v['learning_steps_per_second']:.1f} "
+              f"| {learning[k]:.2f} |" for k, v in t.items()]
     lines += ["", "| per step | trunk | frames |", "|---|---|---|"]
     rows = [("render (84x84, corner2)", "render_ms", "{:.1f} ms"),
             ("render with MuJoCo's reflection pass (off in this package)", "render_with_reflection_ms", "{:.1f} ms"),
