@@ -11,7 +11,9 @@ One process, one torch thread, reach-v3 (84x84 corner2 frames, 150-step episodes
 2. the per-step breakdown: render, reward, SAC gradient step, D update (per update and per step at k = 2000);
 3. relabelling: seconds per full relabel of a buffer of 10k, 100k, 300k and 1M transitions (trunk features) and
    of 10k and 100k (frames; the CNN is too slow for more);
-4. optionally (`--concurrent 2`), two trunk runs at once, one per core: steps/s per core.
+4. the trunk run again with `--vec-env subproc --overlap`: one sub-environment process renders and scores the
+   next frame while this process takes SAC's gradient step (two cores for one run);
+5. optionally (`--concurrent 2`), two trunk runs at once, one per core: steps/s per core.
 
     python benchmarks/step_cost.py --ranker ~/sb3-r2r-runs/rankers/reach-v3-bce \
         --expert ~/sb3-r2r-runs/videos/reach-v3/train
@@ -58,11 +60,13 @@ STEP_COST_HEADING = "## Cost of a camera-reward step"
 MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"
 
 
-def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "trunk") -> TrainConfig:
+def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "trunk", overlap: bool = False
+           ) -> TrainConfig:
     return TrainConfig(env=TASK, out=out, ranker=None if method == "env" else str(args.ranker),
                        expert=None if method == "env" else str(args.expert), method=method, disc_input=disc_input,
                        steps=args.steps, seed=0, eval_freq=10**9, checkpoint_freq=10**9,
-                       learning_starts=args.learning_starts, verbose=0)
+                       learning_starts=args.learning_starts, verbose=0,
+                       vec_env="subproc" if overlap else "dummy", overlap=overlap)
 
 
 class LearningStartTimer(BaseCallback):
@@ -79,7 +83,8 @@ class LearningStartTimer(BaseCallback):
         return True
 
 
-def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk") -> dict[str, float]:
+def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk", overlap: bool = False
+               ) -> dict[str, float]:
     """
     Environment steps per second of a whole `train` run after its setup, and of its steps after the random ones.
 
@@ -87,7 +92,7 @@ def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk")
     ``--learning-starts`` of ``--steps``, and a random step of `env` costs no rendering and no gradient step.
     """
     with tempfile.TemporaryDirectory() as out:
-        run = TrainingRun(config(args, out, method, disc_input))
+        run = TrainingRun(config(args, out, method, disc_input, overlap))
         try:
             timer = LearningStartTimer(args.learning_starts)
             disc_callback = run._disc_callback()
@@ -217,7 +222,8 @@ def markdown(result: dict) -> str:
     t, r, b = result["throughput"], result["ratio_to_env"], result["breakdown"]
     names = {"env": "`env` (SAC, the env's reward, no rendering)",
              "rank2reward_trunk": "rank2reward, `--disc-input trunk`",
-             "rank2reward_frames": "rank2reward, `--disc-input frames`"}
+             "rank2reward_frames": "rank2reward, `--disc-input frames`",
+             "rank2reward_trunk_overlap": "rank2reward, trunk, `--vec-env subproc --overlap` (2 processes)"}
     learning = result["learning_ratio_to_env"]
     load = result["load_average_before"][0], result["load_average_after"][0]
     lines = [f"One process, one torch thread, reach-v3, {t['env']['steps']} SAC steps each (load average "
@@ -246,6 +252,10 @@ def markdown(result: dict) -> str:
     for d, values in relabel.items():
         lines.append(f"| {d} | " + " | ".join(f"{values[str(n)]:.2f} s" if str(n) in values else "—"
                                               for n in sizes) + " |")
+    if "rank2reward_trunk_overlap" in t:
+        o = t["rank2reward_trunk_overlap"]["learning_steps_per_second"]
+        lines += ["", f"Overlapped (the gradient step runs while the sub-environment's process renders and scores the "
+                  f"next frame): {o:.1f} steps/s after the random steps on 2 cores, {o / 2:.1f} per core."]
     if "concurrent" in result:
         c = result["concurrent"]
         lines += ["", f"{c['processes']} trunk runs at once, one per core: "
@@ -280,11 +290,12 @@ def main() -> None:
         return
     load_before = os.getloadavg()
     result = {"task": TASK, "torch_threads": 1, "load_average_before": load_before}
-    runs = {"env": ("env", "trunk"), "rank2reward_trunk": ("rank2reward", "trunk"),
-            "rank2reward_frames": ("rank2reward", "frames")}
+    runs = {"env": ("env", "trunk", False), "rank2reward_trunk": ("rank2reward", "trunk", False),
+            "rank2reward_frames": ("rank2reward", "frames", False),
+            "rank2reward_trunk_overlap": ("rank2reward", "trunk", True)}
     result["throughput"] = {}
-    for name, (method, disc_input) in runs.items():
-        result["throughput"][name] = throughput(args, method, disc_input)
+    for name, (method, disc_input, overlap) in runs.items():
+        result["throughput"][name] = throughput(args, method, disc_input, overlap)
         print(f"{name}: {result['throughput'][name]['steps_per_second']:.1f} steps/s", flush=True)
     base = result["throughput"]["env"]["steps_per_second"]
     result["ratio_to_env"] = {k: v["steps_per_second"] / base for k, v in result["throughput"].items()}

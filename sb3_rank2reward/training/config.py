@@ -60,6 +60,9 @@ class TrainConfig:
         :class:`~sb3_rank2reward.termination.FixedHorizon`. Without it, a warning is given when episodes end early
         while every reward is negative
     :param vec_env: ``"dummy"`` runs the sub-environments in this process, ``"subproc"`` one process each
+    :param overlap: off-policy learners with ``vec_env="subproc"``: the learner's gradient steps run while the
+        sub-environments step (render and reward included), so that one run keeps two cores busy; the policy
+        that acts is one update behind (see :func:`~sb3_rank2reward.overlap.overlapped`)
     """
 
     env: str
@@ -95,6 +98,7 @@ class TrainConfig:
     verbose: int = 1
     fixed_horizon: bool = False
     vec_env: str = field(default="dummy", metadata={"choices": VEC_ENVS})
+    overlap: bool = False
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -109,6 +113,10 @@ class TrainConfig:
         if self.disc_policy_window is not None and self.disc_policy_window < self.disc_batch_size:
             raise ValueError(f"disc_policy_window must be at least disc_batch_size ({self.disc_batch_size}), "
                              f"not {self.disc_policy_window}")
+        if self.overlap and (self.algo == "ppo" or self.vec_env != "subproc"):
+            raise ValueError("overlap needs an off-policy learner (sac, td3, tqc) and vec_env 'subproc' (the "
+                             f"sub-environments step in their own processes), not algo {self.algo!r} with vec_env "
+                             f"{self.vec_env!r}")
         if self.method != "env" and self.ranker is None:
             raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
 

@@ -25,6 +25,7 @@ from sb3_rank2reward.callbacks import DiscriminatorCallback
 from sb3_rank2reward.data import read_ranker_expert
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, is_metaworld_task
+from sb3_rank2reward.overlap import overlapped
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.termination import TerminationBiasCheck
@@ -47,7 +48,11 @@ EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never
 RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env"}
 
 
-def _learner_class(algo: str) -> type[BaseAlgorithm]:
+def _learner_class(algo: str, overlap: bool = False) -> type[BaseAlgorithm]:
+    if overlap:
+        off_policy = _learner_class(algo)
+        assert issubclass(off_policy, OffPolicyAlgorithm)  # TrainConfig allows overlap for off-policy learners only
+        return overlapped(off_policy)
     if algo == "tqc":
         try:
             from sb3_contrib import TQC
@@ -190,10 +195,10 @@ class TrainingRun:
         return kwargs
 
     def _new_model(self) -> BaseAlgorithm:
-        return _learner_class(self.config.algo)("MlpPolicy", self.env, **self._algo_kwargs())
+        return _learner_class(self.config.algo, self.config.overlap)("MlpPolicy", self.env, **self._algo_kwargs())
 
     def _load_model(self) -> BaseAlgorithm:
-        cls = _learner_class(self.config.algo)
+        cls = _learner_class(self.config.algo, self.config.overlap)
         kwargs: dict[str, Any] = {"tensorboard_log": str(self.out / "tb")}
         model = cls.load(self.checkpoint / MODEL_FILE, env=self.env, **kwargs)
         if isinstance(model, OffPolicyAlgorithm):

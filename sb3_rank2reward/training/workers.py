@@ -47,12 +47,20 @@ class ReportErrors(gym.Wrapper):
 
 
 class _Reporting:
-    """A picklable env factory that puts :class:`ReportErrors` around what ``make`` returns."""
+    """
+    A picklable env factory that puts :class:`ReportErrors` around what ``make`` returns, in a worker process
+    that uses ``torch_threads`` torch threads (its reward scores one frame at a time: more threads only compete
+    with the learner's).
+    """
 
-    def __init__(self, make: Callable[[], gym.Env]) -> None:
+    def __init__(self, make: Callable[[], gym.Env], torch_threads: int = 1) -> None:
         self.make = make
+        self.torch_threads = torch_threads
 
     def __call__(self) -> gym.Env:
+        import torch
+
+        torch.set_num_threads(self.torch_threads)
         return ReportErrors(self.make())
 
 
@@ -61,6 +69,7 @@ class CheckedSubprocVecEnv(SubprocVecEnv):
     A :class:`~stable_baselines3.common.vec_env.SubprocVecEnv` whose failures are clear: a sub-environment
     that raises, or whose process dies (killed, out of memory, a crash in native code), stops training with
     an :class:`EnvWorkerError` naming the sub-environment and what happened; closing afterwards does not hang.
+    Each worker process uses one torch thread.
 
     :param env_fns: one factory per sub-environment
     :param name: what the sub-environments are, for messages (e.g. the env id)
