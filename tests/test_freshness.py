@@ -38,16 +38,16 @@ def assert_fresh(model, callback: DiscriminatorCallback) -> int:
     return len(states)
 
 
-def check_before_every_gradient_step(model, callback):
-    """Wrap ``model.train`` so that freshness is asserted right before each call."""
-    original, counter = model.train, {"train_calls": 0}
+def check_before_every_gradient_step(model, callback, method: str = "train"):
+    """Wrap ``model.<method>`` (the learner's gradient steps) so that freshness is asserted right before each call."""
+    original, counter = getattr(model, method), {"train_calls": 0}
 
     def train(*args, **kwargs):
         assert_fresh(model, callback)
         counter["train_calls"] += 1
         return original(*args, **kwargs)
 
-    model.train = train
+    setattr(model, method, train)
     return counter
 
 

@@ -14,7 +14,7 @@ from sb3_rank2reward import DiscriminatorCallback
 from sb3_rank2reward.overlap import OverlapVecEnv, overlapped
 from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.run import TrainingRun
-from tests.test_freshness import assert_fresh, pendulum_env, tiny
+from tests.test_freshness import assert_fresh, check_before_every_gradient_step, pendulum_env, tiny
 
 
 class LoggingVecEnv(DummyVecEnv):
@@ -80,17 +80,11 @@ def test_rewards_stay_fresh_with_overlapped_subprocess_envs(pendulum_ranker, pen
         model = overlapped(SAC)("MlpPolicy", env, buffer_size=120 // n_envs * n_envs, **tiny())
         assert isinstance(model.env, OverlapVecEnv)
         callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32)
-        original, calls = model._train_now, {"n": 0}
-
-        def train_now(gradient_steps, batch_size):  # where the gradient steps really run: in the next step_wait
-            assert_fresh(model, callback)
-            calls["n"] += 1
-            original(gradient_steps, batch_size)
-
-        model._train_now = train_now
+        # checked where the gradient steps really run: during the next step
+        counter = check_before_every_gradient_step(model, callback, "_train_now")
         model.learn(400, callback=callback)
         assert model.replay_buffer.full, "the test must cover a buffer that has wrapped around"
-        assert callback.n_updates >= 5 and calls["n"] == model._n_updates > 50
+        assert callback.n_updates >= 5 and counter["train_calls"] == model._n_updates > 50
         assert assert_fresh(model, callback) == model.replay_buffer.buffer_size
     finally:
         env.close()

@@ -6,9 +6,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3 import SAC
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, Ranker, fit_ranker
 from sb3_rank2reward.cli import main
+from sb3_rank2reward.overlap import overlapped
 from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.run import TrainingRun
 from sb3_rank2reward.trunk import can_split, split_ranker
@@ -50,19 +52,25 @@ def test_only_plain_camera_rankers_are_split(pendulum_ranker):
         split_ranker(pendulum_ranker)
 
 
-@pytest.mark.parametrize("n_envs", [1, 2])
-def test_cached_features_keep_every_reward_fresh_after_wraparound(frames_and_ranker, n_envs):
+@pytest.mark.parametrize(("n_envs", "overlap"), [(1, False), (2, False), (1, True), (2, True)])
+def test_cached_features_keep_every_reward_fresh_after_wraparound(frames_and_ranker, n_envs, overlap):
+    """Also with overlapped stepping: the sub-environments' processes compute the features and rewards."""
     frames, image_ranker = frames_and_ranker
     ranker = split_ranker(image_ranker)
     trunk = ranker.input_encoder
     expert = [trunk(f) for f in frames]
     disc = Discriminator.like(ranker, hidden_sizes=(16, 16))
     env = pendulum_env(ranker, disc, n_envs=n_envs, reward_input_fn=lambda env, obs: trunk(angle_image(obs)[None])[0],
-                       reward_input_space=gym.spaces.Box(-np.inf, np.inf, ranker.spec.shape, np.float16))
-    model = SAC("MlpPolicy", env, buffer_size=120 // n_envs * n_envs, **tiny())
+                       reward_input_space=gym.spaces.Box(-np.inf, np.inf, ranker.spec.shape, np.float16),
+                       vec_env_cls=SubprocVecEnv if overlap else DummyVecEnv)
+    model = (overlapped(SAC) if overlap else SAC)("MlpPolicy", env, buffer_size=120 // n_envs * n_envs, **tiny())
     callback = DiscriminatorCallback(expert, train_freq=40, gradient_steps=2, batch_size=32)
-    counter = check_before_every_gradient_step(model, callback)
-    model.learn(400, callback=callback)
+    # overlapped: checked where the deferred gradient steps really run, during the next step
+    counter = check_before_every_gradient_step(model, callback, "_train_now" if overlap else "train")
+    try:
+        model.learn(400, callback=callback)
+    finally:
+        env.close()
     assert model.replay_buffer.full and callback.n_updates >= 5 and counter["train_calls"] > 50
     side = callback.reward_inputs
     assert side is not None and side.states.dtype == np.float16
