@@ -112,9 +112,9 @@ def test_overlapped_models_save_and_load_as_their_learner(tmp_path):
 
 
 def test_train_config_refuses_overlap_without_subprocesses_or_with_ppo(tmp_path):
-    with pytest.raises(ValueError, match=r"overlap needs an off-policy learner .* vec_env 'subproc'.*'dummy'"):
+    with pytest.raises(ValueError, match=r"--overlap needs an off-policy .* --vec-env subproc .*--vec-env dummy"):
         TrainConfig(env="Pendulum-v1", method="env", out=str(tmp_path), overlap=True)
-    with pytest.raises(ValueError, match=r"overlap needs .*'ppo'"):
+    with pytest.raises(ValueError, match=r"--overlap needs .*--algo ppo"):
         TrainConfig(env="Pendulum-v1", method="env", out=str(tmp_path), overlap=True, algo="ppo", vec_env="subproc")
 
 

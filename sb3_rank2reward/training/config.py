@@ -114,9 +114,9 @@ class TrainConfig:
             raise ValueError(f"disc_policy_window must be at least disc_batch_size ({self.disc_batch_size}), "
                              f"not {self.disc_policy_window}")
         if self.overlap and (self.algo == "ppo" or self.vec_env != "subproc"):
-            raise ValueError("overlap needs an off-policy learner (sac, td3, tqc) and vec_env 'subproc' (the "
-                             f"sub-environments step in their own processes), not algo {self.algo!r} with vec_env "
-                             f"{self.vec_env!r}")
+            raise ValueError("--overlap needs an off-policy learner (--algo sac, td3, tqc) and --vec-env subproc (the "
+                             f"sub-environments step in their own processes), not --algo {self.algo} with --vec-env "
+                             f"{self.vec_env}")
         if self.method != "env" and self.ranker is None:
             raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
 
