@@ -2,6 +2,7 @@
 
 from sb3_rank2reward.callbacks import DiscriminatorCallback
 from sb3_rank2reward.discriminator import Discriminator, DiscriminatorTrainer
+from sb3_rank2reward.overlap import overlapped
 from sb3_rank2reward.ranker import Ranker, evaluate_ranker, fit_ranker
 from sb3_rank2reward.reward import METHODS, LearnedReward, RewardTerms
 from sb3_rank2reward.spaces import InputSpec
@@ -22,4 +23,5 @@ __all__ = [
     "RewardTerms",
     "evaluate_ranker",
     "fit_ranker",
+    "overlapped",
 ]

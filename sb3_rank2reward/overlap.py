@@ -112,6 +112,7 @@ def overlapped(algo: type[AlgoT]) -> type[AlgoT]:
         >>> from stable_baselines3 import SAC
         >>> from stable_baselines3.common.env_util import make_vec_env
         >>> from stable_baselines3.common.vec_env import SubprocVecEnv
+        >>> from sb3_rank2reward import overlapped
         >>> env = make_vec_env("Pendulum-v1", n_envs=1, seed=0, vec_env_cls=SubprocVecEnv)
         >>> model = overlapped(SAC)("MlpPolicy", env, learning_starts=50, batch_size=32).learn(80)
         >>> type(model).__name__, model.num_timesteps, model._n_updates
