@@ -12,23 +12,13 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
+from step_cost import timed
 
 FEATURES, HIDDEN = 3136, 256  # the ranker trunk's conv map at 84x84 (64 x 7 x 7); D's hidden layers
-
-
-def seconds(fn: Callable[[], object], repeats: int) -> float:
-    """Mean seconds of one call, after one call to warm up."""
-    fn()
-    start = time.perf_counter()
-    for _ in range(repeats):
-        fn()
-    return (time.perf_counter() - start) / repeats
 
 
 def cpu_name() -> str:
@@ -52,9 +42,9 @@ def main() -> None:
     hidden = torch.relu(x @ w1)
     per_million = 1e6 / args.states
     with torch.inference_mode():
-        convert = seconds(lambda: torch.from_numpy(features).float(), args.repeats)
-        first = seconds(lambda: x @ w1, args.repeats)
-        rest = seconds(lambda: torch.relu(hidden @ w2) @ w3, args.repeats)
+        convert = timed(lambda: torch.from_numpy(features).float(), args.repeats)
+        first = timed(lambda: x @ w1, args.repeats)
+        rest = timed(lambda: torch.relu(hidden @ w2) @ w3, args.repeats)
     result = {"cpu": cpu_name(), "torch": torch.__version__, "torch_threads": 1, "states_timed": args.states,
               "seconds_per_million": {"convert_float16_to_float32": convert * per_million,
                                       "first_layer": first * per_million, "rest_of_head": rest * per_million},
