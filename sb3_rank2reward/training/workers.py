@@ -49,18 +49,16 @@ class ReportErrors(gym.Wrapper):
 class _Reporting:
     """
     A picklable env factory that puts :class:`ReportErrors` around what ``make`` returns, in a worker process
-    that uses ``torch_threads`` torch threads (its reward scores one frame at a time: more threads only compete
-    with the learner's).
+    with one torch thread (its reward scores one frame at a time: more threads only compete with the learner's).
     """
 
-    def __init__(self, make: Callable[[], gym.Env], torch_threads: int = 1) -> None:
+    def __init__(self, make: Callable[[], gym.Env]) -> None:
         self.make = make
-        self.torch_threads = torch_threads
 
     def __call__(self) -> gym.Env:
         import torch
 
-        torch.set_num_threads(self.torch_threads)
+        torch.set_num_threads(1)
         return ReportErrors(self.make())
 
 
