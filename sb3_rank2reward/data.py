@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import warnings
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -15,6 +16,7 @@ import numpy as np
 from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.video import Recording, natural_key, read_trajectories
+from sb3_rank2reward.video.memory import available_memory, gib
 from sb3_rank2reward.video.recording import HORIZON_FOLDER
 
 Trajectories = Sequence[np.ndarray] | Sequence[Mapping[str, np.ndarray]]
@@ -97,9 +99,11 @@ def load_trajectory_arrays(path: Path) -> list[np.ndarray]:
         files = sorted(path.glob("*.npy"), key=lambda p: natural_key(p.name))
         if not files:
             raise ValueError(f"{path}: no .npy files in this folder")
+        _check_fits_in_memory(path, sum(_npy_bytes(file) for file in files))
         return [_load_npy(file) for file in files]
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
+    _check_fits_in_memory(path, _npy_bytes(path) if path.suffix == ".npy" else _npz_bytes(path))
     if path.suffix == ".npy":
         array = _load_npy(path)
         return list(array) if array.ndim >= 3 else [array]
@@ -111,6 +115,39 @@ def load_trajectory_arrays(path: Path) -> list[np.ndarray]:
     if len(arrays) == 1 and arrays[0].ndim >= 3:
         return list(arrays[0])
     return arrays
+
+
+def _npy_bytes(path: Path) -> int:
+    """The size of an ``.npy`` file's array, read from its header (a memory map: nothing is loaded)."""
+    try:
+        return int(np.load(path, mmap_mode="r", allow_pickle=False).nbytes)
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: cannot be read as an .npy array ({error})") from error
+
+
+def _npz_bytes(path: Path) -> int:
+    """The size of an ``.npz`` archive's arrays, read from their headers (nothing is decompressed)."""
+    total = 0
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for member in archive.namelist():
+                with archive.open(member) as file:
+                    version = np.lib.format.read_magic(file)
+                    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read_header(file)  # the header only: no data is read
+                    total += int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    except (OSError, ValueError, zipfile.BadZipFile) as error:
+        raise ValueError(f"{path}: cannot be read as an .npz archive ({error})") from error
+    return total
+
+
+def _check_fits_in_memory(path: Path, n_bytes: int) -> None:
+    """Refuse arrays larger than 80% of the memory this process can still allocate, before loading any."""
+    limit = 0.8 * available_memory()
+    if n_bytes > limit:
+        raise ValueError(f"{path}: its arrays need {gib(n_bytes)}, more than the {gib(limit)} (80%) of the memory "
+                         "available; train from a subset, or from videos through a frame store")
 
 
 def _load_npy(path: Path) -> np.ndarray:
@@ -135,7 +172,9 @@ def split_trajectories(n: int, fraction: float, seed: int, names: Sequence[str])
     :param names: the trajectories' names, for messages
     :return: sorted train indices and validation indices
     """
-    if fraction <= 0:
+    if not 0 <= fraction < 1:
+        raise ValueError(f"the validation share (--val-fraction) must lie in [0, 1), not {fraction}")
+    if fraction == 0:
         return list(range(n)), []
     if n < 2:
         raise ValueError(f"{names[0]}: only one trajectory; a validation split needs two (or --val-fraction 0)")

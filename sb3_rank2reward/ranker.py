@@ -239,12 +239,13 @@ class RankerTrainer:
         return ranker
 
 
-def check_fit_settings(loss: str, n_steps: int, batch_size: int, goal: str | None) -> None:
+def check_fit_settings(loss: str, n_steps: int, batch_size: int, goal: str | None, checkpoint_every: int = 1) -> None:
     """Refuse settings no ranker can be fitted with (a ``ValueError`` naming the setting)."""
     if loss not in RANKING_LOSSES:
         raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
-    if not (n_steps > 0 and batch_size > 0):
-        raise ValueError(f"n_steps and batch_size must be positive, not {n_steps} and {batch_size}")
+    for name, value in (("n_steps", n_steps), ("batch_size", batch_size), ("checkpoint_every", checkpoint_every)):
+        if not value > 0:
+            raise ValueError(f"{name} must be positive, not {value}")
     if goal not in (None, "last-frame"):
         raise ValueError(f"goal must be None or 'last-frame', not {goal!r}")
 
@@ -334,7 +335,7 @@ def fit_ranker(
     :param log_every: record the loss every this many steps
     :return: the trained, frozen ranker and a dict of training metrics
     """
-    check_fit_settings(loss, n_steps, batch_size, goal)
+    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every)
     trajs, spec = as_trajectories(trajectories, key=key)
     if goal is not None:
         spec = spec.with_goal()

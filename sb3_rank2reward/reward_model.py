@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from sb3_rank2reward.networks import NetworkConfig, ScoreNetwork
-from sb3_rank2reward.serialization import load_model_dir, save_model_dir
+from sb3_rank2reward.serialization import CONFIG_FILE, load_model_dir, save_model_dir
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.video.encoders import ENCODER_FILE, EncoderConfig, FrozenEncoder
 from sb3_rank2reward.video.preprocess import FramePreprocessing
@@ -141,11 +141,16 @@ class RewardModel(nn.Module):
         :param path: the directory
         """
         config, state_dict = load_model_dir(path, cls.kind)
-        model = cls.from_config(config)
+        try:
+            model = cls.from_config(config)
+        except (KeyError, TypeError, AttributeError, ValueError) as error:
+            raise ValueError(f"{Path(path) / CONFIG_FILE}: not a {cls.kind}'s settings ({type(error).__name__}: "
+                             f"{error})") from error
         try:
             model.load_state_dict(state_dict)
-        except RuntimeError as error:
-            raise ValueError(f"{path}: the weights do not fit the saved config: {error}") from error
+        except RuntimeError as error:  # torch lists every mismatched tensor, one per line: keep the first
+            lines = " ".join(str(error).strip().splitlines()[:2])[:300]
+            raise ValueError(f"{path}: the weights do not fit the saved config ({lines})") from error
         if config.get("input_encoder"):
             file = Path(path) / ENCODER_FILE
             if not file.is_file():

@@ -243,6 +243,13 @@ def test_record_demos_writes_episodes_as_they_come_and_nothing_if_stopped(tmp_pa
     lengths = [len(t) for t in read_trajectories(out / "test")[0] + read_trajectories(out / "horizon" / "test")[0]]
     assert lengths == [8, 12], "the ranker's video ends at ranker_frames, the horizon's runs the whole episode"
     assert not list(tmp_path.glob(".*partial"))
+    assert main(args) == 2, "a second recording into the same folder would mix the two"
+    assert "holds a recording already" in capsys.readouterr().err
+    (out / "recording.json").unlink()
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    assert main(args) == 2
+    assert "exists already (8 of the recording's files do)" in capsys.readouterr().err
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before, "no file was replaced"
 
 
 def test_an_expert_that_cannot_succeed_in_time_is_one_error_line(tmp_path, capsys):
@@ -251,3 +258,15 @@ def test_an_expert_that_cannot_succeed_in_time_is_one_error_line(tmp_path, capsy
                  "--out", str(out)]) == 2
     assert "only 0 of 1 expert episodes succeeded within 3 steps (3 tried); allow more steps" in capsys.readouterr().err
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_an_unknown_camera_is_refused_with_the_task_s_cameras(tmp_path, capsys):
+    from sb3_rank2reward.envs.metaworld import make_metaworld_env
+
+    with pytest.raises(ValueError, match=r"reach-v3 has no camera 'nosuchcam'; its cameras: .*corner2"):
+        make_metaworld_env("reach-v3", camera="nosuchcam", size=16)
+    out = tmp_path / "videos"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "1", "--camera", "nosuchcam", "--size", "16",
+                 "--out", str(out)]) == 2
+    assert "no camera 'nosuchcam'" in capsys.readouterr().err
+    assert not out.exists() and not list(tmp_path.glob(".*")), "nothing is left behind"

@@ -233,3 +233,52 @@ def test_short_expert_videos_against_long_episodes_are_warned_about(state_ranker
         warn_if_expert_ends_early([np.zeros((5, 3))], None)  # episode length unknown
     with pytest.warns(UserWarning, match="record-demos --horizon 150 writes them"):
         warn_if_expert_ends_early([np.zeros((71, 3))] * 3, 150)
+
+
+def test_a_run_that_fails_to_start_leaves_its_folder_free(state_ranker, tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY]
+    bad = [*args, "--expert", str(tmp_path / "no-such-videos")]
+    bad[bad.index("--steps") + 1] = "120"
+    assert main(bad) == 2
+    assert "no-such-videos" in capsys.readouterr().err
+    assert not (out / "config.json").exists(), "nothing says a run is there"
+    args[args.index("--steps") + 1] = "120"
+    assert main(args) == 0, "the same --out takes a run without --resume"
+
+
+def test_resume_refuses_fewer_steps_than_done_and_follows_a_moved_folder(state_ranker, tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY]
+    assert main(args) == 0
+    saved = (out / "config.json").read_text()
+    fewer = [*args, "--resume"]
+    fewer[fewer.index("--steps") + 1] = "120"
+    assert main(fewer) == 2
+    assert "has run 240 steps already: --steps must be at least that, not 120" in capsys.readouterr().err
+    assert (out / "config.json").read_text() == saved, "the refused resumption leaves the run's config as it was"
+    moved = tmp_path / "moved"
+    out.rename(moved)
+    longer = [*args, "--resume"]
+    longer[longer.index("--out") + 1] = str(moved)
+    longer[longer.index("--steps") + 1] = "360"
+    assert main(longer) == 0, "a run folder that was moved resumes from where it is"
+    assert [int(float(r["timesteps"])) for r in read_rows(moved)] == [120, 240, 360]
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--max-episode-steps", "-1", "max_episode_steps must be positive"),
+    ("--buffer-size", "-5", "buffer_size must be positive"),
+    ("--learning-starts", "-10", "learning_starts must be at least 0"),
+    ("--alpha", "nan", "alpha must be a finite number"),
+    ("--net-arch", "0", "net_arch's layer widths must be positive"),
+    ("--frame-size", "0", "frame_size must be positive"),
+    ("--threads", "0", "--threads must be at least 1"),
+])
+def test_train_refuses_values_no_run_can_have(state_ranker, tmp_path, capsys, option, value, message):
+    out = tmp_path / "run"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY,
+                 option, value]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and err.startswith("sb3-r2r train: error:")
+    assert not out.exists()

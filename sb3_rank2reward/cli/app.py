@@ -14,7 +14,7 @@ from sb3_rank2reward.distributed import DistributedError
 from sb3_rank2reward.training.workers import EnvWorkerError
 from sb3_rank2reward.video import VideoError
 
-USER_ERRORS = (ValueError, FileNotFoundError, VideoError, EnvWorkerError, DistributedError)
+USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, VideoError, EnvWorkerError, DistributedError)
 """What bad input raises: the CLI prints these as one ``error:`` line (exit code 2), never a traceback."""
 
 

@@ -16,11 +16,14 @@ from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS
 from sb3_rank2reward.experts import collect_pendulum_demos
 from sb3_rank2reward.reward import METHODS
 from sb3_rank2reward.video import FramePreprocessing, Recording, write_video
-from sb3_rank2reward.video.recording import HORIZON_FOLDER
+from sb3_rank2reward.video.recording import HORIZON_FOLDER, RECORDING_FILE
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``sb3-r2r demo``: the built-in Pendulum job."""
+    for name in ("steps", "demos", "eval_episodes"):  # checked before any episode runs
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be at least 1, not {getattr(args, name)}")
     torch.set_num_threads(1)
     reference = reference_returns(args.eval_episodes)
     print(f"Pendulum-v1, true return over {args.eval_episodes} evaluation episodes:")
@@ -39,6 +42,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_record_demos(args: argparse.Namespace) -> int:
     """``sb3-r2r record-demos``: scripted expert videos (and states)."""
     out = Path(args.out)
+    _check_recording_options(args, out)
     if args.env == "pendulum":
         if args.fixed_variation is not None:
             raise ValueError("--fixed-variation: Meta-World tasks only, not pendulum")
@@ -76,6 +80,26 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
+    """Refuse, before anything is recorded, counts no recording can have and an ``--out`` with a recording."""
+    n_test = round(args.test_fraction * args.episodes)
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, not {args.episodes}")
+    if not 0 <= args.test_fraction < 1:
+        raise ValueError(f"--test-fraction must lie in [0, 1), not {args.test_fraction}")
+    if args.episodes - n_test < 1:
+        raise ValueError(f"--test-fraction {args.test_fraction} of {args.episodes} episodes leaves none to train on")
+    for name in ("size", "video_fps"):
+        if not getattr(args, name) > 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be positive, not {getattr(args, name)}")
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out} is a file, not a folder")
+    if (out / RECORDING_FILE).exists():
+        # new episodes would replace some of the old ones' files and leave the rest, mixing two recordings
+        raise FileExistsError(f"--out {out} holds a recording already ({RECORDING_FILE}): record into a new folder, "
+                              "or remove this one")
+
+
 def _write_episodes(episodes: Iterable[dict], out: Path, recording: Recording, name: str, n_train: int,
                     fps: float, save_states: bool) -> None:
     """
@@ -104,8 +128,12 @@ def _write_episodes(episodes: Iterable[dict], out: Path, recording: Recording, n
                 if save_states:
                     np.save(folder / f"{name}_{i:04d}.states.npy", episode["states"][:stop])
         recording.save(partial)  # how to render live frames like these: read by fit-ranker, kept with the ranker
-        for file in sorted(f for f in partial.rglob("*") if f.is_file()):
-            target = out / file.relative_to(partial)
+        moves = [(file, out / file.relative_to(partial)) for file in sorted(partial.rglob("*")) if file.is_file()]
+        taken = [str(target) for _, target in moves if target.exists()]
+        if taken:  # checked before any file moves: all of the recording goes in, or none of it
+            raise FileExistsError(f"{taken[0]} exists already ({len(taken)} of the recording's files do): record "
+                                  "into a new folder")
+        for file, target in moves:
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(file, target)
     finally:

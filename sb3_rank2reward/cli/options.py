@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 import types
@@ -13,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from sb3_rank2reward.video import FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
 from sb3_rank2reward.video.memory import with_default_size
@@ -20,6 +22,19 @@ from sb3_rank2reward.video.memory import with_default_size
 _PARAM = re.compile(r"^\s*:param (\w+):\s*(.*)$")
 _FIELD = re.compile(r"^:\w+(\s+\w+)?:(\s|$)")  # :return:, :raises X: (not roles such as :class:`X`)
 _ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]+\.)?([\w]+)`")  # :class:`~a.b.C` -> C
+
+
+def set_torch_threads(threads: int | None) -> None:
+    """
+    Set torch's thread count from ``--threads`` (``None``: torch's own choice).
+
+    :param threads: threads for torch's operations, at least 1
+    """
+    if threads is None:
+        return
+    if threads < 1:
+        raise ValueError(f"--threads must be at least 1, not {threads}")
+    torch.set_num_threads(threads)
 
 
 def param_help(cls: type) -> dict[str, str]:
@@ -112,13 +127,25 @@ def add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
 def preprocessing_from_args(args: argparse.Namespace, path: Path | None = None) -> FramePreprocessing:
     """The frame preprocessing of the options; with no ``--size`` (and no encoder), large frames get the default."""
     preprocessing = FramePreprocessing(every=args.every, fps=args.fps, crop=tuple(args.crop) if args.crop else None,
-                                       size=(args.size, args.size) if args.size else None, flip=args.flip,
+                                       size=None if args.size is None else (args.size, args.size), flip=args.flip,
                                        autorotate=not args.no_autorotate, trim_idle=args.trim_idle)
     if path is not None and not getattr(args, "encoder", None):
         preprocessing, note = with_default_size(preprocessing, path)
         if note:
             print(f"note: {note}")
     return preprocessing
+
+
+def encoder_from_args(args: argparse.Namespace) -> FrozenEncoder | None:
+    """The frozen encoder of ``--encoder`` and its options, or ``None`` without one."""
+    if not args.encoder:
+        return None
+    try:
+        architecture = json.loads(args.encoder_arch)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"--encoder-arch is not JSON ({error}): {args.encoder_arch!r}") from error
+    return FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean, std=args.encoder_std,
+                                   architecture=architecture)
 
 
 def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,

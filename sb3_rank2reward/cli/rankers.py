@@ -6,28 +6,37 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from functools import partial
 from pathlib import Path
 
-import torch
-
 from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
-from sb3_rank2reward.cli.options import add_preprocessing_options, preprocessing_from_args, read_videos
-from sb3_rank2reward.cli.store import cmd_fit_ranker_store, is_store
+from sb3_rank2reward.cli.options import (
+    add_preprocessing_options,
+    encoder_from_args,
+    preprocessing_from_args,
+    read_videos,
+    set_torch_threads,
+)
+from sb3_rank2reward.cli.store import cmd_fit_ranker_store, fit_checkpoint, is_store
 from sb3_rank2reward.data import is_array_input, load_trajectory_arrays, split_trajectories
 from sb3_rank2reward.distributed import launched_by_torchrun
 from sb3_rank2reward.ranker import Ranker, fit_ranker
-from sb3_rank2reward.serialization import write_directory_atomically
-from sb3_rank2reward.video import FrozenEncoder
+from sb3_rank2reward.serialization import check_model_dir_replaceable, check_replaceable, write_directory_atomically
 from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
+from sb3_rank2reward.video.sources import VIDEO_SUFFIXES
+
+EVAL_FILES = ("summary.json", "curves.png")
+"""What ``eval-ranker`` writes into its folder."""
 
 
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
     """``sb3-r2r fit-ranker``: a ranker from videos or arrays."""
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    set_torch_threads(args.threads)
     path, out = Path(args.input), Path(args.out)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
+    check_model_dir_replaceable(out, "ranker")  # before the training, not after it
+    checkpoint = fit_checkpoint(out, args.resume)
     if is_store(path):
         return cmd_fit_ranker_store(args)
     if launched_by_torchrun():
@@ -38,20 +47,16 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     if is_array_input(path):
         trajectories = load_trajectory_arrays(path)
         names = [f"{path}[{i}]" for i in range(len(trajectories))]
+        if path.is_dir() and any(f.suffix.lower() in VIDEO_SUFFIXES for f in path.iterdir()):
+            print(f"note: {path} holds .npy arrays beside videos: the ranker learns from the arrays (states)")
     else:
         preprocessing = preprocessing_from_args(args, path)
-        if args.encoder:
-            encoder = FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean,
-                                              std=args.encoder_std, architecture=json.loads(args.encoder_arch))
+        encoder = encoder_from_args(args)
         trajectories, names = read_videos(path, preprocessing, args.skip_bad, encoder, args.cache,
                                            training_batch=args.batch_size, memory_limit=args.memory_limit,
                                            reports=reports)
         recording = Recording.find(path)
     train_idx, val_idx = split_trajectories(len(trajectories), args.val_fraction, args.seed, names)
-    checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
-    if checkpoint.exists() and not args.resume:
-        print(f"note: discarding the checkpoint of an earlier run, {checkpoint} (use --resume to continue it)")
-        checkpoint.unlink()
     ranker, metrics = fit_ranker(
         [trajectories[i] for i in train_idx], loss=args.loss, use_mixup=not args.no_mixup, n_steps=args.steps,
         batch_size=args.batch_size, learning_rate=args.lr, seed=args.seed,
@@ -85,6 +90,12 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
     """``sb3-r2r eval-ranker``: per-frame rewards, VOC and curves of held-out videos."""
     ranker = Ranker.load(args.ranker)
     path = Path(args.videos)
+    if is_store(path):
+        raise ValueError(f"{path} is a frame store: eval-ranker reads videos or arrays (those the store was made "
+                         "from, say)")
+    out = Path(args.out) if args.out else Path(args.ranker) / "eval"
+    check_eval = partial(check_replaceable, names=EVAL_FILES, what="ranker evaluation")
+    check_eval(out)
     if is_array_input(path):
         trajectories = load_trajectory_arrays(path)
         names = [f"{path}[{i}]" for i in range(len(trajectories))]
@@ -92,13 +103,12 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
         preprocessing = ranker.preprocessing
         trajectories, names = read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache)
     result = reward_curves(ranker, trajectories, names)
-    out = Path(args.out) if args.out else Path(args.ranker) / "eval"
 
     def fill(folder: Path) -> None:
-        (folder / "summary.json").write_text(json.dumps(result, indent=2))
-        (folder / "curves.png").write_bytes(plot_reward_curves(result, title=path.name))
+        (folder / EVAL_FILES[0]).write_text(json.dumps(result, indent=2))
+        (folder / EVAL_FILES[1]).write_bytes(plot_reward_curves(result, title=path.name))
 
-    write_directory_atomically(out, fill)
+    write_directory_atomically(out, fill, check=check_eval)
     summary = result["summary"]
     print(f"{summary['n_videos']} videos: VOC {summary['voc_mean']:.3f} ± {summary['voc_std']:.3f}, "
           f"Pearson(p_RF, t/T) {summary['pearson_t_mean']:.3f}, increasing steps {summary['increasing_mean']:.2f}"

@@ -7,12 +7,16 @@ import json
 import sys
 from pathlib import Path
 
-import torch
-
 from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
-from sb3_rank2reward.cli.options import add_preprocessing_options, preprocessing_from_args
+from sb3_rank2reward.cli.options import (
+    add_preprocessing_options,
+    encoder_from_args,
+    preprocessing_from_args,
+    set_torch_threads,
+)
 from sb3_rank2reward.data import split_trajectories
 from sb3_rank2reward.distributed import DistInfo, init_distributed, shutdown
+from sb3_rank2reward.serialization import check_model_dir_replaceable
 from sb3_rank2reward.store.features import encode_store, features_path, load_store_encoder
 from sb3_rank2reward.store.fit import fit_ranker_from_store
 from sb3_rank2reward.store.format import INDEX_FILE, FrameStore, LazyTrajectories, read_index
@@ -25,6 +29,21 @@ from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
 def is_store(path: Path) -> bool:
     """Whether ``path`` is a store folder (frames or features)."""
     return path.is_dir() and (path / INDEX_FILE).is_file()
+
+
+def fit_checkpoint(out: Path, resume: bool) -> Path:
+    """
+    Where ``fit-ranker --out OUT`` keeps its training state; one left by an interrupted fit is continued with
+    ``--resume`` and otherwise refused, never deleted.
+
+    :param out: the ranker directory to write
+    :param resume: ``--resume`` was given
+    """
+    checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
+    if checkpoint.exists() and not resume:
+        raise FileExistsError(f"{checkpoint} holds an interrupted fit of {out}: pass --resume to continue it, or "
+                              "remove it to start again")
+    return checkpoint
 
 
 def cmd_index_videos(args: argparse.Namespace) -> int:
@@ -57,11 +76,10 @@ def _open_input(args: argparse.Namespace, info: DistInfo) -> tuple[FrameStore, F
     asked = _asked_preprocessing(args)
     if asked is not None:
         check_preprocessing(root, read_index(root).get("preprocessing"), asked.to_json())
-    if not args.encoder:
+    encoder = encoder_from_args(args)
+    if encoder is None:
         store = FrameStore(root)
         return store, load_store_encoder(store)
-    encoder = FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean,
-                                      std=args.encoder_std, architecture=json.loads(args.encoder_arch))
     features = features_path(root, encoder)
     if not (is_store(features) and read_index(features).get("complete")):
         features = encode_store(FrameStore(root), encoder, info)
@@ -70,18 +88,15 @@ def _open_input(args: argparse.Namespace, info: DistInfo) -> tuple[FrameStore, F
 
 def cmd_fit_ranker_store(args: argparse.Namespace) -> int:
     """``sb3-r2r fit-ranker STORE``: train from a store; data-parallel when started by ``torchrun``."""
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    set_torch_threads(args.threads)
+    check_model_dir_replaceable(args.out, "ranker")  # before the training, not after it
+    checkpoint = fit_checkpoint(Path(args.out), args.resume)
     info = init_distributed(args.dist_timeout, device=None if args.device == "auto" else args.device)
     try:
         store, encoder = _open_input(args, info)
         out = Path(args.out)
         names = store.sources
         train_idx, val_idx = split_trajectories(len(store.trajectories), args.val_fraction, args.seed, names)
-        checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
-        if info.is_main and checkpoint.exists() and not args.resume:
-            print(f"note: discarding the checkpoint of an earlier run, {checkpoint} (use --resume to continue it)")
-            checkpoint.unlink()
         ranker, metrics = fit_ranker_from_store(
             store, train_idx, val_idx, loss=args.loss, use_mixup=not args.no_mixup, n_steps=args.steps,
             batch_size=args.batch_size, learning_rate=args.lr, goal=args.goal, frame_preprocessing=store.preprocessing,

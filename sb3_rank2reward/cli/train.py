@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-import torch
-
-from sb3_rank2reward.cli.options import add_settings_options, settings_from_args
+from sb3_rank2reward.cli.options import add_settings_options, set_torch_threads, settings_from_args
 from sb3_rank2reward.training import TrainConfig, train
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     """``sb3-r2r train``: an SB3 agent on a learned reward."""
-    torch.set_num_threads(args.threads)
+    set_torch_threads(args.threads)
     config = settings_from_args(TrainConfig, args)
     result = train(config, resume=args.resume)
     final = result["final"]

@@ -122,7 +122,15 @@ def make_metaworld_env(
 
     if not is_metaworld_task(task):
         raise ValueError(f"{task!r} is not a Meta-World v3 task (e.g. 'reach-v3')")
+    if size < 1:
+        raise ValueError(f"frame size must be positive, not {size}")
+    if fixed_variation is not None and not 0 <= fixed_variation < 2**32:
+        raise ValueError(f"fixed_variation (--fixed-variation) must be a seed in [0, 2**32), not {fixed_variation}")
     env = ALL_V3_ENVIRONMENTS[task](render_mode="rgb_array", camera_name=camera, width=size, height=size)
+    cameras = [mujoco.mj_id2name(env.model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(env.model.ncam)]
+    if camera not in cameras:  # gymnasium's renderer would fall back to its free camera without a word
+        env.close()
+        raise ValueError(f"{task} has no camera {camera!r}; its cameras: {', '.join(cameras)}")
     variation_seed = seed if fixed_variation is None else fixed_variation
     env.set_task(metaworld.MT1(task, seed=variation_seed).train_tasks[0])  # Meta-World refuses to reset before one
     quality = env.model.vis.quality

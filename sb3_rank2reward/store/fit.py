@@ -101,7 +101,7 @@ def fit_ranker_from_store(
     :return: the trained, frozen ranker (on the CPU, on every rank) and its metrics (evaluated on rank 0 only)
     """
     info = info or DistInfo()
-    check_fit_settings(loss, n_steps, batch_size, goal)
+    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every)
     if batch_size % info.world_size:
         raise ValueError(f"batch size {batch_size} does not split evenly over {info.world_size} ranks; use a "
                          f"multiple of {info.world_size}")

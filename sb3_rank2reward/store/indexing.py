@@ -110,6 +110,8 @@ def index_videos(
     :param progress: print one line per shard written to stderr
     :return: what this run did
     """
+    if not shard_mb > 0:
+        raise ValueError(f"shard_mb (--shard-mb) must be positive, not {shard_mb}")
     preprocessing = preprocessing or FramePreprocessing()
     settings = preprocessing.to_json()
     out = Path(out)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -109,6 +110,18 @@ class TrainConfig:
                      "disc_gradient_steps", "disc_batch_size", "batch_size"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, not {getattr(self, name)}")
+        for name in ("max_episode_steps", "buffer_size", "frame_size"):  # None: the default
+            if getattr(self, name) is not None and getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, not {getattr(self, name)}")
+        for name in ("seed", "learning_starts", "disc_learning_starts"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be at least 0, not {getattr(self, name)}")
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise ValueError(f"learning_rate must be positive, not {self.learning_rate}")
+        if not math.isfinite(self.alpha):
+            raise ValueError(f"alpha must be a finite number, not {self.alpha}")
+        if any(width <= 0 for width in self.net_arch):
+            raise ValueError(f"net_arch's layer widths must be positive, not {self.net_arch}")
         check_disc_logit_floor(self.disc_logit_floor)
         if self.disc_policy_window is not None and self.disc_policy_window < self.disc_batch_size:
             raise ValueError(f"disc_policy_window must be at least disc_batch_size ({self.disc_batch_size}), "

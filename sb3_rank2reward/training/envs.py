@@ -46,20 +46,25 @@ def import_env_module(env_id: str) -> None:
     if ":" not in env_id:
         return
     module = env_id.split(":")[0]
+    if _imported(module):
+        return
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+        if _imported(module):
+            return
+    raise ValueError(f"{env_id}: no module {module!r} on the Python path or in the current folder ({os.getcwd()}); "
+                     f"run from the folder holding {module}.py or add it to PYTHONPATH")
+
+
+def _imported(module: str) -> bool:
+    """Import ``module``; ``False`` if it is not there (a module it imports that is missing raises as it is)."""
     try:
         importlib.import_module(module)
     except ModuleNotFoundError as error:
-        if error.name != module.split(".")[0] or os.getcwd() in sys.path:
+        if error.name != module.split(".")[0]:
             raise
-        sys.path.insert(0, os.getcwd())
-        try:
-            importlib.import_module(module)
-        except ModuleNotFoundError as again:
-            if again.name != module.split(".")[0]:
-                raise
-            raise ValueError(f"{env_id}: no module {module!r} on the Python path or in the current folder "
-                             f"({os.getcwd()}); run from the folder holding {module}.py or add it to PYTHONPATH"
-                             ) from again
+        return False
+    return True
 
 
 def make_task_env(

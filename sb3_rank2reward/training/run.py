@@ -28,6 +28,7 @@ from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, is_metaworld_t
 from sb3_rank2reward.overlap import overlapped
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.serialization import write_directory_atomically, write_file_atomically
 from sb3_rank2reward.termination import TerminationBiasCheck
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
 from sb3_rank2reward.training.config import TrainConfig
@@ -45,7 +46,7 @@ CHECKPOINT_DIR = "checkpoint"
 FINAL_DIR = "final"
 EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never overlap with training ones
 # settings that may change between an interrupted run and its resumption
-RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env"}
+RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out"}  # out: the folder may move
 
 
 def _learner_class(algo: str, overlap: bool = False) -> type[BaseAlgorithm]:
@@ -145,6 +146,16 @@ class TrainingRun:
         self.checkpoint = self.out / CHECKPOINT_DIR
         self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
         self.model = self._load_model() if self.resuming else self._new_model()
+        try:
+            self.disc_callback = self._disc_callback()  # reads D's expert videos: a bad path fails here
+        except BaseException:
+            self.close()
+            raise
+        if self.model.num_timesteps > config.steps:
+            self.close()
+            raise ValueError(f"{self.out} has run {self.model.num_timesteps} steps already: --steps must be at least "
+                             f"that, not {config.steps}")
+        self._write_config()  # last: a run that fails to start leaves its --out as it was
 
     def _check_run_dir(self, resume: bool) -> None:
         saved_file = self.out / CONFIG_FILE
@@ -152,17 +163,20 @@ class TrainingRun:
         if saved_file.is_file():
             if not resume:
                 raise ValueError(f"{self.out} holds a run already: pass --resume to continue it, or another --out")
-            saved = json.loads(saved_file.read_text())
+            try:
+                saved = json.loads(saved_file.read_text())
+            except json.JSONDecodeError as error:
+                raise ValueError(f"{saved_file} is not valid JSON ({error}): it is not a run's config") from error
             # a setting added after the run was started is absent from its config: it ran with the default
             saved = {**{f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}, **saved}
             changed = {k for k in new if k not in RESUMABLE_CHANGES and saved.get(k) != new[k]}
             if changed:
                 raise ValueError(f"{self.out}: --resume with different settings: "
                                  + ", ".join(f"{k} {saved.get(k)!r} -> {new[k]!r}" for k in sorted(changed)))
+
+    def _write_config(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
-        tmp = saved_file.with_name(f".{CONFIG_FILE}.tmp")
-        tmp.write_text(json.dumps(new, indent=2))
-        tmp.replace(saved_file)
+        write_file_atomically(self.out / CONFIG_FILE, json.dumps(asdict(self.config), indent=2))
 
     def _reward(self) -> LearnedReward:
         config = self.config
@@ -202,6 +216,8 @@ class TrainingRun:
         kwargs: dict[str, Any] = {"tensorboard_log": str(self.out / "tb")}
         model = cls.load(self.checkpoint / MODEL_FILE, env=self.env, **kwargs)
         if isinstance(model, OffPolicyAlgorithm):
+            if not (self.checkpoint / BUFFER_FILE).is_file():
+                raise FileNotFoundError(f"{self.checkpoint / BUFFER_FILE} is missing: the checkpoint is incomplete")
             model.load_replay_buffer(self.checkpoint / BUFFER_FILE)
         if self.reward.disc is not None:
             saved = Discriminator.load(self.checkpoint / DISC_DIR)
@@ -232,14 +248,14 @@ class TrainingRun:
 
     def _write_progress(self, rows: list[dict[str, float]]) -> None:
         if rows:
-            (self.out / CURVE_FILE).write_bytes(plot_learning_curve(
+            write_file_atomically(self.out / CURVE_FILE, plot_learning_curve(
                 rows, title=f"{self.config.env}, {self.config.method}, seed {self.config.seed}"))
 
     def train(self) -> dict[str, Any]:
         """Train until ``config.steps`` environment steps, evaluating and checkpointing; returns the result."""
         config = self.config
         start = time.perf_counter()
-        disc_callback = self._disc_callback()
+        disc_callback = self.disc_callback
         stats = None if disc_callback is None else (lambda: disc_callback.last_stats)
         evaluation = SuccessEvalCallback(self.eval_env, eval_freq=config.eval_freq, n_episodes=config.eval_episodes,
                                          csv_path=self.out / EVAL_FILE, disc_stats=stats,
@@ -262,12 +278,10 @@ class TrainingRun:
         result = {"config": asdict(config), "final": evaluation.rows[-1], "evaluations": evaluation.rows,
                   "disc_expert": None if self.disc_expert is None else str(self.disc_expert),
                   "seconds_this_session": time.perf_counter() - start}
-        (self.out / RESULT_FILE).write_text(json.dumps(result, indent=2))
+        write_file_atomically(self.out / RESULT_FILE, json.dumps(result, indent=2))
         return result
 
     def _save_final(self, disc_callback: DiscriminatorCallback | None) -> None:
-        from sb3_rank2reward.serialization import write_directory_atomically
-
         def fill(folder: Path) -> None:
             self.model.save(folder / MODEL_FILE)
             if disc_callback is not None:

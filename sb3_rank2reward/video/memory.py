@@ -230,11 +230,11 @@ def check_corpus_memory(root: str | Path, estimate: CorpusEstimate, limit: int |
     if need <= limit:
         return
     width, height = estimate.frame_size
-    parts = f"{_gib(frames)} of frames"
+    parts = f"{gib(frames)} of frames"
     if estimate.training_bytes:
-        parts += f" and {_gib(estimate.training_bytes)} to train the CNN on them"
-    have = (f"{_gib(limit)} may be used ({USABLE_SHARE:.0%} of the {_gib(available)} available)"
-            if available is not None else f"the limit is {_gib(limit)}")
+        parts += f" and {gib(estimate.training_bytes)} to train the CNN on them"
+    have = (f"{gib(limit)} may be used ({USABLE_SHARE:.0%} of the {gib(available)} available)"
+            if available is not None else f"the limit is {gib(limit)}")
     if estimate.training_bytes > frames:
         fix = (f"The CNN's memory grows with the frame size: make the frames smaller with --size (e.g. --size "
                f"{DEFAULT_SIZE}) or --crop, or train on fewer pairs a step with --batch-size")
@@ -244,10 +244,11 @@ def check_corpus_memory(root: str | Path, estimate: CorpusEstimate, limit: int |
                "VIDEOS --out STORE) and fit from it with bounded memory")
     raise MemoryBudgetError(
         f"{root}: {estimate.n_trajectories} trajectories, {estimate.n_frames} frames of {width}x{height} pixels "
-        f"would need about {_gib(need)} ({parts}), but {have}. {fix}")
+        f"would need about {gib(need)} ({parts}), but {have}. {fix}")
 
 
-def _gib(n_bytes: float) -> str:
+def gib(n_bytes: float) -> str:
+    """A byte count as GiB for messages (two decimals below 1 GiB)."""
     return f"{n_bytes / GIB:.2f} GiB" if n_bytes < GIB else f"{n_bytes / GIB:.1f} GiB"
 
 

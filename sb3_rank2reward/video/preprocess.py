@@ -45,10 +45,11 @@ class FramePreprocessing:
             raise ValueError(f"every must be >= 1, got {self.every}")
         if not (self.fps is None or self.fps > 0):
             raise ValueError(f"fps must be positive, got {self.fps}")
-        if not (self.crop is None or (len(self.crop) == 4 and min(self.crop[2:]) > 0)):
-            raise ValueError(f"bad crop {self.crop}")
+        if not (self.crop is None or (len(self.crop) == 4 and min(self.crop[:2]) >= 0 and min(self.crop[2:]) > 0)):
+            raise ValueError(f"crop must be (x, y, width, height) in pixels, x and y at least 0, width and height "
+                             f"positive, not {self.crop}")
         if not (self.size is None or (len(self.size) == 2 and min(self.size) > 0)):
-            raise ValueError(f"bad size {self.size}")
+            raise ValueError(f"size must be (width, height) in pixels, both positive, not {self.size}")
         if self.trim_idle is not None and not 0 < self.trim_idle < 1:
             raise ValueError(f"trim_idle must be a share between 0 and 1 of a video's largest frame-to-frame change, "
                              f"got {self.trim_idle}")

@@ -226,5 +226,5 @@ def read_trajectories(
         first = frames[0].shape[1:]
         odd = next(i for i, f in enumerate(frames) if f.shape[1:] != first)
         raise VideoError(f"{kept[odd].path}: frames of shape {frames[odd].shape[1:]}, but {kept[0].path} has "
-                         f"{first}; pass a size to resize all")
+                         f"{first}; resize all to one size (fit-ranker --size)")
     return frames, kept, problems

@@ -6,6 +6,8 @@ import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+from sb3_rank2reward.serialization import write_file_atomically
+
 RECORDING_FILE = "recording.json"
 HORIZON_FOLDER = "horizon"  # record-demos' OUT/horizon/SPLIT: the episodes of OUT/SPLIT, run on to the RL horizon
 
@@ -44,8 +46,7 @@ class Recording:
         """Write ``recording.json`` into ``folder``."""
         path = Path(folder) / RECORDING_FILE
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_json(), indent=2))
-        return path
+        return write_file_atomically(path, json.dumps(self.to_json(), indent=2))
 
     @classmethod
     def load(cls, folder: str | Path) -> Recording | None:

@@ -1,0 +1,221 @@
+"""What a command writes never deletes or mixes what was at its ``--out``, and values no run can have are refused
+before any work, in one ``error:`` line."""
+
+import json
+import os
+import stat
+
+import numpy as np
+import pytest
+
+from sb3_rank2reward import Ranker, fit_ranker
+from sb3_rank2reward.cli import main
+from sb3_rank2reward.serialization import write_directory_atomically
+from tests.conftest import ramp_trajectories
+
+
+@pytest.fixture
+def arrays(tmp_path):
+    """A folder of .npy trajectories that fit-ranker reads in a moment."""
+    folder = tmp_path / "arrays"
+    folder.mkdir()
+    for i, trajectory in enumerate(ramp_trajectories()):
+        np.save(folder / f"t{i}.npy", trajectory)
+    return folder
+
+
+def fails(capsys, argv):
+    """Run ``sb3-r2r ARGV``, expect it to fail with one ``error:`` line, and return that line."""
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"sb3-r2r {argv[0]}: error:") and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+def test_fit_ranker_never_replaces_a_folder_that_is_not_a_ranker(arrays, tmp_path, capsys):
+    before = sorted(p.name for p in arrays.iterdir())
+    err = fails(capsys, ["fit-ranker", str(arrays), "--out", str(arrays), "--steps", "5", "--val-fraction", "0"])
+    assert "holds no saved ranker" in err
+    assert sorted(p.name for p in arrays.iterdir()) == before, "the input is untouched"
+    ranker = tmp_path / "ranker"
+    fit = ["fit-ranker", str(arrays), "--out", str(ranker), "--steps", "5", "--val-fraction", "0"]
+    assert main(fit) == 0
+    assert main(fit) == 0, "an earlier ranker is replaced by the new one"
+    assert main(["eval-ranker", str(ranker), str(arrays)]) == 0  # writes ranker/eval
+    assert "holds the folder eval/" in fails(capsys, fit)
+    assert (ranker / "eval" / "summary.json").is_file()
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    assert "is a file, not a folder" in fails(capsys, ["fit-ranker", str(arrays), "--out", str(afile / "sub")])
+
+
+def test_eval_ranker_writes_only_where_an_evaluation_or_nothing_was(arrays, tmp_path, capsys):
+    ranker = tmp_path / "ranker"
+    assert main(["fit-ranker", str(arrays), "--out", str(ranker), "--steps", "5", "--val-fraction", "0"]) == 0
+    for out in (ranker, arrays):
+        before = sorted(p.name for p in out.iterdir())
+        err = fails(capsys, ["eval-ranker", str(ranker), str(arrays), "--out", str(out)])
+        assert "which writing a ranker evaluation there would delete" in err
+        assert sorted(p.name for p in out.iterdir()) == before
+    evaluation = ["eval-ranker", str(ranker), str(arrays), "--out", str(tmp_path / "eval")]
+    assert main(evaluation) == 0
+    assert main(evaluation) == 0, "an earlier evaluation is replaced"
+    assert sorted(p.name for p in (tmp_path / "eval").iterdir()) == ["curves.png", "summary.json"]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == [], "no temporary folder is left"
+
+
+def test_saving_a_ranker_refuses_a_foreign_folder_and_keeps_it(tmp_path):
+    ranker, _ = fit_ranker(ramp_trajectories(), n_steps=5, progress_bar=False)
+    videos = tmp_path / "videos"
+    videos.mkdir()
+    (videos / "clip.mp4").write_bytes(b"precious")
+    with pytest.raises(FileExistsError, match="holds no saved ranker"):
+        ranker.save(videos)
+    assert (videos / "clip.mp4").read_bytes() == b"precious"
+    ranker.save(tmp_path / "empty")  # absent, or empty: fine
+    (tmp_path / "empty2").mkdir()
+    ranker.save(tmp_path / "empty2")
+    assert Ranker.load(tmp_path / "empty2").spec == ranker.spec
+
+
+def test_written_folders_get_the_permissions_of_a_new_folder(tmp_path):
+    mask = os.umask(0o022)
+    try:
+        write_directory_atomically(tmp_path / "out", lambda folder: (folder / "a").write_text("x"))
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755, "not mkdtemp's private 0o700"
+
+
+@pytest.mark.parametrize("config, message", [
+    ([1, 2], "is not a saved ranker's config"),
+    ({"kind": "ranker", "format_version": 1, "config": None}, "is not a saved ranker's config"),
+    ({"kind": "ranker", "format_version": 1, "config": {}}, "not a ranker's settings (KeyError"),
+])
+def test_a_malformed_ranker_config_is_named(tmp_path, config, message):
+    ranker, _ = fit_ranker(ramp_trajectories(), n_steps=5, progress_bar=False)
+    ranker.save(tmp_path / "r")
+    (tmp_path / "r" / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=r"config\.json") as error:
+        Ranker.load(tmp_path / "r")
+    assert message in str(error.value)
+
+
+def test_record_demos_refuses_a_folder_that_holds_a_recording(tmp_path, capsys):
+    out = tmp_path / "videos"
+    out.mkdir()
+    (out / "recording.json").write_text("{}")
+    err = fails(capsys, ["record-demos", "--env", "pendulum", "--episodes", "2", "--out", str(out)])
+    assert "holds a recording already (recording.json)" in err
+    assert [p.name for p in out.iterdir()] == ["recording.json"]
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--episodes", "0"], "--episodes must be at least 1, not 0"),
+    (["--episodes", "-2"], "--episodes must be at least 1"),
+    (["--test-fraction", "1.5"], "--test-fraction must lie in [0, 1), not 1.5"),
+    (["--test-fraction", "-0.5"], "--test-fraction must lie in [0, 1)"),
+    (["--episodes", "1", "--test-fraction", "0.8"], "leaves none to train on"),
+    (["--video-fps", "0"], "--video-fps must be positive"),
+    (["--size", "0"], "--size must be positive"),
+])
+def test_record_demos_refuses_counts_no_recording_can_have(tmp_path, capsys, options, message):
+    out = tmp_path / "videos"
+    assert message in fails(capsys, ["record-demos", "--env", "pendulum", "--out", str(out), *options])
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--threads", "-1"], "--threads must be at least 1"),
+    (["--checkpoint-every", "0"], "checkpoint_every must be positive, not 0"),
+])
+def test_fit_ranker_refuses_values_no_fit_can_have(arrays, tmp_path, capsys, options, message):
+    assert message in fails(capsys, ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", *options])
+    assert not (tmp_path / "r").exists()
+
+
+def test_an_interrupted_fit_is_resumed_or_refused_never_deleted(arrays, tmp_path, capsys, monkeypatch):
+    import sb3_rank2reward.ranker as ranker_module
+
+    original = ranker_module.save_fit_checkpoint
+
+    def save_then_stop(path, state):
+        original(path, state)
+        raise KeyboardInterrupt  # killed right after the first checkpoint
+
+    fit = ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "10", "--checkpoint-every", "4"]
+    monkeypatch.setattr(ranker_module, "save_fit_checkpoint", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        main(fit)
+    monkeypatch.undo()
+    checkpoint = tmp_path / ".r.checkpoint.pt"
+    saved = checkpoint.read_bytes()
+    assert "holds an interrupted fit" in fails(capsys, fit)
+    assert checkpoint.read_bytes() == saved, "the interrupted fit's state is kept"
+    assert main([*fit, "--resume"]) == 0
+    assert not checkpoint.exists() and Ranker.load(tmp_path / "r").spec.shape == (3,)
+
+
+def test_eval_ranker_refuses_a_frame_store(arrays, tmp_path, capsys):
+    ranker = tmp_path / "ranker"
+    assert main(["fit-ranker", str(arrays), "--out", str(ranker), "--steps", "5", "--val-fraction", "0"]) == 0
+    store = tmp_path / "store"
+    store.mkdir()
+    (store / "index.json").write_text("{}")
+    assert "is a frame store: eval-ranker reads videos or arrays" in fails(capsys, ["eval-ranker", str(ranker),
+                                                                                    str(store)])
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--val-fraction", "2"], "--val-fraction) must lie in [0, 1), not 2.0"),
+    (["--size", "0"], "size must be (width, height) in pixels, both positive, not (0, 0)"),
+    (["--crop", "-5", "-5", "10", "10"], "x and y at least 0"),
+    (["--encoder", "enc.pt", "--encoder-arch", "{bad"], "--encoder-arch is not JSON"),
+])
+def test_fit_ranker_names_the_option_at_fault(arrays, tmp_path, capsys, options, message):
+    videos = tmp_path / "videos"  # preprocessing options are read for videos only
+    videos.mkdir()
+    source = arrays if options[0] == "--val-fraction" else videos
+    assert message in fails(capsys, ["fit-ranker", str(source), "--out", str(tmp_path / "r"), *options])
+
+
+@pytest.mark.parametrize("option", ["--steps", "--demos", "--eval-episodes"])
+def test_demo_refuses_counts_before_running_anything(capsys, option):
+    assert f"{option} must be at least 1, not 0" in fails(capsys, ["demo", option, "0"])
+
+
+def test_a_missing_env_module_is_one_error_also_when_the_folder_is_on_the_path(tmp_path, monkeypatch):
+    from sb3_rank2reward.training.envs import import_env_module
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))  # as under python -m, which puts the current folder first
+    with pytest.raises(ValueError, match="no module 'no_such_module_r2r' on the Python path or in the current"):
+        import_env_module("no_such_module_r2r:Task-v0")
+
+
+@pytest.mark.parametrize("form", ["npz", "npy", "folder"])
+def test_arrays_larger_than_memory_are_refused_before_loading(tmp_path, capsys, monkeypatch, form):
+    import sb3_rank2reward.data as data
+
+    trajectories = [np.zeros((1000, 64), np.float32) for _ in range(4)]  # 1 MiB in all
+    if form == "npz":
+        source = tmp_path / "demos.npz"
+        np.savez(source, *trajectories)
+    elif form == "npy":
+        source = tmp_path / "demos.npy"
+        np.save(source, np.stack(trajectories))
+    else:
+        source = tmp_path / "demos"
+        source.mkdir()
+        for i, trajectory in enumerate(trajectories):
+            np.save(source / f"t{i}.npy", trajectory)
+    monkeypatch.setattr(data, "available_memory", lambda: 2**20)  # 0.8 MiB may be used
+    loads = []
+    monkeypatch.setattr(data, "_load_npy", lambda path: loads.append(path))
+    assert "its arrays need 0.00 GiB, more than the 0.00 GiB (80%)" in fails(
+        capsys, ["fit-ranker", str(source), "--out", str(tmp_path / "r")])
+    assert loads == [], "nothing was loaded"
+    monkeypatch.setattr(data, "available_memory", lambda: 2**30)
+    monkeypatch.undo()
+    assert sum(len(t) for t in data.load_trajectory_arrays(source)) == 4000
