@@ -16,7 +16,7 @@ import numpy as np
 from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.video import Recording, natural_key, read_trajectories
-from sb3_rank2reward.video.memory import available_memory, gib
+from sb3_rank2reward.video.memory import USABLE_SHARE, available_memory, gib
 from sb3_rank2reward.video.recording import HORIZON_FOLDER
 
 Trajectories = Sequence[np.ndarray] | Sequence[Mapping[str, np.ndarray]]
@@ -143,11 +143,12 @@ def _npz_bytes(path: Path) -> int:
 
 
 def _check_fits_in_memory(path: Path, n_bytes: int) -> None:
-    """Refuse arrays larger than 80% of the memory this process can still allocate, before loading any."""
-    limit = 0.8 * available_memory()
+    """Refuse arrays larger than the usable share of the memory this process can still allocate, before loading."""
+    limit = USABLE_SHARE * available_memory()
     if n_bytes > limit:
-        raise ValueError(f"{path}: its arrays need {gib(n_bytes)}, more than the {gib(limit)} (80%) of the memory "
-                         "available; train from a subset, or from videos through a frame store")
+        raise ValueError(f"{path}: its arrays need {gib(n_bytes)}, more than the {gib(limit)} "
+                         f"({USABLE_SHARE:.0%}) of the memory available; train from a subset, or from videos "
+                         "through a frame store")
 
 
 def _load_npy(path: Path) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
@@ -115,18 +116,21 @@ class RewardModel(nn.Module):
         encoder = None if self.input_encoder is None else self.input_encoder.config.to_json()
         return {"frame_preprocessing": self.frame_preprocessing, "input_encoder": encoder}
 
-    def save(self, path: str | os.PathLike, extra_files: dict[str, Any] | None = None) -> Path:
+    def save(self, path: str | os.PathLike, extra_files: dict[str, Any] | None = None,
+             replaces: Collection[str] = ()) -> Path:
         """
         Save to a directory (``config.json`` + ``weights.pt``), atomically.
 
-        :param path: the directory; replaced if it exists
+        :param path: the directory; an existing one is replaced only if it is an earlier save of this kind, holding
+            no file but those this save writes or ``replaces`` names (else ``FileExistsError``, nothing changed)
         :param extra_files: more files to write with it, ``{name: bytes or JSON data}``, e.g. metrics or plots
+        :param replaces: files an earlier save there may hold beyond this one's (paths relative to ``path``)
         """
         config = {"network": self.config.to_json(), **self.extra_config()}
         files = dict(extra_files or {})
         if self.input_encoder is not None:
             files[ENCODER_FILE] = self.input_encoder.weights
-        return save_model_dir(path, self.kind, config, self.state_dict(), files)
+        return save_model_dir(path, self.kind, config, self.state_dict(), files, replaces={ENCODER_FILE, *replaces})
 
     @classmethod
     def from_config(cls: type[SelfRewardModel], config: dict[str, Any]) -> SelfRewardModel:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import secrets
 import shutil
 import tempfile
 from collections.abc import Callable, Collection
@@ -26,16 +28,37 @@ def write_file_atomically(path: str | os.PathLike, data: bytes | str) -> Path:
     :param data: its contents (``str`` is written as UTF-8)
     """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
+    handle, name = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as file:
+            file.write(data.encode() if isinstance(data, str) else data)
+        os.chmod(name, 0o666 & ~_umask())  # mkstemp makes it private; the file gets a new file's permissions
+        os.replace(name, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(name)
+        raise
     return path
 
 
 def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    """This process's umask, read without changing it (``os.umask`` would, for a moment, for every thread)."""
+    with contextlib.suppress(OSError, ValueError), open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    return 0o022
+
+
+def _new_folder(parent: Path, prefix: str) -> Path:
+    """A new, uniquely named folder in ``parent``, with a new folder's permissions (``mkdtemp``'s are private)."""
+    while True:
+        folder = parent / f"{prefix}{secrets.token_hex(6)}"
+        try:
+            folder.mkdir()
+            return folder
+        except FileExistsError:
+            continue
 
 
 def _check_parents(path: Path, what: str) -> None:
@@ -50,7 +73,8 @@ def _check_parents(path: Path, what: str) -> None:
 def check_replaceable(path: str | os.PathLike, names: Collection[str], what: str) -> None:
     """
     Refuse to replace ``path`` with a new ``what`` if anything but ``names`` would be lost: ``path`` must be
-    absent, or a folder holding nothing but entries named in ``names`` (an earlier ``what``, or nothing).
+    absent, or a folder whose files all have names in ``names`` (paths relative to ``path``, such as
+    ``"eval/summary.json"``): an earlier ``what``, or nothing.
 
     >>> import tempfile; folder = Path(tempfile.mkdtemp())
     >>> check_replaceable(folder / "eval", {"summary.json"}, "ranker evaluation")   # absent: fine
@@ -61,42 +85,42 @@ def check_replaceable(path: str | os.PathLike, names: Collection[str], what: str
     FileExistsError: ... holds notes.txt, which writing a ranker evaluation there would delete: ...
 
     :param path: where the new folder goes
-    :param names: the entries (files and folders) that an earlier ``what`` there holds
+    :param names: the files an earlier ``what`` there may hold, relative to ``path``
     :param what: what is written there, for the message (``"ranker evaluation"``)
     """
     path = Path(path)
     _check_parents(path, what)
     if not path.exists():
         return
-    foreign = sorted(entry.name for entry in path.iterdir() if entry.name not in names)
+    foreign = sorted({file.relative_to(path).parts[0] + ("/" if file.parent != path else "")
+                      for file in path.rglob("*")
+                      if not file.is_dir() and file.relative_to(path).as_posix() not in names})
     if foreign:
         listed = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
         raise FileExistsError(f"{path} holds {listed}, which writing a {what} there would delete: choose another "
                               "folder, or remove it")
 
 
-def check_model_dir_replaceable(path: str | os.PathLike, kind: str) -> None:
+def check_model_dir_replaceable(path: str | os.PathLike, kind: str, names: Collection[str]) -> None:
     """
-    Refuse to replace ``path`` with a saved ``kind`` unless it is absent, empty, or an earlier saved ``kind``
-    (its ``config.json`` says so) holding files only: a folder of videos, or a ranker with an ``eval/`` folder
-    in it, is not replaced.
+    Refuse to save a ``kind`` at ``path`` unless it is absent, empty, or an earlier saved ``kind`` (its
+    ``config.json`` says so) holding files named in ``names`` only (see :func:`check_replaceable`).
 
     :param path: the model directory to write
     :param kind: ``"ranker"`` or ``"discriminator"``
+    :param names: the files an earlier save there may hold (besides ``config.json`` and ``weights.pt``)
     """
     path = Path(path)
-    _check_parents(path, kind)
-    if not path.exists() or not any(path.iterdir()):
-        return
-    try:
-        saved_kind = json.loads((path / CONFIG_FILE).read_text()).get("kind")
-    except (OSError, ValueError, AttributeError):
-        saved_kind = None
-    folders = sorted(entry.name for entry in path.iterdir() if entry.is_dir())
-    if saved_kind != kind or folders:
-        found = f"the folder {folders[0]}/" if saved_kind == kind else f"no saved {kind}"
-        raise FileExistsError(f"{path} holds {found}: saving a {kind} there would delete what it holds; choose "
-                              "another folder, or remove it")
+    config = path / CONFIG_FILE
+    if config.is_file():
+        try:
+            saved_kind = json.loads(config.read_text()).get("kind")
+        except (OSError, ValueError, AttributeError):
+            saved_kind = None
+        if saved_kind != kind:
+            raise FileExistsError(f"{path} holds no saved {kind} ({config} says {saved_kind!r}): saving a {kind} "
+                                  "there would delete it; choose another folder, or remove it")
+    check_replaceable(path, {CONFIG_FILE, WEIGHTS_FILE, *names}, kind)
 
 
 def write_directory_atomically(path: str | os.PathLike, fill: Callable[[Path], None],
@@ -109,23 +133,29 @@ def write_directory_atomically(path: str | os.PathLike, fill: Callable[[Path], N
 
     :param path: the directory to create or replace
     :param fill: writes the directory's contents into the folder it is given
-    :param check: for a path a user chose, raises if what is at ``path`` must not be replaced (e.g.
-        :func:`check_replaceable`); called before ``fill`` and again before the replacement. ``None`` for folders
-        the caller owns (a run's checkpoint), which are replaced whatever they hold
+    :param check: for a path a user chose, raises ``FileExistsError`` if what is at ``path`` must not be replaced
+        (e.g. :func:`check_replaceable`). It is called before ``fill``, and again after it: if something that
+        must not be replaced appeared meanwhile, the new directory is kept beside ``path`` under another name,
+        which the error gives. ``None`` for folders the caller owns (a run's checkpoint), replaced whatever
+        they hold
     :return: the final path
     """
     path = Path(path)
     if check is not None:
         check(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    tmp = _new_folder(path.parent, f".{path.name}.tmp-")
     try:
         fill(tmp)
         if check is not None:
-            check(path)
-        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; the folder gets a new folder's permissions
+            try:
+                check(path)
+            except FileExistsError as error:
+                kept = _new_folder(path.parent, f"{path.name}.unsaved-")
+                os.replace(tmp, kept)  # what was just made is not thrown away
+                raise FileExistsError(f"{error}; the new one is kept in {kept}") from error
         if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
+            old = _new_folder(path.parent, f".{path.name}.old-")
             os.replace(path, old / path.name)
             os.replace(tmp, path)
             shutil.rmtree(old)
@@ -143,16 +173,18 @@ def save_model_dir(
     config: dict[str, Any],
     state_dict: dict,
     extra_files: dict[str, Any] | None = None,
+    replaces: Collection[str] = (),
 ) -> Path:
     """
     Save a network as ``config.json`` + ``weights.pt`` (a plain state dict of tensors).
 
-    :param path: target directory; an existing one is replaced only if it is an earlier save (see
-        :func:`check_model_dir_replaceable`)
+    :param path: target directory; an existing one is replaced only if it is an earlier save of this kind whose
+        files are all among those this save writes or ``replaces`` names (see :func:`check_model_dir_replaceable`)
     :param kind: what the network is (``"ranker"``, ``"discriminator"``), checked on load
     :param config: JSON-serialisable description from which the network can be rebuilt
     :param state_dict: the network's tensors
     :param extra_files: more files to write in the same atomic step, ``{file name: bytes or JSON-serialisable data}``
+    :param replaces: files an earlier save at ``path`` may hold beyond this one's, e.g. a command's outputs
     """
 
     def fill(folder: Path) -> None:
@@ -165,7 +197,8 @@ def save_model_dir(
             else:
                 (folder / name).write_text(json.dumps(data, indent=2))
 
-    return write_directory_atomically(path, fill, check=lambda folder: check_model_dir_replaceable(folder, kind))
+    names = {*(extra_files or {}), *replaces}
+    return write_directory_atomically(path, fill, check=lambda folder: check_model_dir_replaceable(folder, kind, names))
 
 
 def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:

@@ -24,6 +24,7 @@ current reward. See ``docs/zoo.md``.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,8 @@ from sb3_rank2reward.data import is_array_input, load_trajectory_arrays, read_ex
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.serialization import check_model_dir_replaceable
+from sb3_rank2reward.video.encoders import ENCODER_FILE
 from sb3_rank2reward.wrappers import Rank2RewardWrapper
 
 
@@ -126,6 +129,8 @@ class ZooDiscriminatorCallback(DiscriminatorCallback):
         # None for videos: _init_callback reads them, once the networks' preprocessing is known
         super().__init__(arrays, **kwargs)  # type: ignore[arg-type]
         self.save_dir = None if save_dir is None else expand_path(save_dir)
+        if self.save_dir is not None:  # refused now, not after the training
+            check_model_dir_replaceable(self.save_dir, "discriminator", (ENCODER_FILE,))
 
     def _init_callback(self) -> None:
         if self.expert_source is None:  # videos: read now, with the preprocessing the reward's networks expect
@@ -139,4 +144,7 @@ class ZooDiscriminatorCallback(DiscriminatorCallback):
 
     def _on_training_end(self) -> None:
         if self.save_dir is not None and self.link is not None and self.reward_fn.disc is not None:
-            self.reward_fn.disc.save(self.save_dir)
+            try:
+                self.reward_fn.disc.save(self.save_dir)
+            except FileExistsError as error:  # something appeared there during training: D is kept elsewhere
+                warnings.warn(str(error), stacklevel=2)  # raising here would lose the agent rl-zoo3 saves next

@@ -4,13 +4,14 @@ before any work, in one ``error:`` line."""
 import json
 import os
 import stat
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from sb3_rank2reward import Ranker, fit_ranker
+from sb3_rank2reward import Discriminator, Ranker, fit_ranker
 from sb3_rank2reward.cli import main
-from sb3_rank2reward.serialization import write_directory_atomically
+from sb3_rank2reward.serialization import check_replaceable, write_directory_atomically, write_file_atomically
 from tests.conftest import ramp_trajectories
 
 
@@ -36,15 +37,18 @@ def fails(capsys, argv):
 def test_fit_ranker_never_replaces_a_folder_that_is_not_a_ranker(arrays, tmp_path, capsys):
     before = sorted(p.name for p in arrays.iterdir())
     err = fails(capsys, ["fit-ranker", str(arrays), "--out", str(arrays), "--steps", "5", "--val-fraction", "0"])
-    assert "holds no saved ranker" in err
+    assert "holds t0.npy, t1.npy, t2.npy and 5 more, which writing a ranker there would delete" in err
     assert sorted(p.name for p in arrays.iterdir()) == before, "the input is untouched"
     ranker = tmp_path / "ranker"
     fit = ["fit-ranker", str(arrays), "--out", str(ranker), "--steps", "5", "--val-fraction", "0"]
     assert main(fit) == 0
     assert main(fit) == 0, "an earlier ranker is replaced by the new one"
     assert main(["eval-ranker", str(ranker), str(arrays)]) == 0  # writes ranker/eval
-    assert "holds the folder eval/" in fails(capsys, fit)
-    assert (ranker / "eval" / "summary.json").is_file()
+    assert main(fit) == 0, "a refit replaces the evaluation of the ranker it replaces"
+    assert not (ranker / "eval").exists()
+    (ranker / "notes.md").write_text("mine")
+    assert "holds notes.md, which writing a ranker there would delete" in fails(capsys, fit)
+    assert (ranker / "notes.md").read_text() == "mine"
     afile = tmp_path / "afile"
     afile.write_text("mine")
     assert "is a file, not a folder" in fails(capsys, ["fit-ranker", str(arrays), "--out", str(afile / "sub")])
@@ -70,7 +74,7 @@ def test_saving_a_ranker_refuses_a_foreign_folder_and_keeps_it(tmp_path):
     videos = tmp_path / "videos"
     videos.mkdir()
     (videos / "clip.mp4").write_bytes(b"precious")
-    with pytest.raises(FileExistsError, match="holds no saved ranker"):
+    with pytest.raises(FileExistsError, match=r"holds clip\.mp4, which writing a ranker there would delete"):
         ranker.save(videos)
     assert (videos / "clip.mp4").read_bytes() == b"precious"
     ranker.save(tmp_path / "empty")  # absent, or empty: fine
@@ -79,13 +83,39 @@ def test_saving_a_ranker_refuses_a_foreign_folder_and_keeps_it(tmp_path):
     assert Ranker.load(tmp_path / "empty2").spec == ranker.spec
 
 
-def test_written_folders_get_the_permissions_of_a_new_folder(tmp_path):
+def test_written_folders_and_files_get_the_permissions_of_new_ones(tmp_path):
     mask = os.umask(0o022)
     try:
         write_directory_atomically(tmp_path / "out", lambda folder: (folder / "a").write_text("x"))
+        write_file_atomically(tmp_path / "file.json", "{}")
     finally:
         os.umask(mask)
     assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755, "not mkdtemp's private 0o700"
+    assert stat.S_IMODE((tmp_path / "file.json").stat().st_mode) == 0o644, "not mkstemp's private 0o600"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.json", "out"]
+
+
+def test_what_appears_during_a_write_is_kept_and_so_is_the_new_folder(tmp_path):
+    target = tmp_path / "eval"
+
+    def fill(folder):
+        (folder / "summary.json").write_text("new")
+        target.mkdir()
+        (target / "mine.txt").write_text("appeared meanwhile")  # e.g. another process writing there
+
+    with pytest.raises(FileExistsError, match=r"holds mine\.txt, .*; the new one is kept in .*eval\.unsaved-") as error:
+        write_directory_atomically(target, fill, check=lambda p: check_replaceable(p, {"summary.json"}, "evaluation"))
+    kept = Path(str(error.value).rsplit("kept in ", 1)[1])
+    assert (kept / "summary.json").read_text() == "new" and (target / "mine.txt").read_text() == "appeared meanwhile"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "no temporary folder is left"
+
+
+def test_a_saved_model_of_another_kind_is_not_replaced(tmp_path):
+    ranker, _ = fit_ranker(ramp_trajectories(), n_steps=5, progress_bar=False)
+    ranker.save(tmp_path / "r")
+    with pytest.raises(FileExistsError, match="holds no saved discriminator"):
+        Discriminator.like(ranker).save(tmp_path / "r")
+    assert Ranker.load(tmp_path / "r").spec == ranker.spec
 
 
 @pytest.mark.parametrize("config, message", [
@@ -116,6 +146,7 @@ def test_record_demos_refuses_a_folder_that_holds_a_recording(tmp_path, capsys):
     (["--episodes", "-2"], "--episodes must be at least 1"),
     (["--test-fraction", "1.5"], "--test-fraction must lie in [0, 1), not 1.5"),
     (["--test-fraction", "-0.5"], "--test-fraction must lie in [0, 1)"),
+    (["--test-fraction", "nan"], "--test-fraction must lie in [0, 1), not nan"),
     (["--episodes", "1", "--test-fraction", "0.8"], "leaves none to train on"),
     (["--video-fps", "0"], "--video-fps must be positive"),
     (["--size", "0"], "--size must be positive"),

@@ -282,3 +282,21 @@ def test_train_refuses_values_no_run_can_have(state_ranker, tmp_path, capsys, op
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1 and err.startswith("sb3-r2r train: error:")
     assert not out.exists()
+
+
+def test_two_new_runs_into_one_folder_do_not_mix(state_ranker, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    config = TrainConfig(env="Pendulum-v1", ranker=str(state_ranker), out=str(out), steps=120, learning_starts=60,
+                         eval_freq=120, eval_episodes=1, max_episode_steps=40, verbose=0)
+    real_new_model = TrainingRun._new_model
+
+    def other_run_starts_meanwhile(self):
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text('{"env": "other"}')  # the other run wrote its config after our check
+        return real_new_model(self)
+
+    monkeypatch.setattr(TrainingRun, "_new_model", other_run_starts_meanwhile)
+    with pytest.raises(ValueError, match="another run started there meanwhile"):
+        TrainingRun(config)
+    assert json.loads((out / "config.json").read_text()) == {"env": "other"}, "the other run's config stays"
+    assert sorted(p.name for p in out.iterdir()) == ["config.json"]

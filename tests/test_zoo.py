@@ -144,3 +144,14 @@ def test_wrapper_loads_saved_models_and_checks_paths(saved, monkeypatch):
         ZooDiscriminatorCallback(str(saved / "missing"))
     callback = ZooDiscriminatorCallback("${R2R_ZOO_TEST}/demos", train_freq=100)
     assert len(callback.expert_source) == 4 and callback.train_freq == 100
+
+
+def test_a_save_dir_that_would_lose_files_is_refused_before_training(tmp_path):
+    from sb3_rank2reward.experts import collect_pendulum_demos
+    from sb3_rank2reward.zoo import ZooDiscriminatorCallback
+
+    np.savez(tmp_path / "demos.npz", *collect_pendulum_demos(2, seed=0)["states"])
+    (tmp_path / "videos").mkdir()
+    (tmp_path / "videos" / "clip.mp4").write_bytes(b"precious")
+    with pytest.raises(FileExistsError, match=r"holds clip\.mp4"):
+        ZooDiscriminatorCallback(str(tmp_path / "demos.npz"), save_dir=str(tmp_path / "videos"))

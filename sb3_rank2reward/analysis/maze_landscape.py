@@ -20,6 +20,7 @@ from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.envs.maze import TwoWallMazeEnv
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.serialization import write_file_atomically
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -233,7 +234,4 @@ def save_png(figure: Figure, path: str | Path) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(figure_png(figure))
-    tmp.replace(path)
-    return path
+    return write_file_atomically(path, figure_png(figure))

@@ -82,12 +82,11 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
 
 def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
     """Refuse, before anything is recorded, counts no recording can have and an ``--out`` with a recording."""
-    n_test = round(args.test_fraction * args.episodes)
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, not {args.episodes}")
-    if not 0 <= args.test_fraction < 1:
+    if not 0 <= args.test_fraction < 1:  # nan too
         raise ValueError(f"--test-fraction must lie in [0, 1), not {args.test_fraction}")
-    if args.episodes - n_test < 1:
+    if args.episodes - round(args.test_fraction * args.episodes) < 1:
         raise ValueError(f"--test-fraction {args.test_fraction} of {args.episodes} episodes leaves none to train on")
     for name in ("size", "video_fps"):
         if not getattr(args, name) > 0:

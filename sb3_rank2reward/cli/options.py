@@ -17,11 +17,21 @@ import numpy as np
 import torch
 
 from sb3_rank2reward.video import FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
+from sb3_rank2reward.video.encoders import ENCODER_FILE
 from sb3_rank2reward.video.memory import with_default_size
+from sb3_rank2reward.video.recording import RECORDING_FILE
 
 _PARAM = re.compile(r"^\s*:param (\w+):\s*(.*)$")
 _FIELD = re.compile(r"^:\w+(\s+\w+)?:(\s|$)")  # :return:, :raises X: (not roles such as :class:`X`)
 _ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]+\.)?([\w]+)`")  # :class:`~a.b.C` -> C
+
+
+EVAL_FILES = ("summary.json", "curves.png")
+"""What ``eval-ranker`` writes into its folder (by default ``RANKER/eval``)."""
+RANKER_DIR_FILES = ("metrics.json", RECORDING_FILE, "val_curves.png", ENCODER_FILE,
+                    *(f"eval/{name}" for name in EVAL_FILES))
+"""What ``fit-ranker`` and ``eval-ranker`` write into a ranker directory besides its weights: a refit replaces
+them (the evaluation is of the ranker replaced), and nothing else."""
 
 
 def set_torch_threads(threads: int | None) -> None:

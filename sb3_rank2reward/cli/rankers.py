@@ -11,6 +11,8 @@ from pathlib import Path
 
 from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
 from sb3_rank2reward.cli.options import (
+    EVAL_FILES,
+    RANKER_DIR_FILES,
     add_preprocessing_options,
     encoder_from_args,
     preprocessing_from_args,
@@ -25,9 +27,6 @@ from sb3_rank2reward.serialization import check_model_dir_replaceable, check_rep
 from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
 from sb3_rank2reward.video.sources import VIDEO_SUFFIXES
 
-EVAL_FILES = ("summary.json", "curves.png")
-"""What ``eval-ranker`` writes into its folder."""
-
 
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
     """``sb3-r2r fit-ranker``: a ranker from videos or arrays."""
@@ -35,10 +34,10 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     path, out = Path(args.input), Path(args.out)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
-    check_model_dir_replaceable(out, "ranker")  # before the training, not after it
-    checkpoint = fit_checkpoint(out, args.resume)
     if is_store(path):
         return cmd_fit_ranker_store(args)
+    check_model_dir_replaceable(out, "ranker", RANKER_DIR_FILES)  # before the training, not after it
+    checkpoint = fit_checkpoint(out, args.resume)
     if launched_by_torchrun():
         raise ValueError(f"{path}: data-parallel fit-ranker reads a frame store; make one first with "
                          "sb3-r2r index-videos")
@@ -78,7 +77,7 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     if val_idx and preprocessing is not None:
         curves = reward_curves(ranker, [trajectories[i] for i in val_idx], [names[i] for i in val_idx])
         files["val_curves.png"] = plot_reward_curves(curves, title="held-out videos")
-    ranker.save(out, extra_files=files)
+    ranker.save(out, extra_files=files, replaces=RANKER_DIR_FILES)
     summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos", "input",
                                                              "input_absolute", "input_trajectories", "videos")}
     print(json.dumps(summary, indent=2))

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
 from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
 from sb3_rank2reward.cli.options import (
+    RANKER_DIR_FILES,
     add_preprocessing_options,
     encoder_from_args,
     preprocessing_from_args,
@@ -31,16 +33,17 @@ def is_store(path: Path) -> bool:
     return path.is_dir() and (path / INDEX_FILE).is_file()
 
 
-def fit_checkpoint(out: Path, resume: bool) -> Path:
+def fit_checkpoint(out: Path, resume: bool, check: bool = True) -> Path:
     """
     Where ``fit-ranker --out OUT`` keeps its training state; one left by an interrupted fit is continued with
     ``--resume`` and otherwise refused, never deleted.
 
     :param out: the ranker directory to write
     :param resume: ``--resume`` was given
+    :param check: refuse an interrupted fit's state without ``--resume`` (the process that writes it does)
     """
     checkpoint = out.with_name(f".{out.name}.checkpoint.pt")
-    if checkpoint.exists() and not resume:
+    if check and checkpoint.exists() and not resume:
         raise FileExistsError(f"{checkpoint} holds an interrupted fit of {out}: pass --resume to continue it, or "
                               "remove it to start again")
     return checkpoint
@@ -89,8 +92,10 @@ def _open_input(args: argparse.Namespace, info: DistInfo) -> tuple[FrameStore, F
 def cmd_fit_ranker_store(args: argparse.Namespace) -> int:
     """``sb3-r2r fit-ranker STORE``: train from a store; data-parallel when started by ``torchrun``."""
     set_torch_threads(args.threads)
-    check_model_dir_replaceable(args.out, "ranker")  # before the training, not after it
-    checkpoint = fit_checkpoint(Path(args.out), args.resume)
+    writes = int(os.environ.get("RANK", "0")) == 0  # rank 0 writes the ranker; others may see another disk
+    if writes:
+        check_model_dir_replaceable(args.out, "ranker", RANKER_DIR_FILES)  # before the training, not after it
+    checkpoint = fit_checkpoint(Path(args.out), args.resume, check=writes)
     info = init_distributed(args.dist_timeout, device=None if args.device == "auto" else args.device)
     try:
         store, encoder = _open_input(args, info)
@@ -115,7 +120,7 @@ def cmd_fit_ranker_store(args: argparse.Namespace) -> int:
         if val_idx:
             curves = reward_curves(ranker, LazyTrajectories(store, val_idx), [names[i] for i in val_idx])
             files["val_curves.png"] = plot_reward_curves(curves, title="held-out videos")
-        ranker.save(out, extra_files=files)  # rank 0 only, atomically
+        ranker.save(out, extra_files=files, replaces=RANKER_DIR_FILES)  # rank 0 only, atomically
         summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos", "input")}
         print(json.dumps(summary, indent=2))
         print(f"wrote {out}")

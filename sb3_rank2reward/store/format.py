@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_rank2reward.serialization import write_file_atomically
+
 INDEX_FILE = "index.json"
 STORE_FORMAT = "sb3-r2r-store"
 STORE_VERSION = 1
@@ -109,9 +111,7 @@ def read_index(root: Path) -> dict[str, Any]:
 
 def write_index(root: Path, index: dict[str, Any]) -> None:
     """Write ``index.json`` atomically (a temporary file, then a rename)."""
-    tmp = root / f".{INDEX_FILE}.tmp"
-    tmp.write_text(json.dumps(index, indent=1))
-    os.replace(tmp, root / INDEX_FILE)
+    write_file_atomically(root / INDEX_FILE, json.dumps(index, indent=1))
 
 
 class FrameStore:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_rank2reward.serialization import write_file_atomically
 from sb3_rank2reward.wrappers import ENV_REWARD_KEY, RANKING_KEY, Rank2RewardWrapper
 
 EVAL_COLUMNS = ("timesteps", "success_final", "success_any", "true_return", "true_return_std", "learned_return",
@@ -82,9 +83,7 @@ def write_eval_csv(path: str | Path, rows: list[dict[str, float]]) -> None:
     writer = csv.DictWriter(buffer, fieldnames=EVAL_COLUMNS)
     writer.writeheader()
     writer.writerows({k: row.get(k, math.nan) for k in EVAL_COLUMNS} for row in rows)  # older rows lack some
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(buffer.getvalue())
-    tmp.replace(path)
+    write_file_atomically(path, buffer.getvalue())
 
 
 class SuccessEvalCallback(BaseCallback):

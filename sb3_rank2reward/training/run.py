@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 import warnings
 from collections.abc import Callable
@@ -138,28 +139,28 @@ class TrainingRun:
 
         thunks = [make(i) for i in range(config.n_envs)]
         self.env = CheckedSubprocVecEnv(thunks, name=config.env) if config.vec_env == "subproc" else DummyVecEnv(thunks)
-        self.env.seed(config.seed)
-        # the evaluation env computes the same reward, with the same D: in this process, it is the one trained
-        self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=render,
-                                                  recording=self.recording, max_episode_steps=steps),
-                                    self.reward, config.fixed_horizon, steps)
-        self.checkpoint = self.out / CHECKPOINT_DIR
-        self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
-        self.model = self._load_model() if self.resuming else self._new_model()
-        try:
+        try:  # a run that fails to start closes what it opened and leaves its --out as it was
+            self.env.seed(config.seed)
+            # the evaluation env computes the same reward, with the same D: in this process, it is the one trained
+            self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=render,
+                                                      recording=self.recording, max_episode_steps=steps),
+                                        self.reward, config.fixed_horizon, steps)
+            self.checkpoint = self.out / CHECKPOINT_DIR
+            self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
+            self.model = self._load_model() if self.resuming else self._new_model()
             self.disc_callback = self._disc_callback()  # reads D's expert videos: a bad path fails here
+            if self.model.num_timesteps > config.steps:
+                raise ValueError(f"{self.out} has run {self.model.num_timesteps} steps already: --steps must be at "
+                                 f"least that, not {config.steps}")
+            self._write_config()
         except BaseException:
             self.close()
             raise
-        if self.model.num_timesteps > config.steps:
-            self.close()
-            raise ValueError(f"{self.out} has run {self.model.num_timesteps} steps already: --steps must be at least "
-                             f"that, not {config.steps}")
-        self._write_config()  # last: a run that fails to start leaves its --out as it was
 
     def _check_run_dir(self, resume: bool) -> None:
         saved_file = self.out / CONFIG_FILE
         new = asdict(self.config)
+        self._claims_out = not saved_file.is_file()  # a new run: its config must still be the first one there
         if saved_file.is_file():
             if not resume:
                 raise ValueError(f"{self.out} holds a run already: pass --resume to continue it, or another --out")
@@ -176,7 +177,17 @@ class TrainingRun:
 
     def _write_config(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
-        write_file_atomically(self.out / CONFIG_FILE, json.dumps(asdict(self.config), indent=2))
+        text = json.dumps(asdict(self.config), indent=2)
+        if not self._claims_out:
+            write_file_atomically(self.out / CONFIG_FILE, text)
+            return
+        tmp = write_file_atomically(self.out / f".{CONFIG_FILE}.new-{os.getpid()}", text)
+        try:
+            os.link(tmp, self.out / CONFIG_FILE)  # fails if another run took this --out since the check
+        except FileExistsError as error:
+            raise ValueError(f"{self.out} holds a run already: another run started there meanwhile") from error
+        finally:
+            tmp.unlink()
 
     def _reward(self) -> LearnedReward:
         config = self.config
@@ -296,7 +307,9 @@ class TrainingRun:
         import gc
 
         self.env.close()
-        self.eval_env.close()
+        eval_env = getattr(self, "eval_env", None)  # absent if the run failed to start before making it
+        if eval_env is not None:
+            eval_env.close()
         gc.collect()
 
 
