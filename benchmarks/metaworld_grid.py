@@ -10,7 +10,8 @@ outlive the run folders; checkpoints, logs, videos and rankers stay in --root (o
 `--shard I/N` runs every N-th cell from the I-th (0-based), so N machines (or a job array) share a grid.
 `--queue FILE` runs the cells a file lists, in its order: the committed `benchmarks/metaworld_queue.txt` is the
 grid's plan, so that what runs next survives the machine. Each worker reads the file again before it takes a
-cell, so the plan can be edited while the grid runs.
+cell, so the plan can be edited while the grid runs. `touch ROOT/STOP` lets the running cells finish and starts
+no new one (remove it before the next launch).
 
 A method may carry variants after '+' signs: `rank2reward+frames` is rank2reward with a discriminator that has a
 CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features;
@@ -547,11 +548,17 @@ def next_queued(path: Path, tried: set, args: argparse.Namespace) -> tuple[str, 
     return None
 
 
+STOP_FILE = "STOP"
+"""While ``ROOT/STOP`` exists, queue workers take no new cell: the cells running finish, then the workers end."""
+
+
 def run_queue(path: Path, tried: set, args: argparse.Namespace) -> None:
     """One worker of a queue: take the next cell until none is left (a cell another worker holds is passed over)."""
-    while (cell := next_queued(path, tried, args)) is not None:
+    while not (args.root / STOP_FILE).exists() and (cell := next_queued(path, tried, args)) is not None:
         tried.add(cell)  # shared by the workers of one launch: each cell is tried once, failed or not
         run_cell(*cell, args)
+    if (args.root / STOP_FILE).exists():
+        print(f"{args.root / STOP_FILE} exists: no new cell taken (remove it to go on)", flush=True)
 
 
 def parse_shard(text: str) -> tuple[int, int]:

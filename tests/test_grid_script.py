@@ -128,9 +128,25 @@ def test_a_queue_is_read_again_before_each_cell(grid, tmp_path, monkeypatch):
             queue.write_text("reach-v3 env 0\npush-v3 env 0\n")
 
     monkeypatch.setattr(grid, "run_cell", run_cell)
-    args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1))
+    args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1), root=tmp_path)
     grid.run_queue(queue, set(), args)
     assert ran == [("reach-v3", "env", 0), ("push-v3", "env", 0)]
+
+
+def test_a_stop_file_lets_the_running_cell_finish_and_takes_no_new_one(grid, tmp_path, monkeypatch, capsys):
+    queue = tmp_path / "queue.txt"
+    queue.write_text("reach-v3 env 0\nreach-v3 env 1\n")
+    ran: list[tuple[str, str, int]] = []
+
+    def run_cell(task: str, method: str, seed: int, args) -> None:
+        ran.append((task, method, seed))
+        (tmp_path / grid.STOP_FILE).touch()  # asked to stop while the first cell runs
+
+    monkeypatch.setattr(grid, "run_cell", run_cell)
+    args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1), root=tmp_path)
+    grid.run_queue(queue, set(), args)
+    assert ran == [("reach-v3", "env", 0)]
+    assert "no new cell taken" in capsys.readouterr().out
 
 
 def test_a_queue_passes_over_finished_cells(grid, tmp_path, monkeypatch):
