@@ -92,14 +92,14 @@ def _open_input(args: argparse.Namespace, info: DistInfo) -> tuple[FrameStore, F
 def cmd_fit_ranker_store(args: argparse.Namespace) -> int:
     """``sb3-r2r fit-ranker STORE``: train from a store; data-parallel when started by ``torchrun``."""
     set_torch_threads(args.threads)
+    out = Path(args.out)
     writes = int(os.environ.get("RANK", "0")) == 0  # rank 0 writes the ranker; others may see another disk
     if writes:
-        check_model_dir_replaceable(args.out, "ranker", RANKER_DIR_FILES)  # before the training, not after it
-    checkpoint = fit_checkpoint(Path(args.out), args.resume, check=writes)
+        check_model_dir_replaceable(out, "ranker", RANKER_DIR_FILES)  # before the training, not after it
+    checkpoint = fit_checkpoint(out, args.resume, check=writes)
     info = init_distributed(args.dist_timeout, device=None if args.device == "auto" else args.device)
     try:
         store, encoder = _open_input(args, info)
-        out = Path(args.out)
         names = store.sources
         train_idx, val_idx = split_trajectories(len(store.trajectories), args.val_fraction, args.seed, names)
         ranker, metrics = fit_ranker_from_store(

@@ -117,7 +117,7 @@ class TrainingRun:
     def __init__(self, config: TrainConfig, resume: bool = False) -> None:
         self.config = config
         self.out = Path(config.out)
-        self._check_run_dir(resume)
+        new_run = self._check_run_dir(resume)
         torch.manual_seed(config.seed)
         self.ranker = Ranker.load(config.ranker) if config.ranker else None
         # D's head: as wide as the ranker's (before a split adds the projection to the ranker's head)
@@ -152,16 +152,17 @@ class TrainingRun:
             if self.model.num_timesteps > config.steps:
                 raise ValueError(f"{self.out} has run {self.model.num_timesteps} steps already: --steps must be at "
                                  f"least that, not {config.steps}")
-            self._write_config()
+            self._write_config(new_run)
         except BaseException:
             self.close()
             raise
 
-    def _check_run_dir(self, resume: bool) -> None:
+    def _check_run_dir(self, resume: bool) -> bool:
+        """Refuse an --out this run may not use; ``True`` for a new run (no config there yet)."""
         saved_file = self.out / CONFIG_FILE
         new = asdict(self.config)
-        self._claims_out = not saved_file.is_file()  # a new run: its config must still be the first one there
-        if saved_file.is_file():
+        exists = saved_file.is_file()  # looked at once: a run that starts there after this is caught on writing
+        if exists:
             if not resume:
                 raise ValueError(f"{self.out} holds a run already: pass --resume to continue it, or another --out")
             try:
@@ -174,11 +175,13 @@ class TrainingRun:
             if changed:
                 raise ValueError(f"{self.out}: --resume with different settings: "
                                  + ", ".join(f"{k} {saved.get(k)!r} -> {new[k]!r}" for k in sorted(changed)))
+        return not exists
 
-    def _write_config(self) -> None:
+    def _write_config(self, new_run: bool) -> None:
+        """Write config.json; a new run's must still be the first one there (another run may have started)."""
         self.out.mkdir(parents=True, exist_ok=True)
         text = json.dumps(asdict(self.config), indent=2)
-        if not self._claims_out:
+        if not new_run:
             write_file_atomically(self.out / CONFIG_FILE, text)
             return
         tmp = write_file_atomically(self.out / f".{CONFIG_FILE}.new-{os.getpid()}", text)
