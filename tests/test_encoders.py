@@ -1,5 +1,7 @@
 """Frozen pretrained encoders from local files: eval mode, cached features, shared by ranker and discriminator."""
 
+import logging
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -64,8 +66,21 @@ def test_bad_encoder_files(tmp_path):
     with pytest.raises(FileNotFoundError, match="encoder file not found"):
         FrozenEncoder.from_file(tmp_path / "missing.ts")
     (tmp_path / "bad.ts").write_bytes(b"junk")
-    with pytest.raises(ValueError, match=r"bad\.ts: cannot load a torchscript encoder"):
+    with pytest.raises(ValueError, match=r"bad\.ts: cannot load it as a 'torchscript' encoder"):
         FrozenEncoder.from_file(tmp_path / "bad.ts")
+
+
+@pytest.mark.parametrize("content", ["junk", "state_dict"])
+def test_file_that_is_not_an_export_program(tmp_path, content, capfd, caplog):
+    path = tmp_path / "encoder.pt2"
+    if content == "junk":
+        path.write_bytes(b"junk")
+    else:  # a zip archive too, which torch.export.load opens before it finds no program
+        torch.save(TinyEncoder().state_dict(), path)
+    with pytest.raises(ValueError, match=r"encoder\.pt2: cannot load it as a 'export' encoder \(not a torch\.export"):
+        FrozenEncoder.from_file(path, kind="export")
+    assert "Traceback" not in capfd.readouterr().err + caplog.text, "torch's logged traceback is muted"
+    assert logging.getLogger("torch.export").level == logging.NOTSET, "the logger's level is restored"
 
 
 def test_state_dict_of_known_architecture(tmp_path):

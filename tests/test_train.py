@@ -4,10 +4,11 @@ import csv
 import json
 import warnings
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_rank2reward import Discriminator, Ranker
+from sb3_rank2reward import Discriminator, Rank2RewardWrapper, Ranker
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.discriminator import ExpertSampler
 from sb3_rank2reward.experts import collect_pendulum_demos
@@ -162,7 +163,7 @@ def test_config_errors_name_the_problem(tmp_path, capsys):
     assert "nothing" in capsys.readouterr().err
 
 
-def test_video_ranker_on_a_gymnasium_env_reads_resized_camera_frames(tmp_path):
+def test_video_ranker_on_a_gymnasium_env_reads_resized_camera_frames_and_refuses_other_sizes(tmp_path, capsys):
     pytest.importorskip("pygame")
     from sb3_rank2reward.video import FramePreprocessing
 
@@ -184,6 +185,21 @@ def test_video_ranker_on_a_gymnasium_env_reads_resized_camera_frames(tmp_path):
         assert info["r2r_reward_input"].shape == (24, 24, 3)
     finally:
         run.close()
+
+    # frames of another size than the ranker's: refused before the run writes anything, naming both sizes
+    out = tmp_path / "run32"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(ranker), "--frame-size", "32", "--steps", "1",
+                 "--out", str(out)]) == 2
+    assert "renders 32x32 frames, but the model takes 24x24" in capsys.readouterr().err
+    assert not out.exists()
+    # and by the wrapper at the first frame, where the size is only known then (Pendulum renders 500x500)
+    model = Ranker.load(ranker)
+    env = Rank2RewardWrapper(gym.make("Pendulum-v1", render_mode="rgb_array"), model, method="ranking_only",
+                             reward_input_fn="camera")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="renders 500x500 frames, but the model takes 24x24"):
+        env.step(env.action_space.sample())
+    env.close()
 
 
 def test_a_run_started_before_a_setting_existed_resumes_with_its_default(state_ranker, tmp_path):

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
-from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS
+from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, DEFAULT_FRAME_SIZE
 from sb3_rank2reward.experts import collect_pendulum_demos
 from sb3_rank2reward.reward import METHODS
 from sb3_rank2reward.video import FramePreprocessing, Recording, write_video
@@ -161,7 +161,7 @@ def add_record_demos_command(commands: argparse._SubParsersAction) -> None:
     record.add_argument("--out", required=True, help="folder; videos go to OUT/train and OUT/test")
     record.add_argument("--test-fraction", type=float, default=0.2, help="share of episodes for OUT/test")
     record.add_argument("--camera", default="corner2", help="Meta-World camera name")
-    record.add_argument("--size", type=int, default=84, help="frame size in pixels")
+    record.add_argument("--size", type=int, default=DEFAULT_FRAME_SIZE, help="frame size in pixels")
     record.add_argument("--max-steps", type=int, default=200, help="Meta-World: longest episode")
     record.add_argument("--steps-after-success", type=int, metavar="N",
                         help="Meta-World: steps recorded after the first success (default: 10). As many as "

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium.core import ActType, ObsType
 
 DEFAULT_CAMERA = "corner2"
+DEFAULT_FRAME_SIZE = 84  # pixels a side: what record-demos and train render unless told
 # the episode length of `train` on Meta-World tasks, and so the horizon of record-demos' videos for D: the scripted
 # experts succeed 36 to 118 steps in, and Meta-World's own 500 spends the budget on holding the goal
 DEFAULT_EPISODE_STEPS = 150
@@ -92,7 +93,7 @@ def make_metaworld_env(
     task: str,
     seed: int = 0,
     camera: str = DEFAULT_CAMERA,
-    size: int = 84,
+    size: int = DEFAULT_FRAME_SIZE,
     max_episode_steps: int | None = None,
     fixed_variation: int | None = None,
 ) -> gym.Env:

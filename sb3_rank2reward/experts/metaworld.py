@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, make_metaworld_env
+from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, DEFAULT_FRAME_SIZE, make_metaworld_env
 
 
 def expert_policy(task: str) -> Any:
@@ -26,7 +26,7 @@ def iter_metaworld_demos(
     n_episodes: int,
     seed: int = 0,
     camera: str = DEFAULT_CAMERA,
-    size: int = 84,
+    size: int = DEFAULT_FRAME_SIZE,
     max_steps: int = 200,
     steps_after_success: int = 10,
     max_attempts: int | None = None,

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.core import ActType, ObsType
 
-from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, is_metaworld_task, make_metaworld_env
+from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, DEFAULT_FRAME_SIZE, is_metaworld_task, make_metaworld_env
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.termination import FixedHorizon
 from sb3_rank2reward.video import FramePreprocessing, Recording
@@ -87,9 +87,10 @@ def make_task_env(
     :param make_kwargs: passed to ``gym.make`` (gymnasium ids only)
     """
     camera = recording.camera if recording is not None and recording.camera else DEFAULT_CAMERA
-    frame_size = recording.frame_size if recording is not None else None
+    frame_size = rendered_frame_size(env_id, recording)
     if is_metaworld_task(env_id):
-        return make_metaworld_env(env_id, seed=seed, camera=camera, size=frame_size or 84,
+        assert frame_size is not None  # Meta-World renders at a size of its own otherwise
+        return make_metaworld_env(env_id, seed=seed, camera=camera, size=frame_size,
                                   fixed_variation=recording.fixed_variation if recording is not None else None,
                                   max_episode_steps=max_episode_steps)
     if recording is not None and recording.fixed_variation is not None:
@@ -104,6 +105,17 @@ def make_task_env(
     if render and frame_size:
         env = ResizeRender(env, frame_size)
     return env
+
+
+def rendered_frame_size(env_id: str, recording: Recording | None) -> int | None:
+    """
+    The width and height, in pixels, of the frames :func:`make_task_env` renders (``None``: the env's own).
+
+    :param env_id: a Meta-World task or a gymnasium id
+    :param recording: how the expert videos were recorded (its frame size, if any)
+    """
+    frame_size = recording.frame_size if recording is not None else None
+    return frame_size or (DEFAULT_FRAME_SIZE if is_metaworld_task(env_id) else None)
 
 
 def wrap_reward(env: gym.Env, reward: LearnedReward, fixed_horizon: bool = False,

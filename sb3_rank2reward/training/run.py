@@ -29,11 +29,12 @@ from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, is_metaworld_t
 from sb3_rank2reward.overlap import overlapped
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.serialization import write_directory_atomically, write_file_atomically
 from sb3_rank2reward.termination import TerminationBiasCheck
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
 from sb3_rank2reward.training.config import TrainConfig
-from sb3_rank2reward.training.envs import make_task_env, wrap_reward
+from sb3_rank2reward.training.envs import make_task_env, rendered_frame_size, wrap_reward
 from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, plot_learning_curve
 from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
 from sb3_rank2reward.trunk import can_split, split_ranker
@@ -128,6 +129,8 @@ class TrainingRun:
         self.disc_expert: Path | None = None  # where D's expert trajectories come from (set with D's callback)
         self.reward = self._reward()
         render = self.reward.reads_camera
+        if render:
+            self._check_frame_size()
         steps = self.episode_steps = _max_episode_steps(config)
 
         def make(rank: int) -> Callable[[], gym.Env]:
@@ -176,6 +179,18 @@ class TrainingRun:
                 raise ValueError(f"{self.out}: --resume with different settings: "
                                  + ", ".join(f"{k} {saved.get(k)!r} -> {new[k]!r}" for k in sorted(changed)))
         return not exists
+
+    def _check_frame_size(self) -> None:
+        """Refuse, before anything is built, a camera whose frames the ranker and D cannot take."""
+        size = rendered_frame_size(self.config.env, self.recording)
+        if size is None:  # the env's own size: known at its first frame, checked there
+            return
+        for model in (self.reward.ranker, self.reward.disc):
+            if model is not None:
+                try:
+                    CameraFrames.check_frame_size(model, size, size)
+                except ValueError as error:
+                    raise ValueError(f"{self.config.ranker}: {error}") from None
 
     def _write_config(self, new_run: bool) -> None:
         """Write config.json; a new run's must still be the first one there (another run may have started)."""

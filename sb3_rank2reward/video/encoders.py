@@ -6,8 +6,10 @@ import contextlib
 import hashlib
 import io
 import json
+import logging
 import os
 import warnings
+import zipfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -147,7 +149,7 @@ def _build(config: EncoderConfig, weights: bytes, name: str) -> nn.Module:
                 warnings.simplefilter("ignore", DeprecationWarning)  # still supported; torch.export is the other
                 return torch.jit.load(io.BytesIO(weights), map_location="cpu")
         if config.kind == "export":
-            return torch.export.load(io.BytesIO(weights)).module()
+            return _load_export_program(weights).module()
         if config.kind == "small_cnn":
             arch = config.architecture
             spec = InputSpec(shape=tuple(arch["shape"]), kind="image", layout="hwc")
@@ -163,8 +165,23 @@ def _build(config: EncoderConfig, weights: bytes, name: str) -> nn.Module:
             convs.load_state_dict(torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True))
             return convs  # (N, 3, H, W) in [0, 1] -> flattened conv map
     except Exception as error:  # torch raises many types for files it cannot read
-        raise ValueError(f"{name}: cannot load a {config.kind} encoder ({error})") from error
+        raise ValueError(f"{name}: cannot load it as a {config.kind!r} encoder ({error})") from error
     raise ValueError(f"{name}: unknown encoder kind {config.kind!r} (torchscript, export, small_cnn or conv_trunk)")
+
+
+def _load_export_program(weights: bytes) -> torch.export.ExportedProgram:
+    """A ``torch.export`` program from its bytes; a file of another kind is refused with one reason."""
+    # torch.export.load logs a multi-line traceback (logger "torch.export") before raising on a file that is not
+    # a .pt2 archive, and its message points at those lines: mute them and say what the file is not
+    export_log = logging.getLogger("torch.export")
+    level = export_log.level
+    export_log.setLevel(logging.CRITICAL)
+    try:
+        return torch.export.load(io.BytesIO(weights))
+    except (RuntimeError, zipfile.BadZipFile, KeyError) as error:
+        raise ValueError("not a torch.export program, which torch.export.save writes") from error
+    finally:
+        export_log.setLevel(level)
 
 
 class _ChannelsFirst(nn.Module):

@@ -67,6 +67,19 @@ class FramePreprocessing:
             frame = frame[::-1, ::-1]
         return np.ascontiguousarray(frame)
 
+    def output_size(self, width: int, height: int) -> tuple[int, int]:
+        """
+        ``(width, height)`` of what a ``width`` x ``height`` frame becomes, in pixels.
+
+        >>> FramePreprocessing(crop=(20, 0, 120, 100)).output_size(160, 120)
+        (120, 100)
+        """
+        if self.size is not None:
+            return (int(self.size[0]), int(self.size[1]))
+        if self.crop is not None:
+            return (int(self.crop[2]), int(self.crop[3]))
+        return (width, height)
+
     def batch(self, frames: np.ndarray) -> np.ndarray:
         """Apply to a batch ``(N, H, W, 3)``."""
         return np.stack([self(f) for f in frames]) if len(frames) else frames
