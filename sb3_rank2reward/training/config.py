@@ -52,7 +52,8 @@ class TrainConfig:
     :param buffer_size: replay buffer size (default: ``min(steps, 1_000_000)``)
     :param net_arch: hidden layers of the policy and value networks
     :param camera: override the recording's camera (Meta-World)
-    :param frame_size: override the recording's frame size
+    :param frame_size: override the recording's frame size, in pixels a side (refused unless the ranker's
+        network takes that size after its preprocessing, e.g. a ranker fitted with ``--size``)
     :param fixed_variation: Meta-World: start every episode from the task variation this seed draws (default:
         the recording's, i.e. that of the expert videos; without one, positions are drawn at every reset)
     :param verbose: 1 prints evaluations and discriminator updates
