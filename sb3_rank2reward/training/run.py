@@ -185,12 +185,12 @@ class TrainingRun:
         size = rendered_frame_size(self.config.env, self.recording)
         if size is None:  # the env's own size: known at its first frame, checked there
             return
-        for model in (self.reward.ranker, self.reward.disc):
-            if model is not None:
-                try:
-                    CameraFrames.check_frame_size(model, size, size)
-                except ValueError as error:
-                    raise ValueError(f"{self.config.ranker}: {error}") from None
+        model = self.reward.input_model  # the camera computes its input (ranker and D take the same)
+        assert model is not None  # a reward that reads the camera has a network
+        try:
+            CameraFrames.check_frame_size(model, size, size)
+        except ValueError as error:
+            raise ValueError(f"{self.config.ranker}: {error}") from None
 
     def _write_config(self, new_run: bool) -> None:
         """Write config.json; a new run's must still be the first one there (another run may have started)."""
