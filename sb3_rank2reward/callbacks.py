@@ -25,6 +25,7 @@ from sb3_rank2reward.buffers import (
 from sb3_rank2reward.data import Trajectories
 from sb3_rank2reward.discriminator import DiscriminatorTrainer, ExpertSampler
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.serialization import reading_checkpoint_file
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper
 
 ON_POLICY_WINDOW = 100_000  # an on-policy learner keeps no buffer: the states D's negatives come from, by default
@@ -163,6 +164,9 @@ class DiscriminatorCallback(BaseCallback):
         self.last_update_step = 0
         self.last_stats: dict[str, float] = {}  # D's loss and accuracies, averaged over its last update
         self.link: RewardLink | None = None
+        self.expert: ExpertSampler | None = None
+        if reward_fn is not None and reward_fn.uses_disc:  # bad expert data fail here, before any training
+            self.expert = self._expert_sampler(reward_fn)
         self.trainer: DiscriminatorTrainer | None = None
         self.reward_inputs: RewardInputBuffer | None = None
         self.ranking: RankingCache | None = None
@@ -198,8 +202,8 @@ class DiscriminatorCallback(BaseCallback):
             return  # ranking_only and env: D is not part of the reward, nothing to train or relabel
         spec = reward_fn.spec
         assert spec is not None  # a reward with a discriminator has an input
-        final = self.vice_final_frames if reward_fn.method == "vice" else None
-        self.expert = ExpertSampler(self.expert_source, spec, final_frames=final)
+        if self.expert is None or self.expert.spec != spec:
+            self.expert = self._expert_sampler(reward_fn)
         assert reward_fn.disc is not None  # uses_disc
         self.trainer = DiscriminatorTrainer(reward_fn.disc, **self.trainer_kwargs)
         if self.off_policy and not link.inputs_are_observations:
@@ -218,6 +222,12 @@ class DiscriminatorCallback(BaseCallback):
             self.resume_from = None
             if self.off_policy:  # the buffer's rewards are recomputed with the restored D before any gradient step
                 relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
+
+    def _expert_sampler(self, reward_fn: LearnedReward) -> ExpertSampler:
+        """D's positives, checked against the reward's input."""
+        assert reward_fn.spec is not None  # a reward with a discriminator has an input
+        final = self.vice_final_frames if reward_fn.method == "vice" else None
+        return ExpertSampler(self.expert_source, reward_fn.spec, final_frames=final)
 
     def save_state(self, folder: str | Path) -> None:
         """
@@ -243,28 +253,34 @@ class DiscriminatorCallback(BaseCallback):
         np.savez(folder / "callback_arrays.npz", **arrays)
 
     def _load_state(self, folder: Path) -> None:
-        meta = json.loads((folder / "callback.json").read_text())
-        self.n_updates, self.last_update_step = int(meta["n_updates"]), int(meta["last_update_step"])
-        self.rng.bit_generator.state = meta["rng"]
-        self.last_stats = dict(meta.get("last_stats", {}))
+        with reading_checkpoint_file(folder / "callback.json"):
+            meta = json.loads((folder / "callback.json").read_text())
+            self.n_updates, self.last_update_step = int(meta["n_updates"]), int(meta["last_update_step"])
+            self.rng.bit_generator.state = meta["rng"]
+            self.last_stats = dict(meta.get("last_stats", {}))
         if self.trainer is None:
             return
-        self.trainer.optimizer.load_state_dict(torch.load(folder / "disc_optimizer.pt", weights_only=True))
-        with np.load(folder / "callback_arrays.npz", allow_pickle=False) as arrays:
-            targets: tuple[tuple[str, np.ndarray | None], ...] = (
-                ("reward_inputs", None if self.reward_inputs is None else self.reward_inputs.states),
-                ("ranking_terms", None if self.ranking is None else self.ranking.terms),
-                ("ranking_known", None if self.ranking is None else self.ranking.known))
-            for name, target in targets:
-                if target is not None:
-                    if name == "reward_inputs" and name not in arrays and "side_states" in arrays:
-                        name = "side_states"  # checkpoints of version 0.1.0 use the older name
-                    if arrays[name].shape != target.shape:
-                        raise ValueError(f"{folder}: saved {name} have shape {arrays[name].shape}, this run's "
-                                         f"buffer needs {target.shape} (was buffer_size or n_envs changed?)")
-                    target[...] = arrays[name]
-            if "recent" in arrays:
-                self.recent.extend(arrays["recent"])
+        with reading_checkpoint_file(folder / "disc_optimizer.pt"):
+            self.trainer.optimizer.load_state_dict(torch.load(folder / "disc_optimizer.pt", weights_only=True))
+        targets: tuple[tuple[str, np.ndarray | None], ...] = (
+            ("reward_inputs", None if self.reward_inputs is None else self.reward_inputs.states),
+            ("ranking_terms", None if self.ranking is None else self.ranking.terms),
+            ("ranking_known", None if self.ranking is None else self.ranking.known))
+        with reading_checkpoint_file(folder / "callback_arrays.npz"), \
+                np.load(folder / "callback_arrays.npz", allow_pickle=False) as file:
+            # checkpoints of version 0.1.0 name the reward inputs side_states
+            names = {"reward_inputs": "side_states" if "reward_inputs" not in file and "side_states" in file
+                     else "reward_inputs", "ranking_terms": "ranking_terms", "ranking_known": "ranking_known"}
+            arrays = {name: file[names[name]] for name, target in targets if target is not None}
+            recent = file.get("recent")
+        for name, target in targets:
+            if target is not None:
+                if arrays[name].shape != target.shape:
+                    raise ValueError(f"{folder}: saved {name} have shape {arrays[name].shape}, this run's "
+                                     f"buffer needs {target.shape} (was buffer_size or n_envs changed?)")
+                target[...] = arrays[name]
+        if recent is not None:
+            self.recent.extend(recent)
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
@@ -305,7 +321,8 @@ class DiscriminatorCallback(BaseCallback):
 
     def update_discriminator(self) -> None:
         """Take ``gradient_steps`` steps on D, push it to every copy, and relabel the replay buffer."""
-        assert self.trainer is not None and self.link is not None  # only called for rewards with a discriminator
+        # only called for rewards with a discriminator
+        assert self.trainer is not None and self.link is not None and self.expert is not None
         spec = self.reward_fn.spec
         assert spec is not None
         history = []

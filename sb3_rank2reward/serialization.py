@@ -8,7 +8,7 @@ import os
 import secrets
 import shutil
 import tempfile
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -229,3 +229,20 @@ def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], 
     except Exception as error:  # torch raises several types for corrupt or unsafe files
         raise ValueError(f"{weights_path} cannot be read as a weights file: {error}") from error
     return meta["config"], state_dict
+
+
+@contextlib.contextmanager
+def reading_checkpoint_file(path: str | os.PathLike) -> Iterator[None]:
+    """
+    Turn whatever a damaged file of a checkpoint makes its reader raise (EOFError, a zip, pickle or torch error,
+    invalid JSON, a missing key) into one ``ValueError`` that names the file and the reason.
+
+    :param path: the file read inside the ``with`` block
+    """
+    try:
+        yield
+    except Exception as error:  # readers of truncated or foreign files raise many types
+        reason = f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
+        raise ValueError(f"{path} cannot be read ({reason}): the checkpoint is damaged; start the run anew in "
+                         "another --out, or restore the file") from error
+

@@ -7,6 +7,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from sb3_rank2reward import Discriminator, Rank2RewardWrapper, Ranker
 from sb3_rank2reward.cli import main
@@ -72,6 +73,13 @@ def test_train_other_learners(state_ranker, tmp_path, algo):
     assert callback["n_updates"] >= 1
 
 
+def test_ppo_on_discrete_actions_is_evaluated(tmp_path):
+    out = tmp_path / "run"  # FrozenLake's step indexes a table with its action: a 0-d array fails there
+    assert main(["train", "--env", "FrozenLake-v1", "--method", "env", "--algo", "ppo", "--steps", "64",
+                 "--eval-freq", "64", "--eval-episodes", "2", "--out", str(out), "--verbose", "0"]) == 0
+    assert [r["timesteps"] for r in read_rows(out)] == ["64.0"]
+
+
 def test_learned_return_is_that_of_the_current_discriminator(state_ranker, tmp_path):
     config = TrainConfig(env="Pendulum-v1", ranker=str(state_ranker), out=str(tmp_path / "run"), steps=120,
                          learning_starts=60, eval_freq=120, eval_episodes=1, max_episode_steps=30,
@@ -121,6 +129,45 @@ def test_interrupted_run_resumes_from_its_checkpoint(state_ranker, tmp_path, mon
     assert json.loads((out / "result.json").read_text())["final"]["timesteps"] == 480
     resumed = json.loads((out / "checkpoint" / "callback" / "callback.json").read_text())
     assert resumed["n_updates"] == 8, "the discriminator's update count goes on from the finished run's"
+
+
+def test_a_run_resumed_at_its_last_step_writes_its_final_files(state_ranker, tmp_path):
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY, "--resume"]
+    assert main(args) == 0
+    finished = json.loads((out / "result.json").read_text())
+    assert main(args) == 0, "resuming a finished run with its own budget has nothing to train and still succeeds"
+    assert [int(float(r["timesteps"])) for r in read_rows(out)] == [120, 240], "no evaluation is repeated"
+    # a run stopped after its last checkpoint, before the final model and the result were written
+    (out / "result.json").unlink()
+    for file in (out / "final").rglob("*"):
+        file.unlink() if file.is_file() else None
+    assert main(args) == 0
+    again = json.loads((out / "result.json").read_text())
+    assert again["final"] == finished["final"] and (out / "final" / "model.zip").is_file()
+    final, saved = (Discriminator.load(out / folder / "disc").state_dict() for folder in ("final", "checkpoint"))
+    assert all(torch.equal(final[key], saved[key]) for key in saved), "the final D is the trained one"
+
+
+def test_a_damaged_checkpoint_file_is_named_when_resuming(state_ranker, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), *TINY, "--resume"]
+    assert main([*args, "--out", str(run)]) == 0
+    longer = [*args]
+    longer[longer.index("--steps") + 1] = "360"
+    damage = {"model.zip": b"", "replay_buffer.pkl": b"", "callback/callback.json": b"",
+              "callback/disc_optimizer.pt": b"junk", "callback/callback_arrays.npz": None}
+    for name, data in damage.items():
+        copy = tmp_path / name.replace("/", "_")
+        shutil.copytree(run, copy)
+        file = copy / "checkpoint" / name
+        file.write_bytes(file.read_bytes()[:100] if data is None else data)  # None: truncated
+        assert main([*longer, "--out", str(copy)]) == 2, name
+        err = capsys.readouterr().err
+        assert f"{file} cannot be read" in err and "the checkpoint is damaged" in err, err
+        assert "Traceback" not in err
 
 
 def test_resumed_buffer_holds_the_current_reward(state_ranker, tmp_path):
@@ -192,6 +239,11 @@ def test_video_ranker_on_a_gymnasium_env_reads_resized_camera_frames_and_refuses
                  "--out", str(out)]) == 2
     assert "renders 32x32 frames, but the model takes 24x24" in capsys.readouterr().err
     assert not out.exists()
+    # a ranker fitted on videos of unknown recording: the env's own frames (500x500) are refused before writing too
+    (ranker / "recording.json").unlink()
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(ranker), "--steps", "1", "--out", str(out)]) == 2
+    assert "renders 500x500 frames, but the model takes 24x24" in capsys.readouterr().err
+    assert not out.exists()
     # and by the wrapper at the first frame, where the size is only known then (Pendulum renders 500x500)
     model = Ranker.load(ranker)
     env = Rank2RewardWrapper(gym.make("Pendulum-v1", render_mode="rgb_array"), model, method="ranking_only",
@@ -259,6 +311,12 @@ def test_a_run_that_fails_to_start_leaves_its_folder_free(state_ranker, tmp_path
     assert main(bad) == 2
     assert "no-such-videos" in capsys.readouterr().err
     assert not (out / "config.json").exists(), "nothing says a run is there"
+    wrong = tmp_path / "wrong.npz"  # expert states D cannot take: 4 numbers where Pendulum's have 3
+    np.savez(wrong, t0=np.zeros((10, 4), np.float32))
+    bad[bad.index("--expert") + 1] = str(wrong)
+    assert main(bad) == 2
+    assert f"{wrong}: expert states have shape (4,), the discriminator takes (3,)" in capsys.readouterr().err
+    assert not out.exists(), "checked before the run writes anything"
     args[args.index("--steps") + 1] = "120"
     assert main(args) == 0, "the same --out takes a run without --resume"
 

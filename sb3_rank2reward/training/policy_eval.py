@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_rank2reward.serialization import write_file_atomically
@@ -39,12 +40,15 @@ def evaluate_policy_success(
     :param deterministic: act deterministically
     """
     finals, anys, true_returns, learned_returns, ranking_returns = [], [], [], [], []
+    discrete = isinstance(env.action_space, spaces.Discrete)
     for i in range(n_episodes):
         obs, _ = env.reset(seed=seed + i)
         info: dict[str, Any] = {}
         done, true_return, learned_return, ranking_return, success_any = False, 0.0, 0.0, 0.0, False
         while not done:
             action = predict(obs, deterministic=deterministic)[0]
+            if discrete:  # predict gives a 0-d array, which a Discrete env may not take as its action
+                action = int(action)
             obs, reward, terminated, truncated, info = env.step(action)
             true_return += info[ENV_REWARD_KEY]
             learned_return += float(reward)

@@ -30,7 +30,7 @@ from sb3_rank2reward.overlap import overlapped
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.reward_input import CameraFrames
-from sb3_rank2reward.serialization import write_directory_atomically, write_file_atomically
+from sb3_rank2reward.serialization import reading_checkpoint_file, write_directory_atomically, write_file_atomically
 from sb3_rank2reward.termination import TerminationBiasCheck
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
 from sb3_rank2reward.training.config import TrainConfig
@@ -129,8 +129,6 @@ class TrainingRun:
         self.disc_expert: Path | None = None  # where D's expert trajectories come from (set with D's callback)
         self.reward = self._reward()
         render = self.reward.reads_camera
-        if render:
-            self._check_frame_size()
         steps = self.episode_steps = _max_episode_steps(config)
 
         def make(rank: int) -> Callable[[], gym.Env]:
@@ -148,6 +146,8 @@ class TrainingRun:
             self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=render,
                                                       recording=self.recording, max_episode_steps=steps),
                                         self.reward, config.fixed_horizon, steps)
+            if render:
+                self._check_frame_size()
             self.checkpoint = self.out / CHECKPOINT_DIR
             self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
             self.model = self._load_model() if self.resuming else self._new_model()
@@ -181,14 +181,18 @@ class TrainingRun:
         return not exists
 
     def _check_frame_size(self) -> None:
-        """Refuse, before anything is built, a camera whose frames the ranker and D cannot take."""
+        """Refuse, before anything is written, a camera whose frames the ranker and D cannot take."""
         size = rendered_frame_size(self.config.env, self.recording)
-        if size is None:  # the env's own size: known at its first frame, checked there
-            return
+        if size is None:  # the env's own size: one frame of the evaluation env says it
+            self.eval_env.reset(seed=EVAL_SEED + self.config.seed)
+            frame = np.asarray(self.eval_env.render())
+            height, width = frame.shape[:2]
+        else:
+            height = width = size
         model = self.reward.input_model  # the camera computes its input (ranker and D take the same)
         assert model is not None  # a reward that reads the camera has a network
         try:
-            CameraFrames.check_frame_size(model, size, size)
+            CameraFrames.check_frame_size(model, width, height)
         except ValueError as error:
             raise ValueError(f"{self.config.ranker}: {error}") from None
 
@@ -243,11 +247,13 @@ class TrainingRun:
     def _load_model(self) -> BaseAlgorithm:
         cls = _learner_class(self.config.algo, self.config.overlap)
         kwargs: dict[str, Any] = {"tensorboard_log": str(self.out / "tb")}
-        model = cls.load(self.checkpoint / MODEL_FILE, env=self.env, **kwargs)
+        with reading_checkpoint_file(self.checkpoint / MODEL_FILE):
+            model = cls.load(self.checkpoint / MODEL_FILE, env=self.env, **kwargs)
         if isinstance(model, OffPolicyAlgorithm):
             if not (self.checkpoint / BUFFER_FILE).is_file():
                 raise FileNotFoundError(f"{self.checkpoint / BUFFER_FILE} is missing: the checkpoint is incomplete")
-            model.load_replay_buffer(self.checkpoint / BUFFER_FILE)
+            with reading_checkpoint_file(self.checkpoint / BUFFER_FILE):
+                model.load_replay_buffer(self.checkpoint / BUFFER_FILE)
         if self.reward.disc is not None:
             saved = Discriminator.load(self.checkpoint / DISC_DIR)
             self.reward.disc.load_state_dict(saved.state_dict())
@@ -267,13 +273,16 @@ class TrainingRun:
             spec = self.eval_env.spec
             steps = self.episode_steps or (spec.max_episode_steps if spec is not None else None)
             warn_if_expert_ends_early(expert, steps)
-        return DiscriminatorCallback(
-            expert, reward_fn=self.reward,
-            train_freq=config.disc_train_freq,
-            gradient_steps=config.disc_gradient_steps, batch_size=config.disc_batch_size,
-            learning_starts=config.disc_learning_starts, use_mixup=config.disc_mixup, seed=config.seed,
-            policy_window=config.disc_policy_window,
-            resume_from=self.checkpoint / CALLBACK_DIR if self.resuming else None, verbose=config.verbose)
+        try:  # checks the expert states against D's input, before the run writes anything
+            return DiscriminatorCallback(
+                expert, reward_fn=self.reward,
+                train_freq=config.disc_train_freq,
+                gradient_steps=config.disc_gradient_steps, batch_size=config.disc_batch_size,
+                learning_starts=config.disc_learning_starts, use_mixup=config.disc_mixup, seed=config.seed,
+                policy_window=config.disc_policy_window,
+                resume_from=self.checkpoint / CALLBACK_DIR if self.resuming else None, verbose=config.verbose)
+        except ValueError as error:
+            raise ValueError(f"{path}: {error}") from None
 
     def _write_progress(self, rows: list[dict[str, float]]) -> None:
         if rows:
@@ -299,24 +308,27 @@ class TrainingRun:
         if remaining > 0:
             self.model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=not self.resuming,
                              tb_log_name=f"{config.method}_seed{config.seed}")
+        else:  # resumed at its last step (finished, or stopped between the last checkpoint and the final files)
+            for callback in (evaluation, checkpoint):
+                callback.init_callback(self.model)
+                callback.on_training_start({}, {})
         if not evaluation.rows or evaluation.rows[-1]["timesteps"] < self.model.num_timesteps:
             evaluation.evaluate()  # the final policy is always evaluated
-        checkpoint.save()
+        if remaining > 0:  # else the checkpoint it resumed from is the model as it is
+            checkpoint.save()
         self._write_progress(evaluation.rows)
-        self._save_final(disc_callback)
+        self._save_final()
         result = {"config": asdict(config), "final": evaluation.rows[-1], "evaluations": evaluation.rows,
                   "disc_expert": None if self.disc_expert is None else str(self.disc_expert),
                   "seconds_this_session": time.perf_counter() - start}
         write_file_atomically(self.out / RESULT_FILE, json.dumps(result, indent=2))
         return result
 
-    def _save_final(self, disc_callback: DiscriminatorCallback | None) -> None:
+    def _save_final(self) -> None:
         def fill(folder: Path) -> None:
             self.model.save(folder / MODEL_FILE)
-            if disc_callback is not None:
-                disc = disc_callback.reward_fn.disc
-                assert disc is not None  # the callback exists only for rewards with D
-                disc.save(folder / DISC_DIR)
+            if self.reward.disc is not None:  # the main process's reward, whose D the callback trains
+                self.reward.disc.save(folder / DISC_DIR)
 
         write_directory_atomically(self.out / FINAL_DIR, fill)
 
