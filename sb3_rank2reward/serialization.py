@@ -62,12 +62,34 @@ def _new_folder(parent: Path, prefix: str) -> Path:
 
 
 def _check_parents(path: Path, what: str) -> None:
-    """Refuse a ``path`` that is, or lies under, a file."""
-    for folder in (path, *path.parents):
-        if folder.exists():
-            if not folder.is_dir():
-                raise FileExistsError(f"{folder} is a file, not a folder: a {what} cannot be written to {path}")
-            return
+    """Refuse a ``path`` that is, or lies under, a file, or beside which no new folder can be made."""
+    check_writable_folder(path, what, beside=True)
+
+
+def check_writable_folder(path: str | os.PathLike, what: str, beside: bool = False) -> None:
+    """
+    Refuse, before any work, a folder ``path`` that cannot be made or written: it is, or lies under, a file, or
+    the nearest existing folder it would be made in refuses a new file (tried with a temporary file, removed at
+    once). Nothing is created.
+
+    :param path: the folder a command writes (an ``--out``)
+    :param what: what is written there, for the message (``"ranker"``)
+    :param beside: the folder is written beside ``path`` and moved there (see :func:`write_directory_atomically`):
+        its parent must take new files, not ``path`` itself
+    :raises FileExistsError: ``path`` or a parent is a file
+    :raises OSError: of the error's own type (``PermissionError``, ...): the folder cannot be written
+    """
+    path = Path(path)
+    existing = [folder for folder in (path, *path.parents) if folder.exists()]
+    if existing and not existing[0].is_dir():
+        raise FileExistsError(f"{existing[0]} is a file, not a folder: a {what} cannot be written to {path}")
+    folder = next((f for f in (path.parent if beside else path, *path.parents) if f.is_dir()), Path.cwd())
+    try:
+        handle, name = tempfile.mkstemp(prefix=".write-check-", dir=folder)
+    except OSError as error:
+        raise type(error)(f"{folder}: {error.strerror or error}: a {what} cannot be written to {path}") from error
+    os.close(handle)
+    os.unlink(name)
 
 
 def check_replaceable(path: str | os.PathLike, names: Collection[str], what: str) -> None:

@@ -250,3 +250,67 @@ def test_arrays_larger_than_memory_are_refused_before_loading(tmp_path, capsys, 
     monkeypatch.setattr(data, "available_memory", lambda: 2**30)
     monkeypatch.undo()
     assert sum(len(t) for t in data.load_trajectory_arrays(source)) == 4000
+
+
+def test_an_os_error_is_one_error_line_naming_the_path_and_the_reason(arrays, tmp_path, capsys, monkeypatch):
+    import sb3_rank2reward.cli.rankers as rankers
+
+    def refused(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(tmp_path / "x"))
+
+    monkeypatch.setattr(rankers, "fit_ranker", refused)  # as open() deep inside a command raises it
+    err = fails(capsys, ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5"])
+    assert err.strip().endswith(f"error: {tmp_path / 'x'}: Permission denied"), err
+
+
+def _unwritable(monkeypatch, folder):
+    """Make ``folder`` refuse new files, as a read-only place (``/sys``) does (root ignores chmod)."""
+    import sb3_rank2reward.serialization as serialization
+
+    real = serialization.tempfile.mkstemp
+
+    def mkstemp(*args, dir=None, **kwargs):
+        if dir is not None and Path(dir) == folder:
+            raise PermissionError(13, "Permission denied", str(Path(dir) / "tmp"))
+        return real(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(serialization.tempfile, "mkstemp", mkstemp)
+
+
+@pytest.mark.parametrize("command", ["fit-ranker", "eval-ranker", "index-videos", "record-demos", "train",
+                                     "fit-ranker --cache"])
+def test_an_out_that_cannot_be_written_is_refused_before_any_work(arrays, tmp_path, capsys, monkeypatch, command):
+    import sb3_rank2reward.cli.demos as demos
+    import sb3_rank2reward.cli.options as options
+    import sb3_rank2reward.cli.rankers as rankers
+    import sb3_rank2reward.cli.store as store
+    import sb3_rank2reward.cli.train as train
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the work started")
+
+    for module, name in ((rankers, "fit_ranker"), (rankers, "reward_curves"), (store, "index_videos"),
+                         (demos, "collect_pendulum_demos"), (train, "train"), (options, "read_trajectories")):
+        monkeypatch.setattr(module, name, no_work)
+    ranker = tmp_path / "ranker"
+    ranker.mkdir()  # (eval-ranker loads the ranker first: a real one is not needed to reach the check)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    out = str(locked / "sub" / "out")
+    monkeypatch.setattr(rankers.Ranker, "load", lambda path: None)
+    argv = {"fit-ranker": ["fit-ranker", str(arrays), "--out", out],
+            "eval-ranker": ["eval-ranker", str(ranker), str(arrays), "--out", out],
+            "index-videos": ["index-videos", str(arrays), "--out", out],
+            "record-demos": ["record-demos", "--out", out],
+            "train": ["train", "--env", "Pendulum-v1", "--method", "env", "--out", out],
+            "fit-ranker --cache": ["fit-ranker", str(tmp_path), "--out", str(tmp_path / "r"), "--encoder", "e.pt",
+                                   "--cache", out]}[command]
+    monkeypatch.setattr(rankers, "encoder_from_args", lambda args: object() if args.encoder else None)
+    _unwritable(monkeypatch, locked)
+    err = fails(capsys, argv)
+    assert f"{locked}: Permission denied: a " in err and f"cannot be written to {out}" in err, err
+    assert list(locked.iterdir()) == [], "nothing is left behind"
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    argv[argv.index(out)] = str(afile)
+    assert f"{afile} is a file, not a folder" in fails(capsys, argv)

@@ -14,8 +14,10 @@ from sb3_rank2reward.distributed import DistributedError
 from sb3_rank2reward.training.workers import EnvWorkerError
 from sb3_rank2reward.video import VideoError
 
-USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, VideoError, EnvWorkerError, DistributedError)
-"""What bad input raises: the CLI prints these as one ``error:`` line (exit code 2), never a traceback."""
+USER_ERRORS = (ValueError, OSError, VideoError, EnvWorkerError, DistributedError)
+"""What bad input raises: the CLI prints these as one ``error:`` line (exit code 2), never a traceback. ``OSError``
+(a file or folder that cannot be read or written: ``FileNotFoundError``, ``PermissionError``, ...) names the path
+and the reason."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,6 +31,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def error_message(error: BaseException) -> str:
+    """
+    The text of an ``error:`` line: an ``OSError`` raised by the system as ``PATH: reason`` (not
+    ``[Errno 13] Permission denied: 'PATH'``), any other error as its message.
+
+    >>> error_message(PermissionError(13, "Permission denied", "/sys/x"))
+    '/sys/x: Permission denied'
+    """
+    if isinstance(error, OSError) and error.strerror and error.filename is not None:
+        names = [error.filename] + ([error.filename2] if error.filename2 is not None else [])
+        return f"{' -> '.join(str(name) for name in names)}: {error.strerror}"
+    return str(error)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """
     Run ``sb3-r2r``; bad input ends with a message and exit code 2.
@@ -40,5 +56,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.run(args)
     except USER_ERRORS as error:
-        print(f"sb3-r2r {args.command}: error: {error}", file=sys.stderr)
+        print(f"sb3-r2r {args.command}: error: {error_message(error)}", file=sys.stderr)
         return 2

@@ -15,6 +15,7 @@ from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, DEFAULT_FRAME_SIZE
 from sb3_rank2reward.experts import collect_pendulum_demos
 from sb3_rank2reward.reward import METHODS
+from sb3_rank2reward.serialization import check_writable_folder
 from sb3_rank2reward.video import FramePreprocessing, Recording, write_video
 from sb3_rank2reward.video.recording import HORIZON_FOLDER, RECORDING_FILE
 
@@ -91,8 +92,7 @@ def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
     for name in ("size", "video_fps"):
         if not getattr(args, name) > 0:
             raise ValueError(f"--{name.replace('_', '-')} must be positive, not {getattr(args, name)}")
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"--out {out} is a file, not a folder")
+    check_writable_folder(out, "recording", beside=True)  # written beside --out, then moved in
     if (out / RECORDING_FILE).exists():
         # new episodes would replace some of the old ones' files and leave the rest, mixing two recordings
         raise FileExistsError(f"--out {out} holds a recording already ({RECORDING_FILE}): record into a new folder, "

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from sb3_rank2reward.serialization import check_writable_folder
 from sb3_rank2reward.video import FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
 from sb3_rank2reward.video.encoders import ENCODER_FILE
 from sb3_rank2reward.video.memory import with_default_size
@@ -167,6 +168,8 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
 
     :return: the trajectories and their source files
     """
+    if cache_dir and encoder is not None:
+        check_writable_folder(cache_dir, "feature cache (--cache)")  # before any video is encoded
     cache = FeatureCache(cache_dir) if cache_dir and encoder is not None else None
     limit = None if memory_limit is None else int(memory_limit * 1024**3)
     with warnings.catch_warnings(record=True) as caught:

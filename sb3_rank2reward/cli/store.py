@@ -18,7 +18,7 @@ from sb3_rank2reward.cli.options import (
 )
 from sb3_rank2reward.data import split_trajectories
 from sb3_rank2reward.distributed import DistInfo, init_distributed, shutdown
-from sb3_rank2reward.serialization import check_model_dir_replaceable
+from sb3_rank2reward.serialization import check_model_dir_replaceable, check_writable_folder
 from sb3_rank2reward.store.features import encode_store, features_path, load_store_encoder
 from sb3_rank2reward.store.fit import fit_ranker_from_store
 from sb3_rank2reward.store.format import INDEX_FILE, FrameStore, LazyTrajectories, read_index
@@ -51,6 +51,7 @@ def fit_checkpoint(out: Path, resume: bool, check: bool = True) -> Path:
 
 def cmd_index_videos(args: argparse.Namespace) -> int:
     """``sb3-r2r index-videos``: decode and preprocess a corpus once into a store."""
+    check_writable_folder(args.out, "frame store")  # before any video is decoded
     report = index_videos(args.videos, args.out, preprocessing_from_args(args), skip_bad=args.skip_bad,
                           shard_mb=args.shard_mb)
     recording = Recording.find(args.videos)

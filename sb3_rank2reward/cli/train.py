@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from sb3_rank2reward.cli.options import add_settings_options, set_torch_threads, settings_from_args
+from sb3_rank2reward.serialization import check_writable_folder
 from sb3_rank2reward.training import TrainConfig, train
 
 
@@ -12,6 +13,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     """``sb3-r2r train``: an SB3 agent on a learned reward."""
     set_torch_threads(args.threads)
     config = settings_from_args(TrainConfig, args)
+    check_writable_folder(config.out, "run")  # before the ranker and the expert data are read
     result = train(config, resume=args.resume)
     final = result["final"]
     print(f"{config.env} {config.method} seed {config.seed}, {int(final['timesteps'])} steps: success at the final "
