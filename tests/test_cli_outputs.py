@@ -177,8 +177,11 @@ def test_an_interrupted_fit_is_resumed_or_refused_never_deleted(arrays, tmp_path
 
     fit = ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "10", "--checkpoint-every", "4"]
     monkeypatch.setattr(ranker_module, "save_fit_checkpoint", save_then_stop)
-    with pytest.raises(KeyboardInterrupt):
-        main(fit)
+    assert main(fit) == 130, "Ctrl-C ends the command with the shell's exit code, not a traceback"
+    err = capsys.readouterr().err.strip().splitlines()  # (after the progress bar)
+    assert err[-1] == ("sb3-r2r fit-ranker: interrupted: the same command with --resume continues from the last "
+                       "checkpoint (every --checkpoint-every steps)"), err
+    assert not any("Traceback" in line for line in err), err
     monkeypatch.undo()
     checkpoint = tmp_path / ".r.checkpoint.pt"
     saved = checkpoint.read_bytes()

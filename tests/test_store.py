@@ -219,8 +219,8 @@ def test_resume_one_rank_run_with_two_ranks_under_torchrun(store, tmp_path, monk
         raise KeyboardInterrupt  # killed right after the checkpoint at step 4
 
     monkeypatch.setattr(store_fit, "save_fit_checkpoint", save_then_stop)
-    with pytest.raises(KeyboardInterrupt):
-        main(args)
+    assert main(args) == 130
+    assert "interrupted: the same command with --resume continues" in capsys.readouterr().err
     checkpoint = tmp_path / ".ranker.checkpoint.pt"
     one_rank = torch.load(checkpoint, weights_only=True)
     assert one_rank["step"] == 4

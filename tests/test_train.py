@@ -95,7 +95,7 @@ def test_learned_return_is_that_of_the_current_discriminator(state_ranker, tmp_p
         run.close()
 
 
-def test_interrupted_run_resumes_from_its_checkpoint(state_ranker, tmp_path, monkeypatch):
+def test_interrupted_run_resumes_from_its_checkpoint(state_ranker, tmp_path, monkeypatch, capsys):
     out = tmp_path / "run"
     args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY]
     args[args.index("--steps") + 1] = "360"
@@ -107,8 +107,10 @@ def test_interrupted_run_resumes_from_its_checkpoint(state_ranker, tmp_path, mon
         return real_evaluate(self)
 
     monkeypatch.setattr(SuccessEvalCallback, "evaluate", interrupt_late)
-    with pytest.raises(KeyboardInterrupt):
-        main(args)
+    assert main(args) == 130, "Ctrl-C ends the command with the shell's exit code, not a traceback"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["sb3-r2r train: interrupted: the same command with --resume continues from the last checkpoint "
+                   "(every --checkpoint-freq steps)"], err
     monkeypatch.setattr(SuccessEvalCallback, "evaluate", real_evaluate)
     assert [int(float(r["timesteps"])) for r in read_rows(out)] == [120]
     before = json.loads((out / "checkpoint" / "callback" / "callback.json").read_text())

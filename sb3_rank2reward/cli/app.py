@@ -18,6 +18,15 @@ USER_ERRORS = (ValueError, OSError, VideoError, EnvWorkerError, DistributedError
 """What bad input raises: the CLI prints these as one ``error:`` line (exit code 2), never a traceback. ``OSError``
 (a file or folder that cannot be read or written: ``FileNotFoundError``, ``PermissionError``, ...) names the path
 and the reason."""
+INTERRUPTED = 130
+"""The exit code of a command stopped by Ctrl-C (SIGINT), as a shell gives."""
+RESUME_HINTS = {
+    "fit-ranker": "the same command with --resume continues from the last checkpoint (every --checkpoint-every "
+                  "steps)",
+    "train": "the same command with --resume continues from the last checkpoint (every --checkpoint-freq steps)",
+    "index-videos": "the same command again resumes, keeping the trajectories stored so far",
+}
+"""What a command stopped by Ctrl-C can pick up again, and how (said in its ``interrupted:`` line)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,7 +56,8 @@ def error_message(error: BaseException) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """
-    Run ``sb3-r2r``; bad input ends with a message and exit code 2.
+    Run ``sb3-r2r``; bad input ends with a message and exit code 2, Ctrl-C with one ``interrupted:`` line and
+    exit code 130.
 
     :param argv: the arguments (default: ``sys.argv[1:]``)
     :return: the exit code
@@ -58,3 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except USER_ERRORS as error:
         print(f"sb3-r2r {args.command}: error: {error_message(error)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        hint = RESUME_HINTS.get(args.command)
+        print(f"sb3-r2r {args.command}: interrupted" + (f": {hint}" if hint else ""), file=sys.stderr)
+        return INTERRUPTED
