@@ -317,3 +317,24 @@ def test_an_out_that_cannot_be_written_is_refused_before_any_work(arrays, tmp_pa
     afile.write_text("mine")
     argv[argv.index(out)] = str(afile)
     assert f"{afile} is a file, not a folder" in fails(capsys, argv)
+
+
+def test_every_command_prints_warnings_as_one_warning_line(tmp_path):
+    import subprocess
+    import sys
+
+    # (in a process of its own: pytest records warnings instead of printing them)
+    script = ("import warnings, sys\n"
+              "import sb3_rank2reward.cli.train as train\n"
+              "def warn_and_stop(config, resume):\n"
+              "    warnings.warn('the expert videos are short', UserWarning, stacklevel=2)\n"
+              "    raise ValueError('stopped')\n"
+              "train.train = warn_and_stop\n"
+              "from sb3_rank2reward.cli import main\n"
+              "sys.exit(main(sys.argv[1:]))\n")
+    result = subprocess.run([sys.executable, "-c", script, "train", "--env", "Pendulum-v1", "--method", "env",
+                             "--out", str(tmp_path / "run")], capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])})
+    assert result.returncode == 2
+    assert result.stderr.splitlines() == ["warning: the expert videos are short", "sb3-r2r train: error: stopped"], (
+        result.stderr)

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 from sb3_rank2reward.cli.demos import add_demo_command, add_record_demos_command
+from sb3_rank2reward.cli.options import format_warning
 from sb3_rank2reward.cli.rankers import add_eval_ranker_command, add_fit_ranker_command
 from sb3_rank2reward.cli.store import add_index_videos_command
 from sb3_rank2reward.cli.train import add_train_command
@@ -57,12 +59,14 @@ def error_message(error: BaseException) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """
     Run ``sb3-r2r``; bad input ends with a message and exit code 2, Ctrl-C with one ``interrupted:`` line and
-    exit code 130.
+    exit code 130; warnings are printed as ``warning:`` lines.
 
     :param argv: the arguments (default: ``sys.argv[1:]``)
     :return: the exit code
     """
     args = build_parser().parse_args(argv)
+    formatter = warnings.formatwarning
+    warnings.formatwarning = format_warning  # what warnings.showwarning prints (caught warnings stay as they are)
     try:
         return args.run(args)
     except USER_ERRORS as error:
@@ -72,3 +76,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         hint = RESUME_HINTS.get(args.command)
         print(f"sb3-r2r {args.command}: interrupted" + (f": {hint}" if hint else ""), file=sys.stderr)
         return INTERRUPTED
+    finally:
+        warnings.formatwarning = formatter

@@ -35,6 +35,18 @@ RANKER_DIR_FILES = ("metrics.json", RECORDING_FILE, "val_curves.png", ENCODER_FI
 them (the evaluation is of the ranker replaced), and nothing else."""
 
 
+def format_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                   line: str | None = None) -> str:
+    """
+    A warning as one ``warning: ...`` line, as every command prints them (``main`` makes it
+    ``warnings.formatwarning``), not Python's ``file:line: Category`` form with the source line.
+
+    >>> format_warning(UserWarning("short videos"), UserWarning, "run.py", 269)
+    'warning: short videos\\n'
+    """
+    return f"warning: {message}\n"
+
+
 def set_torch_threads(threads: int | None) -> None:
     """
     Set torch's thread count from ``--threads`` (``None``: torch's own choice).
@@ -177,8 +189,8 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
         frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=encoder,
                                                       cache=cache, memory_limit=limit,
                                                       training_batch=training_batch, reports=reports)
-    for warning in caught:
-        print(f"warning: {warning.message}", file=sys.stderr)
+    for warning in caught:  # every one, also repeats (one per bad file)
+        sys.stderr.write(format_warning(warning.message, warning.category, warning.filename, warning.lineno))
     if problems:
         print(f"skipped {len(problems)} bad file(s) of {len(problems) + len(frames)}", file=sys.stderr)
     for report in reports or []:
