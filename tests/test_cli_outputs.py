@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from sb3_rank2reward import Discriminator, Ranker, fit_ranker
 from sb3_rank2reward.cli import main
@@ -206,10 +207,19 @@ def test_eval_ranker_refuses_a_frame_store(arrays, tmp_path, capsys):
     (["--size", "0"], "size must be (width, height) in pixels, both positive, not (0, 0)"),
     (["--crop", "-5", "-5", "10", "10"], "x and y at least 0"),
     (["--encoder", "enc.pt", "--encoder-arch", "{bad"], "--encoder-arch is not JSON"),
+    (["--encoder", "enc.pt", "--encoder-kind", "small_cnn", "--encoder-arch", "[1]"],
+     "--encoder-arch must be a JSON object"),
+    (["--encoder", "{tmp}/enc.pt", "--encoder-kind", "small_cnn"],
+     "enc.pt: a 'small_cnn' encoder's architecture needs 'shape' (--encoder-arch gives it"),
+    (["--encoder", "enc.pt", "--encoder-std", "0", "0", "0"], "--encoder-std must be positive finite numbers"),
+    (["--encoder", "enc.pt", "--encoder-std", "1", "inf", "1"], "--encoder-std must be positive finite numbers"),
+    (["--encoder", "enc.pt", "--encoder-mean", "nan", "0", "0"], "--encoder-mean must be finite numbers"),
 ])
 def test_fit_ranker_names_the_option_at_fault(arrays, tmp_path, capsys, options, message):
     videos = tmp_path / "videos"  # preprocessing options are read for videos only
     videos.mkdir()
+    torch.save({}, tmp_path / "enc.pt")
+    options = [o.replace("{tmp}", str(tmp_path)) for o in options]
     source = arrays if options[0] == "--val-fraction" else videos
     assert message in fails(capsys, ["fit-ranker", str(source), "--out", str(tmp_path / "r"), *options])
 

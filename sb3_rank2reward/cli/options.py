@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import sys
 import types
@@ -167,6 +168,13 @@ def encoder_from_args(args: argparse.Namespace) -> FrozenEncoder | None:
         architecture = json.loads(args.encoder_arch)
     except json.JSONDecodeError as error:
         raise ValueError(f"--encoder-arch is not JSON ({error}): {args.encoder_arch!r}") from error
+    if not isinstance(architecture, dict):
+        raise ValueError(f'--encoder-arch must be a JSON object such as {{"shape": [84, 84, 3]}}, not '
+                         f"{args.encoder_arch!r}")
+    if not all(math.isfinite(v) for v in args.encoder_mean):  # NaN features otherwise, found only in training
+        raise ValueError(f"--encoder-mean must be finite numbers, not {' '.join(map(str, args.encoder_mean))}")
+    if not all(math.isfinite(v) and v > 0 for v in args.encoder_std):
+        raise ValueError(f"--encoder-std must be positive finite numbers, not {' '.join(map(str, args.encoder_std))}")
     return FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean, std=args.encoder_std,
                                    architecture=architecture)
 

@@ -143,6 +143,13 @@ class FrozenEncoder:
 
 
 def _build(config: EncoderConfig, weights: bytes, name: str) -> nn.Module:
+    if config.kind in ("small_cnn", "conv_trunk"):
+        required = ("shape",) if config.kind == "small_cnn" else ("shape", "channels")
+        missing = " and ".join(repr(key) for key in required if key not in config.architecture)
+        if missing:
+            raise ValueError(f"{name}: a {config.kind!r} encoder's architecture needs {missing}"
+                             ' (--encoder-arch gives it, as JSON: {"shape": [H, W, 3], "channels": [32, 64, 64], '
+                             '"features": 256})')
     try:
         if config.kind == "torchscript":
             with warnings.catch_warnings():
