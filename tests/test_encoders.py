@@ -1,5 +1,6 @@
 """Frozen pretrained encoders from local files: eval mode, cached features, shared by ranker and discriminator."""
 
+import io
 import logging
 
 import gymnasium as gym
@@ -94,7 +95,8 @@ def test_state_dict_of_known_architecture(tmp_path):
     np.testing.assert_allclose(encoder(frames), expected, atol=1e-5)
 
 
-def test_fit_with_encoder_caches_features_and_wrapper_reuses_them(tmp_path, videos, torchscript_file, monkeypatch):
+def test_fit_with_encoder_caches_features_and_wrapper_reuses_them(tmp_path, videos, torchscript_file, monkeypatch,
+                                                                   capsys):
     out, cache = tmp_path / "ranker", tmp_path / "cache"
     args = ["fit-ranker", str(videos), "--out", str(out), "--steps", "30", "--val-fraction", "0",
             "--encoder", str(torchscript_file), "--encoder-mean", "0.5", "0.5", "0.5", "--cache", str(cache)]
@@ -104,6 +106,20 @@ def test_fit_with_encoder_caches_features_and_wrapper_reuses_them(tmp_path, vide
     monkeypatch.setattr(reader, "read_trajectory", lambda *a, **k: pytest.fail("decoded again"))
     assert main(args) == 0
     monkeypatch.undo()
+
+    # a damaged entry (empty, or not an array) is encoded again and replaced, with a warning naming it
+    good = {path: path.read_bytes() for path in sorted(cache.glob("*.npy"))}
+    empty, junk = list(good)[:2]
+    empty.write_bytes(b"")
+    junk.write_bytes(b"not an array")
+    capsys.readouterr()
+    assert main(args) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if line.startswith("warning:")]
+    assert len(warned) == 2 and all("damaged feature-cache entry" in line for line in warned), warned
+    assert f"{empty}: damaged feature-cache entry" in warned[0] + warned[1]
+    assert f"{junk}: damaged feature-cache entry" in warned[0] + warned[1]
+    assert all(np.load(path).shape == np.load(io.BytesIO(data)).shape for path, data in good.items())
+    assert sorted(cache.iterdir()) == list(good), "rewritten in place, nothing else left"
 
     ranker = Ranker.load(out)
     assert (out / "encoder.pt").exists() and ranker.spec.kind == "vector" and ranker.spec.shape == (16,)

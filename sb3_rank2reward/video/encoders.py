@@ -224,12 +224,26 @@ class FeatureCache:
         """
         The cached features of a file, or ``None`` if there are none for this file, preprocessing and encoder.
 
+        A damaged entry (empty, cut short, not an array: a disk filled up, a copy stopped) counts as none, with
+        a warning naming it: the features are computed again and :meth:`put` replaces it.
+
         :param source: the video or frame folder
         :param preprocessing: the preprocessing's JSON data
         :param encoder: the encoder
         """
         path = self._path(source, preprocessing, encoder)
-        return np.load(path, allow_pickle=False) if path.exists() else None
+        if not path.exists():
+            return None
+        try:
+            features = np.load(path, allow_pickle=False)
+            if not isinstance(features, np.ndarray) or features.ndim != 2:
+                raise ValueError(f"an array of shape {getattr(features, 'shape', None)}, not (T, D)")
+            return features
+        except (OSError, ValueError, EOFError) as error:  # np.load raises these for files it cannot read
+            reason = "empty" if path.stat().st_size == 0 else str(error).split(". ")[0]
+            warnings.warn(f"{path}: damaged feature-cache entry of {source} ({reason}): encoding it again",
+                          UserWarning, stacklevel=2)
+            return None
 
     def put(self, source: Path, preprocessing: dict, encoder: FrozenEncoder, features: np.ndarray) -> None:
         """
