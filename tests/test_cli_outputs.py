@@ -151,6 +151,12 @@ def test_record_demos_refuses_a_folder_that_holds_a_recording(tmp_path, capsys):
     (["--episodes", "1", "--test-fraction", "0.8"], "leaves none to train on"),
     (["--video-fps", "0"], "--video-fps must be positive"),
     (["--size", "0"], "--size must be positive"),
+    (["--episodes", "1", "--test-fraction", "0", "--video-fps", "inf"], "--video-fps must be a finite frame rate"),
+    (["--seed", "-1"], "--seed must be at least 0, not -1"),
+    (["--size", "100000"], "--size must be at most 2048 pixels, not 100000"),
+    (["--env", "reach-v3", "--max-steps", "0"], "--max-steps must be at least 1, not 0"),
+    (["--env", "reach-v3", "--max-steps", "-1"], "--max-steps must be at least 1, not -1"),
+    (["--env", "reach-v3", "--horizon", "-1"], "--horizon must be at least 0, not -1"),
 ])
 def test_record_demos_refuses_counts_no_recording_can_have(tmp_path, capsys, options, message):
     out = tmp_path / "videos"
@@ -160,7 +166,17 @@ def test_record_demos_refuses_counts_no_recording_can_have(tmp_path, capsys, opt
 
 @pytest.mark.parametrize("options, message", [
     (["--threads", "-1"], "--threads must be at least 1"),
-    (["--checkpoint-every", "0"], "checkpoint_every must be positive, not 0"),
+    (["--checkpoint-every", "0"], "--checkpoint-every must be at least 1, not 0"),
+    (["--steps", "0"], "--steps must be at least 1, not 0"),
+    (["--batch-size", "0"], "--batch-size must be at least 1, not 0"),
+    (["--lr", "-1"], "--lr must be a positive number, not -1.0"),
+    (["--lr", "nan"], "--lr must be a positive number, not nan"),
+    (["--seed", "-1"], "--seed must be at least 0, not -1"),
+    (["--workers", "-1"], "--workers must be at least 0"),
+    (["--dist-timeout", "0"], "--dist-timeout must be a positive number of seconds, not 0.0"),
+    (["--dist-timeout", "nan"], "--dist-timeout must be a positive number of seconds, not nan"),
+    (["--memory-limit", "nan"], "--memory-limit must be a positive number of GiB, not nan"),
+    (["--memory-limit", "-1"], "--memory-limit must be a positive number of GiB, not -1.0"),
 ])
 def test_fit_ranker_refuses_values_no_fit_can_have(arrays, tmp_path, capsys, options, message):
     assert message in fails(capsys, ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", *options])
@@ -205,6 +221,7 @@ def test_eval_ranker_refuses_a_frame_store(arrays, tmp_path, capsys):
 @pytest.mark.parametrize("options, message", [
     (["--val-fraction", "2"], "--val-fraction) must lie in [0, 1), not 2.0"),
     (["--size", "0"], "size must be (width, height) in pixels, both positive, not (0, 0)"),
+    (["--fps", "inf"], "fps must be a positive finite frame rate, got inf"),
     (["--crop", "-5", "-5", "10", "10"], "x and y at least 0"),
     (["--encoder", "enc.pt", "--encoder-arch", "{bad"], "--encoder-arch is not JSON"),
     (["--encoder", "enc.pt", "--encoder-kind", "small_cnn", "--encoder-arch", "[1]"],
@@ -227,6 +244,13 @@ def test_fit_ranker_names_the_option_at_fault(arrays, tmp_path, capsys, options,
 @pytest.mark.parametrize("option", ["--steps", "--demos", "--eval-episodes"])
 def test_demo_refuses_counts_before_running_anything(capsys, option):
     assert f"{option} must be at least 1, not 0" in fails(capsys, ["demo", option, "0"])
+
+
+def test_demo_refuses_a_negative_seed_before_the_reference_returns(capsys, monkeypatch):
+    import sb3_rank2reward.cli.demos as demos
+
+    monkeypatch.setattr(demos, "reference_returns", lambda *a: pytest.fail("the reference returns were computed"))
+    assert "--seeds must be at least 0 each, not -1" in fails(capsys, ["demo", "--seeds", "0", "-1"])
 
 
 def test_a_missing_env_module_is_one_error_also_when_the_folder_is_on_the_path(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 from collections.abc import Iterable
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sb3_rank2reward.cli.options import check_option
 from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, DEFAULT_FRAME_SIZE
 from sb3_rank2reward.experts import collect_pendulum_demos
@@ -19,12 +21,17 @@ from sb3_rank2reward.serialization import check_writable_folder
 from sb3_rank2reward.video import FramePreprocessing, Recording, write_video
 from sb3_rank2reward.video.recording import HORIZON_FOLDER, RECORDING_FILE
 
+MAX_FRAME_SIZE = 2048
+"""The largest ``record-demos --size``, pixels a side: an episode of 200 such frames is 2.5 GB already."""
+
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``sb3-r2r demo``: the built-in Pendulum job."""
     for name in ("steps", "demos", "eval_episodes"):  # checked before any episode runs
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be at least 1, not {getattr(args, name)}")
+    for seed in args.seeds:
+        check_option("--seeds", seed, seed >= 0, "at least 0 each")
     torch.set_num_threads(1)
     reference = reference_returns(args.eval_episodes)
     print(f"Pendulum-v1, true return over {args.eval_episodes} evaluation episodes:")
@@ -92,6 +99,14 @@ def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
     for name in ("size", "video_fps"):
         if not getattr(args, name) > 0:
             raise ValueError(f"--{name.replace('_', '-')} must be positive, not {getattr(args, name)}")
+    check_option("--video-fps", args.video_fps, math.isfinite(args.video_fps), "a finite frame rate")
+    check_option("--size", args.size, args.size <= MAX_FRAME_SIZE, f"at most {MAX_FRAME_SIZE} pixels")
+    check_option("--seed", args.seed, args.seed >= 0, "at least 0")
+    if args.env != "pendulum":  # Meta-World's episode lengths (pendulum's episodes run their own 200 steps)
+        check_option("--max-steps", args.max_steps, args.max_steps >= 1, "at least 1")
+        for flag, value in (("--steps-after-success", args.steps_after_success), ("--horizon", args.horizon)):
+            if value is not None:
+                check_option(flag, value, value >= 0, "at least 0")
     check_writable_folder(out, "recording", beside=True)  # written beside --out, then moved in
     if (out / RECORDING_FILE).exists():
         # new episodes would replace some of the old ones' files and leave the rest, mixing two recordings

@@ -61,6 +61,39 @@ def set_torch_threads(threads: int | None) -> None:
     torch.set_num_threads(threads)
 
 
+def check_option(flag: str, value: Any, ok: bool, what: str) -> None:
+    """
+    Refuse an option's value, naming the option: ``ValueError("FLAG must be WHAT, not VALUE")`` unless ``ok``.
+
+    >>> check_option("--seed", -1, -1 >= 0, "at least 0")
+    Traceback (most recent call last):
+    ...
+    ValueError: --seed must be at least 0, not -1
+
+    :param flag: the option (``"--seed"``)
+    :param value: its value
+    :param ok: whether the value is acceptable (comparisons with NaN are false: write them so that NaN fails)
+    :param what: what it must be (``"at least 0"``)
+    """
+    if not ok:
+        raise ValueError(f"{flag} must be {what}, not {value}")
+
+
+def check_fit_options(args: argparse.Namespace) -> None:
+    """Refuse, before any data are read, ``fit-ranker`` option values no fit can have (naming the option)."""
+    for flag, value in (("--steps", args.steps), ("--batch-size", args.batch_size),
+                        ("--checkpoint-every", args.checkpoint_every)):
+        check_option(flag, value, value >= 1, "at least 1")
+    check_option("--lr", args.lr, math.isfinite(args.lr) and args.lr > 0, "a positive number")
+    check_option("--seed", args.seed, args.seed >= 0, "at least 0")
+    check_option("--workers", args.workers, args.workers >= 0, "at least 0 (0: gather pairs in the training process)")
+    check_option("--dist-timeout", args.dist_timeout, math.isfinite(args.dist_timeout) and args.dist_timeout > 0,
+                 "a positive number of seconds")
+    if args.memory_limit is not None:
+        check_option("--memory-limit", args.memory_limit, math.isfinite(args.memory_limit) and args.memory_limit > 0,
+                     "a positive number of GiB")
+
+
 def param_help(cls: type) -> dict[str, str]:
     """
     The ``:param name:`` lines of a class docstring (continuation lines joined), as plain text for ``--help``.

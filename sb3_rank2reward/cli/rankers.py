@@ -14,6 +14,7 @@ from sb3_rank2reward.cli.options import (
     EVAL_FILES,
     RANKER_DIR_FILES,
     add_preprocessing_options,
+    check_fit_options,
     encoder_from_args,
     preprocessing_from_args,
     read_videos,
@@ -31,6 +32,7 @@ from sb3_rank2reward.video.sources import VIDEO_SUFFIXES
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
     """``sb3-r2r fit-ranker``: a ranker from videos or arrays."""
     set_torch_threads(args.threads)
+    check_fit_options(args)  # (a store's fit too: it is dispatched below)
     path, out = Path(args.input), Path(args.out)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")

@@ -65,6 +65,8 @@ def iter_metaworld_demos(
     """
     if not np.isfinite(action_noise) or action_noise < 0:
         raise ValueError(f"action_noise must be a finite number >= 0, got {action_noise}")
+    if max_steps < 1:  # no episode could succeed: it would try 3 * n_episodes of them first
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     if steps_after_success < 0:
         raise ValueError(f"steps_after_success must be >= 0, got {steps_after_success}")
     if horizon < 0:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -43,8 +44,8 @@ class FramePreprocessing:
     def __post_init__(self) -> None:
         if not (self.every >= 1):
             raise ValueError(f"every must be >= 1, got {self.every}")
-        if not (self.fps is None or self.fps > 0):
-            raise ValueError(f"fps must be positive, got {self.fps}")
+        if not (self.fps is None or 0 < self.fps < math.inf):  # NaN fails too
+            raise ValueError(f"fps must be a positive finite frame rate, got {self.fps}")
         if not (self.crop is None or (len(self.crop) == 4 and min(self.crop[:2]) >= 0 and min(self.crop[2:]) > 0)):
             raise ValueError(f"crop must be (x, y, width, height) in pixels, x and y at least 0, width and height "
                              f"positive, not {self.crop}")
