@@ -142,6 +142,28 @@ def test_record_demos_refuses_a_folder_that_holds_a_recording(tmp_path, capsys):
     assert [p.name for p in out.iterdir()] == ["recording.json"]
 
 
+def test_record_demos_refuses_files_it_would_overwrite_before_recording(tmp_path, capsys, monkeypatch):
+    import sb3_rank2reward.cli.demos as demos
+
+    out = tmp_path / "videos"
+    record = ["record-demos", "--env", "pendulum", "--episodes", "3", "--out", str(out), "--size", "16",
+              "--save-states"]
+    assert main(record) == 0
+    written = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert written == sorted([Path("recording.json"), *demos._recording_files("pendulum", 3, 2, False, True)]), (
+        "the names checked up front are those written")
+    assert [p.as_posix() for p in demos._recording_files("reach-v3", 2, 1, True, False)] == [
+        "train/reach-v3_0000.mp4", "horizon/train/reach-v3_0000.mp4", "test/reach-v3_0001.mp4",
+        "horizon/test/reach-v3_0001.mp4"]
+    (out / "recording.json").unlink()
+    (out / "train" / "pendulum_0001.states.npy").unlink()
+    (out / "test" / "pendulum_0002.mp4").write_text("mine")
+    monkeypatch.setattr(demos, "collect_pendulum_demos", lambda *a, **k: pytest.fail("recorded first"))
+    err = fails(capsys, record)
+    assert f"{out / 'train' / 'pendulum_0000.mp4'} exists already (5 of the recording's files do)" in err
+    assert (out / "test" / "pendulum_0002.mp4").read_text() == "mine"
+
+
 @pytest.mark.parametrize("options, message", [
     (["--episodes", "0"], "--episodes must be at least 1, not 0"),
     (["--episodes", "-2"], "--episodes must be at least 1"),

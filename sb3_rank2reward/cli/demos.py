@@ -89,7 +89,8 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
 
 
 def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
-    """Refuse, before anything is recorded, counts no recording can have and an ``--out`` with a recording."""
+    """Refuse, before anything is recorded, counts no recording can have and an ``--out`` with a recording or
+    with any of the files this one would write."""
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, not {args.episodes}")
     if not 0 <= args.test_fraction < 1:  # nan too
@@ -112,6 +113,36 @@ def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
         # new episodes would replace some of the old ones' files and leave the rest, mixing two recordings
         raise FileExistsError(f"--out {out} holds a recording already ({RECORDING_FILE}): record into a new folder, "
                               "or remove this one")
+    n_train = args.episodes - round(args.test_fraction * args.episodes)
+    horizon = args.env != "pendulum" and args.horizon != 0  # Meta-World writes horizon/ unless --horizon 0
+    _refuse_taken([out / file for file in _recording_files(args.env, args.episodes, n_train, horizon,
+                                                            args.save_states)])
+
+
+def _episode_folders(i: int, n_train: int, horizon: bool) -> list[Path]:
+    """The folders, relative to ``--out``, that episode ``i`` is written into (``train`` or ``test``, and
+    ``horizon/`` with a horizon)."""
+    split = "train" if i < n_train else "test"
+    return [Path(split), *([Path(HORIZON_FOLDER) / split] if horizon else [])]
+
+
+def _episode_files(name: str, i: int, save_states: bool) -> list[str]:
+    """The file names of episode ``i`` of a recording named ``name``: its video, and its states if saved."""
+    return [f"{name}_{i:04d}.mp4", *([f"{name}_{i:04d}.states.npy"] if save_states else [])]
+
+
+def _recording_files(name: str, n_episodes: int, n_train: int, horizon: bool, save_states: bool) -> list[Path]:
+    """Every episode file a recording writes, relative to its ``--out`` (``recording.json`` aside)."""
+    return [folder / file for i in range(n_episodes) for folder in _episode_folders(i, n_train, horizon)
+            for file in _episode_files(name, i, save_states)]
+
+
+def _refuse_taken(files: list[Path]) -> None:
+    """Refuse a recording whose files exist already (new episodes would replace some of them)."""
+    taken = [str(file) for file in files if file.exists()]
+    if taken:
+        raise FileExistsError(f"{taken[0]} exists already ({len(taken)} of the recording's files do): record "
+                              "into a new folder")
 
 
 def _write_episodes(episodes: Iterable[dict], out: Path, recording: Recording, name: str, n_train: int,
@@ -132,21 +163,16 @@ def _write_episodes(episodes: Iterable[dict], out: Path, recording: Recording, n
     shutil.rmtree(partial, ignore_errors=True)
     try:
         for i, episode in enumerate(episodes):
-            split = "train" if i < n_train else "test"
             end = episode.get("ranker_frames", len(episode["frames"]))
-            folders = [(partial / split, end)]
-            if recording.horizon:
-                folders.append((partial / HORIZON_FOLDER / split, len(episode["frames"])))
-            for folder, stop in folders:
-                write_video(folder / f"{name}_{i:04d}.mp4", episode["frames"][:stop], fps=fps)
-                if save_states:
-                    np.save(folder / f"{name}_{i:04d}.states.npy", episode["states"][:stop])
+            for folder in _episode_folders(i, n_train, bool(recording.horizon)):
+                stop = len(episode["frames"]) if folder.parts[0] == HORIZON_FOLDER else end
+                video, *states = _episode_files(name, i, save_states)
+                write_video(partial / folder / video, episode["frames"][:stop], fps=fps)
+                if states:
+                    np.save(partial / folder / states[0], episode["states"][:stop])
         recording.save(partial)  # how to render live frames like these: read by fit-ranker, kept with the ranker
         moves = [(file, out / file.relative_to(partial)) for file in sorted(partial.rglob("*")) if file.is_file()]
-        taken = [str(target) for _, target in moves if target.exists()]
-        if taken:  # checked before any file moves: all of the recording goes in, or none of it
-            raise FileExistsError(f"{taken[0]} exists already ({len(taken)} of the recording's files do): record "
-                                  "into a new folder")
+        _refuse_taken([target for _, target in moves])  # again, before any file moves: all of it goes in, or none
         for file, target in moves:
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(file, target)
