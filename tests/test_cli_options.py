@@ -38,9 +38,20 @@ def test_train_options_reach_the_config():
      "steps must be positive"),
     (["train", "--env", "Pendulum-v1", "--out", "{tmp}/run", "--ranker", "{tmp}", "--disc-policy-window", "100"],
      "disc_policy_window must be at least disc_batch_size (256), not 100"),
+    *[(["train", "--env", "CartPole-v1", "--out", "{tmp}/run", "--method", "env", "--algo", algo, "--steps", "200"],
+       f"--algo {algo} needs continuous actions (a Box action space), but CartPole-v1 has Discrete(2): --algo ppo")
+      for algo in ("sac", "td3", "tqc")],
 ])
 def test_bad_option_values_end_in_one_error_line(tmp_path, capsys, argv, message):
     (tmp_path / "clip").mkdir()
     assert main([a.format(tmp=tmp_path) for a in argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "error:" in err[0] and message in err[0], err
+    assert not (tmp_path / "run").exists()
+
+
+def test_ppo_and_continuous_envs_pass_the_action_space_check():
+    from sb3_rank2reward.training.envs import check_action_space
+
+    check_action_space("CartPole-v1", "ppo")
+    check_action_space("Pendulum-v1", "sac")

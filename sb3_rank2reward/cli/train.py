@@ -7,6 +7,7 @@ import argparse
 from sb3_rank2reward.cli.options import add_settings_options, set_torch_threads, settings_from_args
 from sb3_rank2reward.serialization import check_writable_folder
 from sb3_rank2reward.training import TrainConfig, train
+from sb3_rank2reward.training.envs import check_action_space
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -14,6 +15,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     set_torch_threads(args.threads)
     config = settings_from_args(TrainConfig, args)
     check_writable_folder(config.out, "run")  # before the ranker and the expert data are read
+    check_action_space(config.env, config.algo)  # SB3 would assert it once the run is built
     result = train(config, resume=args.resume)
     final = result["final"]
     print(f"{config.env} {config.method} seed {config.seed}, {int(final['timesteps'])} steps: success at the final "

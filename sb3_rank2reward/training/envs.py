@@ -107,6 +107,26 @@ def make_task_env(
     return env
 
 
+def check_action_space(env_id: str, algo: str) -> None:
+    """
+    Refuse, before a run is built, an off-policy learner for an env it cannot act in: SAC, TD3 and TQC act in a
+    ``Box`` (continuous actions) only; PPO acts in any space.
+
+    :param env_id: a Meta-World task (always a ``Box``) or a gymnasium id
+    :param algo: the ``--algo``
+    """
+    if algo == "ppo" or is_metaworld_task(env_id):
+        return
+    env = make_task_env(env_id)
+    try:
+        space = env.action_space
+    finally:
+        env.close()
+    if not isinstance(space, gym.spaces.Box):
+        raise ValueError(f"--algo {algo} needs continuous actions (a Box action space), but {env_id} has {space}: "
+                         "--algo ppo acts in it (sac, td3 and tqc take Box actions only)")
+
+
 def rendered_frame_size(env_id: str, recording: Recording | None) -> int | None:
     """
     The width and height, in pixels, of the frames :func:`make_task_env` renders (``None``: the env's own).
