@@ -164,6 +164,13 @@ def test_record_demos_refuses_files_it_would_overwrite_before_recording(tmp_path
     assert (out / "test" / "pendulum_0002.mp4").read_text() == "mine"
 
 
+def test_record_demos_names_pendulum_for_pendulum_v1(tmp_path, capsys):
+    pytest.importorskip("metaworld")
+    err = fails(capsys, ["record-demos", "--env", "Pendulum-v1", "--out", str(tmp_path / "videos")])
+    assert "--env 'Pendulum-v1': record-demos records 'pendulum' (Pendulum-v1) or a Meta-World v3 task" in err
+    assert "'reach-v3'" in err and not (tmp_path / "videos").exists()
+
+
 @pytest.mark.parametrize("options, message", [
     (["--episodes", "0"], "--episodes must be at least 1, not 0"),
     (["--episodes", "-2"], "--episodes must be at least 1"),

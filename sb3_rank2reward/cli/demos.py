@@ -113,10 +113,24 @@ def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
         # new episodes would replace some of the old ones' files and leave the rest, mixing two recordings
         raise FileExistsError(f"--out {out} holds a recording already ({RECORDING_FILE}): record into a new folder, "
                               "or remove this one")
+    _check_env(args.env)
     n_train = args.episodes - round(args.test_fraction * args.episodes)
     horizon = args.env != "pendulum" and args.horizon != 0  # Meta-World writes horizon/ unless --horizon 0
     _refuse_taken([out / file for file in _recording_files(args.env, args.episodes, n_train, horizon,
                                                             args.save_states)])
+
+
+def _check_env(env: str) -> None:
+    """Refuse an ``--env`` without a scripted expert, saying that Pendulum-v1 is ``pendulum`` here."""
+    if env == "pendulum":
+        return
+    from sb3_rank2reward.experts.metaworld import expert_policy  # needs metaworld: imported on use
+
+    try:
+        expert_policy(env)
+    except ValueError as error:
+        raise ValueError(f"--env {env!r}: record-demos records 'pendulum' (Pendulum-v1) or a Meta-World v3 task "
+                         f"with a scripted expert; {error}") from None
 
 
 def _episode_folders(i: int, n_train: int, horizon: bool) -> list[Path]:
