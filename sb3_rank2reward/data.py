@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from sb3_rank2reward.reward_model import RewardModel
+from sb3_rank2reward.serialization import unreadable_reason
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.video import Recording, natural_key, read_trajectories
 from sb3_rank2reward.video.memory import USABLE_SHARE, available_memory, gib
@@ -27,6 +28,7 @@ def as_trajectories(
     key: str | None = None,
     min_length: int = 2,
     what: str = "expert trajectories",
+    names: Sequence[str] | None = None,
 ) -> tuple[list[np.ndarray], InputSpec]:
     """
     Check a set of expert trajectories and return them as a list of arrays with their common spec.
@@ -36,6 +38,7 @@ def as_trajectories(
     :param key: the key of Dict observations to use
     :param min_length: the fewest frames a trajectory may have
     :param what: how to name the data in error messages
+    :param names: one name per trajectory for error messages (its file, say); default ``what[i]``
     :return: the trajectories and the :class:`InputSpec` they share
     """
     if isinstance(trajectories, np.ndarray):
@@ -44,10 +47,13 @@ def as_trajectories(
         trajectories = list(trajectories)
     if len(trajectories) == 0:
         raise ValueError(f"{what}: the set is empty, at least one trajectory is needed")
+    if names is not None and len(names) != len(trajectories):
+        raise ValueError(f"{what}: {len(names)} names for {len(trajectories)} trajectories")
     arrays: list[np.ndarray] = []
     spec: InputSpec | None = None
+    first = ""
     for i, trajectory in enumerate(trajectories):
-        name = f"{what}[{i}]"
+        name = f"{what}[{i}]" if names is None else names[i]
         array = _select(trajectory, key, name)
         if array.ndim < 2:
             raise ValueError(f"{name}: expected shape (T, *state_shape), got {array.shape}")
@@ -58,10 +64,10 @@ def as_trajectories(
         except ValueError as error:
             raise ValueError(f"{name}: {error}") from error
         if spec is None:
-            spec = this_spec
+            spec, first = this_spec, name
         elif this_spec != spec:
             raise ValueError(f"{name} has states of shape {array.shape[1:]} and dtype {array.dtype}, "
-                             f"but {what}[0] has shape {spec.shape} ({spec.kind})")
+                             f"but {first} has shape {spec.shape} ({spec.kind})")
         spec.check_batch(array, what=name)
         arrays.append(array)
     assert spec is not None
@@ -95,34 +101,61 @@ def load_trajectory_arrays(path: Path) -> list[np.ndarray]:
 
     :param path: the file or folder
     """
+    return load_named_trajectory_arrays(path)[0]
+
+
+def load_named_trajectory_arrays(path: Path) -> tuple[list[np.ndarray], list[str]]:
+    """
+    :func:`load_trajectory_arrays`, with each trajectory's name for messages: its file in a folder
+    (``demos/t7.npy``), its key in an ``.npz`` (``demos.npz[t7]``), its index in a stacked array
+    (``demos.npy[3]``, ``demos.npz[arr_0][3]``).
+
+    :param path: the file or folder
+    :return: the trajectories and their names
+    :raises ValueError: a file cannot be read, or none holds a trajectory
+    """
+    arrays, names = _load_named_arrays(path)
+    if not arrays:
+        raise ValueError(f"{path}: holds no trajectories (no arrays, or a stacked array of none)")
+    return arrays, names
+
+
+def _load_named_arrays(path: Path) -> tuple[list[np.ndarray], list[str]]:
     if path.is_dir():
         files = sorted(path.glob("*.npy"), key=lambda p: natural_key(p.name))
         if not files:
             raise ValueError(f"{path}: no .npy files in this folder")
         _check_fits_in_memory(path, sum(_npy_bytes(file) for file in files))
-        return [_load_npy(file) for file in files]
+        return [_load_npy(file) for file in files], [str(file) for file in files]
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
     _check_fits_in_memory(path, _npy_bytes(path) if path.suffix == ".npy" else _npz_bytes(path))
     if path.suffix == ".npy":
         array = _load_npy(path)
-        return list(array) if array.ndim >= 3 else [array]
+        if array.ndim >= 3:
+            return list(array), [f"{path}[{i}]" for i in range(len(array))]
+        return [array], [str(path)]
     try:
         with np.load(path, allow_pickle=False) as archive:
-            arrays = [archive[k] for k in sorted(archive.files, key=natural_key)]
-    except (OSError, ValueError) as error:
-        raise ValueError(f"{path}: cannot be read as an .npz archive ({error})") from error
+            keys = sorted(archive.files, key=natural_key)
+            arrays = [archive[k] for k in keys]
+    except NPY_ERRORS as error:
+        raise ValueError(f"{path}: cannot be read as an .npz archive ({unreadable_reason(path, error)})") from error
     if len(arrays) == 1 and arrays[0].ndim >= 3:
-        return list(arrays[0])
-    return arrays
+        return list(arrays[0]), [f"{path}[{keys[0]}][{i}]" for i in range(len(arrays[0]))]
+    return arrays, [f"{path}[{k}]" for k in keys]
+
+
+NPY_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile)
+"""What numpy raises for a file that is no array: truncated or empty (``EOFError``), garbage, a damaged zip."""
 
 
 def _npy_bytes(path: Path) -> int:
     """The size of an ``.npy`` file's array, read from its header (a memory map: nothing is loaded)."""
     try:
         return int(np.load(path, mmap_mode="r", allow_pickle=False).nbytes)
-    except (OSError, ValueError) as error:
-        raise ValueError(f"{path}: cannot be read as an .npy array ({error})") from error
+    except NPY_ERRORS as error:
+        raise ValueError(f"{path}: cannot be read as an .npy array ({unreadable_reason(path, error)})") from error
 
 
 def _npz_bytes(path: Path) -> int:
@@ -137,8 +170,8 @@ def _npz_bytes(path: Path) -> int:
                                    else np.lib.format.read_array_header_2_0)
                     shape, _, dtype = read_header(file)  # the header only: no data is read
                     total += int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-    except (OSError, ValueError, zipfile.BadZipFile) as error:
-        raise ValueError(f"{path}: cannot be read as an .npz archive ({error})") from error
+    except NPY_ERRORS as error:
+        raise ValueError(f"{path}: cannot be read as an .npz archive ({unreadable_reason(path, error)})") from error
     return total
 
 
@@ -154,8 +187,8 @@ def _check_fits_in_memory(path: Path, n_bytes: int) -> None:
 def _load_npy(path: Path) -> np.ndarray:
     try:
         return np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as error:
-        raise ValueError(f"{path}: cannot be read as an .npy array ({error})") from error
+    except NPY_ERRORS as error:
+        raise ValueError(f"{path}: cannot be read as an .npy array ({unreadable_reason(path, error)})") from error
 
 
 def is_array_input(path: Path) -> bool:
@@ -175,6 +208,8 @@ def split_trajectories(n: int, fraction: float, seed: int, names: Sequence[str])
     """
     if not 0 <= fraction < 1:
         raise ValueError(f"the validation share (--val-fraction) must lie in [0, 1), not {fraction}")
+    if n == 0:
+        raise ValueError("no trajectories to split")
     if fraction == 0:
         return list(range(n)), []
     if n < 2:

@@ -41,6 +41,20 @@ def write_file_atomically(path: str | os.PathLike, data: bytes | str) -> Path:
     return path
 
 
+def unreadable_reason(path: str | os.PathLike, error: BaseException) -> str:
+    """
+    Why the file ``path`` could not be read, as one line for a message: ``"empty file"`` where it has no bytes,
+    else the error's text (on one line), or its type where it has none (``EOFError``, say).
+
+    :param path: the file
+    :param error: what reading it raised
+    """
+    with contextlib.suppress(OSError):
+        if Path(path).stat().st_size == 0:
+            return "empty file"
+    return " ".join(str(error).split()) or type(error).__name__
+
+
 def _umask() -> int:
     """This process's umask, read without changing it (``os.umask`` would, for a moment, for every thread)."""
     with contextlib.suppress(OSError, ValueError), open("/proc/self/status") as status:

@@ -5,7 +5,7 @@ import pytest
 
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.cli import main
-from sb3_rank2reward.data import load_trajectory_arrays
+from sb3_rank2reward.data import load_named_trajectory_arrays, load_trajectory_arrays, split_trajectories
 from sb3_rank2reward.demo import reference_returns
 from sb3_rank2reward.experts import collect_pendulum_demos
 
@@ -60,9 +60,68 @@ def test_cli_bad_inputs_name_the_file(tmp_path, capsys):
     np.savez(one_frame, a=np.zeros((1, 3), np.float32))
     assert main(["fit-ranker", str(one_frame), "--out", str(tmp_path / "r"), "--val-fraction", "0"]) == 2
     assert "has 1 frame" in capsys.readouterr().err
-    assert main(["fit-ranker", str(one_frame), "--out", str(tmp_path / "r")]) == 2
-    assert "short.npz[0]: only one trajectory" in capsys.readouterr().err
+    one_trajectory = tmp_path / "single.npz"
+    np.savez(one_trajectory, a=np.zeros((2, 3), np.float32))
+    assert main(["fit-ranker", str(one_trajectory), "--out", str(tmp_path / "r")]) == 2
+    assert "single.npz[a]: only one trajectory" in capsys.readouterr().err
     assert not (tmp_path / "r").exists(), "no ranker directory is left behind"
+
+
+def one_error(capsys, argv):
+    """Run ``sb3-r2r ARGV``, expect one ``error:`` line (exit code 2, no traceback), and return it."""
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"sb3-r2r {argv[0]}: error:") and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+def test_empty_array_files_are_named_not_a_traceback(tmp_path, capsys):
+    ranker = tmp_path / "ranker"
+    np.savez(tmp_path / "ok.npz", *ramp_like(3))
+    assert main(["fit-ranker", str(tmp_path / "ok.npz"), "--out", str(ranker), "--steps", "2"]) == 0
+    zero = tmp_path / "zero.npy"
+    zero.write_bytes(b"")
+    empty = tmp_path / "empty.npz"
+    np.savez(empty)
+    none_stacked = tmp_path / "none.npy"
+    np.save(none_stacked, np.zeros((0, 5, 3), np.float32))
+    for source, message in ((zero, "zero.npy: cannot be read as an .npy array (empty file)"),
+                            (empty, "empty.npz: holds no trajectories"),
+                            (none_stacked, "none.npy: holds no trajectories")):
+        assert message in one_error(capsys, ["fit-ranker", str(source), "--out", str(tmp_path / "r"), "--steps", "2"])
+        assert message in one_error(capsys, ["eval-ranker", str(ranker), str(source)])
+    assert not (tmp_path / "r").exists() and not (ranker / "eval").exists()
+
+
+def ramp_like(n: int, length: int = 6) -> list[np.ndarray]:
+    """``n`` short trajectories whose states grow with time."""
+    return [np.linspace(0, 1, length * 3, dtype=np.float32).reshape(length, 3) + i for i in range(n)]
+
+
+@pytest.mark.parametrize("form", ["npz", "folder"])
+@pytest.mark.parametrize("fault", ["nan", "shape"])
+def test_a_bad_trajectory_is_named_by_its_file_and_key_in_either_split(tmp_path, capsys, form, fault):
+    trajectories = ramp_like(10)
+    trajectories[7] = np.zeros((6, 4), np.float32) if fault == "shape" else trajectories[7].copy()
+    trajectories[7][2, 1] = np.nan
+    if form == "npz":
+        source, bad = tmp_path / "demos.npz", "demos.npz[t7]"
+        np.savez(source, **{f"t{i}": t for i, t in enumerate(trajectories)})
+    else:
+        source, bad = tmp_path / "demos", "tr_7.npy"
+        source.mkdir()
+        for i, t in enumerate(trajectories):
+            np.save(source / f"tr_{i}.npy", t)
+    names = load_named_trajectory_arrays(source)[1]
+    seeds = {7 in split_trajectories(10, 0.1, seed, names)[1]: seed for seed in range(40)}
+    assert set(seeds) == {True, False}, "a seed that holds the bad one out for validation, and one that does not"
+    expected = "contain NaN" if fault == "nan" else "has states of shape (4,)"
+    for seed in seeds.values():
+        err = one_error(capsys, ["fit-ranker", str(source), "--out", str(tmp_path / "r"), "--steps", "2",
+                                 "--seed", str(seed)])
+        assert bad in err and expected in err, err
+    assert not (tmp_path / "r").exists()
 
 
 def test_natural_order_of_npy_folder(tmp_path):

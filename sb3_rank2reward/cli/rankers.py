@@ -21,7 +21,7 @@ from sb3_rank2reward.cli.options import (
     set_torch_threads,
 )
 from sb3_rank2reward.cli.store import cmd_fit_ranker_store, fit_checkpoint, is_store
-from sb3_rank2reward.data import is_array_input, load_trajectory_arrays, split_trajectories
+from sb3_rank2reward.data import as_trajectories, is_array_input, load_named_trajectory_arrays, split_trajectories
 from sb3_rank2reward.distributed import launched_by_torchrun
 from sb3_rank2reward.ranker import Ranker, fit_ranker
 from sb3_rank2reward.serialization import check_model_dir_replaceable, check_replaceable, write_directory_atomically
@@ -46,8 +46,7 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     preprocessing, encoder, recording = None, None, None
     reports: list[dict] = []
     if is_array_input(path):
-        trajectories = load_trajectory_arrays(path)
-        names = [f"{path}[{i}]" for i in range(len(trajectories))]
+        trajectories, names = load_named_trajectory_arrays(path)
         if path.is_dir() and any(f.suffix.lower() in VIDEO_SUFFIXES for f in path.iterdir()):
             print(f"note: {path} holds .npy arrays beside videos: the ranker learns from the arrays (states)")
     else:
@@ -57,6 +56,7 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
                                            training_batch=args.batch_size, memory_limit=args.memory_limit,
                                            reports=reports)
         recording = Recording.find(path)
+    trajectories, _ = as_trajectories(trajectories, names=names)  # all checked, each named by its file
     train_idx, val_idx = split_trajectories(len(trajectories), args.val_fraction, args.seed, names)
     ranker, metrics = fit_ranker(
         [trajectories[i] for i in train_idx], loss=args.loss, use_mixup=not args.no_mixup, n_steps=args.steps,
@@ -98,8 +98,7 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
     check_eval = partial(check_replaceable, names=EVAL_FILES, what="ranker evaluation")
     check_eval(out)
     if is_array_input(path):
-        trajectories = load_trajectory_arrays(path)
-        names = [f"{path}[{i}]" for i in range(len(trajectories))]
+        trajectories, names = load_named_trajectory_arrays(path)
     else:
         preprocessing = ranker.preprocessing
         trajectories, names = read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache)
