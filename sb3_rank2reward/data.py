@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import warnings
 import zipfile
@@ -14,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from sb3_rank2reward.reward_model import RewardModel
-from sb3_rank2reward.serialization import unreadable_reason
+from sb3_rank2reward.serialization import read_json_object, unreadable_reason
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.video import Recording, natural_key, read_trajectories
 from sb3_rank2reward.video.memory import USABLE_SHARE, available_memory, gib
@@ -230,8 +229,8 @@ def recorded_input(ranker_dir: str | os.PathLike) -> tuple[Path, int | None]:
     """
     ranker_dir = Path(ranker_dir)
     metrics_file = ranker_dir / "metrics.json"
-    metrics = json.loads(metrics_file.read_text()) if metrics_file.is_file() else {}
-    recorded = [metrics[k] for k in ("input", "input_absolute") if metrics.get(k)]
+    metrics = read_json_object(metrics_file, "a ranker's metrics") if metrics_file.is_file() else {}
+    recorded = [metrics[k] for k in ("input", "input_absolute") if isinstance(metrics.get(k), str) and metrics[k]]
     if not recorded:
         raise ValueError(f"{ranker_dir}: the ranker does not record its training input; pass --expert")
     candidates = [ranker_dir / p if not Path(p).is_absolute() else Path(p) for p in recorded]

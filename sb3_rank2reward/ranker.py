@@ -19,6 +19,7 @@ from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
 from sb3_rank2reward.metrics import value_order_correlation
 from sb3_rank2reward.networks import NetworkConfig
 from sb3_rank2reward.reward_model import RewardModel
+from sb3_rank2reward.serialization import unreadable_reason
 
 RANKING_LOSSES = ("bce", "bt")
 
@@ -269,7 +270,10 @@ def load_fit_checkpoint(path: Path, settings: dict[str, Any]) -> dict[str, Any] 
     try:
         state = torch.load(path, weights_only=True)
     except Exception as error:  # torch raises several types for corrupt files
-        raise ValueError(f"{path}: cannot resume from this checkpoint ({error})") from error
+        raise ValueError(f"{path}: cannot resume from this checkpoint ({unreadable_reason(path, error)})") from error
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: cannot resume from this checkpoint (it holds a {type(state).__name__}, not a "
+                         "fit's state)")
     if state.get("settings") != settings:
         old = state.get("settings", {})
         changed = sorted(k for k in settings if old.get(k) != settings[k])

@@ -147,6 +147,7 @@ class RewardModel(nn.Module):
         config, state_dict = load_model_dir(path, cls.kind)
         try:
             model = cls.from_config(config)
+            FramePreprocessing.from_json(model.frame_preprocessing)  # parsed now: bad settings are named with the file
         except (KeyError, TypeError, AttributeError, ValueError) as error:
             raise ValueError(f"{Path(path) / CONFIG_FILE}: not a {cls.kind}'s settings ({type(error).__name__}: "
                              f"{error})") from error

@@ -55,6 +55,22 @@ def unreadable_reason(path: str | os.PathLike, error: BaseException) -> str:
     return " ".join(str(error).split()) or type(error).__name__
 
 
+def read_json_object(path: str | os.PathLike, what: str) -> dict[str, Any]:
+    """
+    The JSON object in the file ``path``, or a ``ValueError`` naming the file: not JSON, or JSON but no object.
+
+    :param path: the file
+    :param what: what the file should hold, for the message (``"a ranker's metrics"``)
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path} is not valid JSON: {unreadable_reason(path, error)}") from error
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} is not {what}: it holds {json.dumps(data)[:40]}, not a JSON object")
+    return data
+
+
 def _umask() -> int:
     """This process's umask, read without changing it (``os.umask`` would, for a moment, for every thread)."""
     with contextlib.suppress(OSError, ValueError), open("/proc/self/status") as status:
@@ -250,11 +266,8 @@ def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], 
     for file in (config_path, weights_path):
         if not file.is_file():
             raise FileNotFoundError(f"{file} is missing: {path} is not a saved {kind}")
-    try:
-        meta = json.loads(config_path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{config_path} is not valid JSON: {error}") from error
-    if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
+    meta = read_json_object(config_path, f"a saved {kind}'s config")
+    if not isinstance(meta.get("config"), dict):  # an object, but not one save_model_dir wrote
         raise ValueError(f"{config_path} is not a saved {kind}'s config (an object with 'kind' and 'config')")
     if meta.get("kind") != kind:
         raise ValueError(f"{path} holds a {meta.get('kind')!r}, not a {kind!r}")
@@ -263,7 +276,8 @@ def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], 
     try:
         state_dict = torch.load(weights_path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises several types for corrupt or unsafe files
-        raise ValueError(f"{weights_path} cannot be read as a weights file: {error}") from error
+        raise ValueError(f"{weights_path} cannot be read as a weights file: {unreadable_reason(weights_path, error)}"
+                         ) from error
     return meta["config"], state_dict
 
 

@@ -237,6 +237,24 @@ def test_an_interrupted_fit_is_resumed_or_refused_never_deleted(arrays, tmp_path
     assert not checkpoint.exists() and Ranker.load(tmp_path / "r").spec.shape == (3,)
 
 
+@pytest.mark.parametrize("metrics, message", [
+    ("[1]", "metrics.json is not a ranker's metrics: it holds [1], not a JSON object"),
+    ("{broken", "metrics.json is not valid JSON: Expecting property name"),
+    ("", "metrics.json is not valid JSON: empty file"),
+])
+def test_a_damaged_metrics_file_is_named(tmp_path, capsys, metrics, message):
+    from sb3_rank2reward.data import recorded_input
+
+    ranker, _ = fit_ranker(ramp_trajectories(), n_steps=2, progress_bar=False)
+    ranker.save(tmp_path / "r", extra_files={"metrics.json": metrics.encode()})
+    with pytest.raises(ValueError, match=r"metrics\.json") as error:
+        recorded_input(tmp_path / "r")
+    assert message in str(error.value)
+    err = fails(capsys, ["train", "--env", "Pendulum-v1", "--ranker", str(tmp_path / "r"), "--out",
+                         str(tmp_path / "run"), "--steps", "10"])
+    assert message in err
+
+
 def test_eval_ranker_refuses_a_frame_store(arrays, tmp_path, capsys):
     ranker = tmp_path / "ranker"
     assert main(["fit-ranker", str(arrays), "--out", str(ranker), "--steps", "5", "--val-fraction", "0"]) == 0

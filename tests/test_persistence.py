@@ -75,6 +75,32 @@ def test_loading_bad_directories_names_the_problem(tmp_path):
         Ranker.load(tmp_path / "r")
 
 
+def test_an_empty_weights_file_says_so(tmp_path):
+    ranker, _ = fit_ranker(ramp_trajectories(), n_steps=2, progress_bar=False)
+    ranker.save(tmp_path / "r")
+    (tmp_path / "r" / "weights.pt").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"weights\.pt cannot be read as a weights file: empty file$"):
+        Ranker.load(tmp_path / "r")
+
+
+@pytest.mark.parametrize("settings, message", [
+    ({"every": "x"}, "every must be a number, not 'x'"),
+    ({"size": ["a", 8]}, "size must be numbers, not ('a', 8)"),
+    ({"every": 1, "speed": 2}, "unknown keys ['speed']"),
+    ([1], "frame preprocessing settings must be a JSON object"),
+])
+def test_damaged_frame_preprocessing_is_named_on_load(tmp_path, settings, message):
+    ranker, _ = fit_ranker(ramp_images(), n_steps=1, hidden_sizes=(8,), frame_preprocessing={"every": 2},
+                           progress_bar=False)
+    ranker.save(tmp_path / "r")
+    config = json.loads((tmp_path / "r" / "config.json").read_text())
+    config["config"]["frame_preprocessing"] = settings
+    (tmp_path / "r" / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=r"r/config\.json: not a ranker's settings") as error:
+        Ranker.load(tmp_path / "r")
+    assert message in str(error.value)
+
+
 def test_pickled_code_in_weights_is_not_executed(tmp_path):
     ranker, _ = fit_ranker(ramp_trajectories(), n_steps=5, progress_bar=False)
     ranker.save(tmp_path / "r")

@@ -115,3 +115,13 @@ def test_a_ranker_that_learned_nothing_is_reported():
 def test_frames_too_small_for_the_cnn_get_a_clear_error():
     with pytest.raises(ValueError, match="too small for the CNN"):
         fit_ranker([np.zeros((4, 6, 6, 3), dtype=np.uint8)] * 2, n_steps=1, progress_bar=False)
+
+
+def test_an_empty_fit_checkpoint_says_so(tmp_path):
+    checkpoint = tmp_path / "fit.pt"
+    checkpoint.write_bytes(b"")
+    with pytest.raises(ValueError, match=r"fit\.pt: cannot resume from this checkpoint \(empty file\)"):
+        fit_ranker(ramp_trajectories(), n_steps=2, checkpoint_path=checkpoint, progress_bar=False)
+    torch.save(torch.zeros(2), checkpoint)
+    with pytest.raises(ValueError, match=r"cannot resume from this checkpoint \(it holds a Tensor"):
+        fit_ranker(ramp_trajectories(), n_steps=2, checkpoint_path=checkpoint, progress_bar=False)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
+from numbers import Real
 from typing import Any
 
 import cv2
@@ -42,6 +43,11 @@ class FramePreprocessing:
     trim_idle: float | None = None
 
     def __post_init__(self) -> None:
+        for name in ("every", "fps", "crop", "size", "trim_idle"):  # numbers, or (for crop and size) lists of them
+            value = getattr(self, name)
+            values = value if isinstance(value, tuple | list) else (value,)
+            if value is not None and not all(isinstance(v, Real) and not isinstance(v, bool) for v in values):
+                raise ValueError(f"{name} must be {'numbers' if values is value else 'a number'}, not {value!r}")
         if not (self.every >= 1):
             raise ValueError(f"every must be >= 1, got {self.every}")
         if not (self.fps is None or 0 < self.fps < math.inf):  # NaN fails too
@@ -92,10 +98,15 @@ class FramePreprocessing:
     @classmethod
     def from_json(cls, data: dict[str, Any] | None) -> FramePreprocessing:
         """Rebuild the settings from :meth:`to_json`'s data (``None``: no preprocessing)."""
+        if not isinstance(data, dict | None):
+            raise ValueError(f"frame preprocessing settings must be a JSON object, not {data!r}")
         if data is not None and "autorotate" not in data:
             data = {**data, "autorotate": False}  # saved before videos were turned upright: keep reading them so
         data = dict(data or {})
         for key in ("crop", "size"):
-            if data.get(key) is not None:
+            if isinstance(data.get(key), list):
                 data[key] = tuple(data[key])
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"frame preprocessing settings have unknown keys {unknown}")
         return cls(**data)
