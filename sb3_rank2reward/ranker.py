@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import time
 import warnings
@@ -222,7 +223,22 @@ class RankerTrainer:
         self.history["step"].append(step)
         self.history["loss"].append(loss_value.item())
         self.history["pair_accuracy"].append(correct.item())
+        self.check_finite(step + 1)
         return self.history["loss"][-1], self.history["pair_accuracy"][-1]
+
+    def check_finite(self, step: int) -> None:
+        """
+        Stop a run that diverged: a ``ValueError`` naming the learning rate once a weight is NaN or infinite (the
+        weights are the same on every rank of a data-parallel run, so all stop together). Checked on recorded
+        steps, before a checkpoint is written (so the last one written is a good one) and at the end.
+
+        :param step: the steps done so far, for the message
+        """
+        finite = torch.stack([torch.isfinite(p).all() for p in self.ranker.parameters()]).all()
+        if not bool(finite):
+            rate = self.optimizer.param_groups[0]["lr"]
+            raise ValueError(f"the ranker's training diverged (its weights became NaN or infinite by step {step}): "
+                             f"the learning rate {rate:g} is likely too high; try a lower one (--lr)")
 
     def freeze(self, starts: np.ndarray | None = None) -> Ranker:
         """
@@ -240,8 +256,16 @@ class RankerTrainer:
         return ranker
 
 
-def check_fit_settings(loss: str, n_steps: int, batch_size: int, goal: str | None, checkpoint_every: int = 1) -> None:
+def check_learning_rate(learning_rate: float, name: str = "learning_rate") -> None:
+    """Refuse a learning rate that is not a positive, finite number (a ``ValueError`` naming ``name``)."""
+    if not (math.isfinite(learning_rate) and learning_rate > 0):
+        raise ValueError(f"{name} must be positive, not {learning_rate}")
+
+
+def check_fit_settings(loss: str, n_steps: int, batch_size: int, goal: str | None, checkpoint_every: int = 1,
+                       learning_rate: float = 1e-4) -> None:
     """Refuse settings no ranker can be fitted with (a ``ValueError`` naming the setting)."""
+    check_learning_rate(learning_rate)
     if loss not in RANKING_LOSSES:
         raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
     for name, value in (("n_steps", n_steps), ("batch_size", batch_size), ("checkpoint_every", checkpoint_every)):
@@ -283,7 +307,13 @@ def load_fit_checkpoint(path: Path, settings: dict[str, Any]) -> dict[str, Any] 
 
 
 def warn_if_constant(metrics: dict[str, Any]) -> None:
-    """Warn when the fitted ranker scores every training frame the same (``train_score_std`` about 0)."""
+    """
+    Warn when the fitted ranker scores every training frame the same (``train_score_std`` about 0); refuse one
+    whose scores are not finite (a ``ValueError``: training diverged).
+    """
+    if not math.isfinite(metrics["train_score_std"]):
+        raise ValueError(f"the ranker's training diverged (its scores of the training frames are NaN or infinite): "
+                         f"the learning rate {metrics['learning_rate']:g} is likely too high; try a lower one (--lr)")
     if metrics["train_score_std"] < 1e-4:
         warnings.warn("the ranker gives every training frame the same score: it learned nothing. Try a lower "
                       "learning rate, more steps or larger frames", stacklevel=3)
@@ -339,7 +369,7 @@ def fit_ranker(
     :param log_every: record the loss every this many steps
     :return: the trained, frozen ranker and a dict of training metrics
     """
-    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every)
+    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every, learning_rate)
     trajs, spec = as_trajectories(trajectories, key=key)
     if goal is not None:
         spec = spec.with_goal()
@@ -387,12 +417,14 @@ def fit_ranker(
                 steps.set_postfix(loss=f"{recorded[0]:.4f}", acc=f"{recorded[1]:.3f}")
             done = step + 1
             if checkpoint is not None and done % checkpoint_every == 0 and done < n_steps:
+                trainer.check_finite(done)  # never a diverged checkpoint: the last good one stays
                 save_fit_checkpoint(checkpoint, {
                     "settings": settings, "step": done, "history": trainer.history, "model": ranker.state_dict(),
                     "optimizer": trainer.optimizer.state_dict(), "numpy_rng": sampler.rng.bit_generator.state,
                     "torch_rng": torch.get_rng_state(), "mixup_rng": generator.get_state()})
         steps.close()
         train_seconds = time.perf_counter() - loop_start
+    trainer.check_finite(n_steps)
     trainer.freeze(np.stack([with_goal(t)[0] if spec.goal else t[0] for t in trajs]))
     history = trainer.history
     metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,

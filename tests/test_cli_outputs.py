@@ -206,6 +206,8 @@ def test_record_demos_refuses_counts_no_recording_can_have(tmp_path, capsys, opt
     (["--dist-timeout", "nan"], "--dist-timeout must be a positive number of seconds, not nan"),
     (["--memory-limit", "nan"], "--memory-limit must be a positive number of GiB, not nan"),
     (["--memory-limit", "-1"], "--memory-limit must be a positive number of GiB, not -1.0"),
+    (["--lr", "inf"], "--lr must be a positive number, not inf"),
+    (["--lr", "0"], "--lr must be a positive number, not 0.0"),
 ])
 def test_fit_ranker_refuses_values_no_fit_can_have(arrays, tmp_path, capsys, options, message):
     assert message in fails(capsys, ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", *options])
@@ -235,6 +237,15 @@ def test_an_interrupted_fit_is_resumed_or_refused_never_deleted(arrays, tmp_path
     assert checkpoint.read_bytes() == saved, "the interrupted fit's state is kept"
     assert main([*fit, "--resume"]) == 0
     assert not checkpoint.exists() and Ranker.load(tmp_path / "r").spec.shape == (3,)
+
+
+def test_a_diverged_fit_is_an_error_and_saves_no_ranker(arrays, tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", "--lr", "1e30"]) == 2
+    err = capsys.readouterr().err.strip().split("\r")[-1].splitlines()[-1]  # after the progress bar
+    assert err.startswith("sb3-r2r fit-ranker: error: the ranker's training diverged")
+    assert "the learning rate 1e+30 is likely too high" in err
+    assert not (tmp_path / "r").exists() and not (tmp_path / ".r.checkpoint.pt").exists()
 
 
 @pytest.mark.parametrize("metrics, message", [

@@ -117,6 +117,43 @@ def test_frames_too_small_for_the_cnn_get_a_clear_error():
         fit_ranker([np.zeros((4, 6, 6, 3), dtype=np.uint8)] * 2, n_steps=1, progress_bar=False)
 
 
+@pytest.mark.parametrize("learning_rate", [float("inf"), float("nan"), 0.0, -1e-3])
+def test_a_learning_rate_no_fit_can_have_is_refused(learning_rate):
+    with pytest.raises(ValueError, match=f"learning_rate must be positive, not {learning_rate}"):
+        fit_ranker(ramp_trajectories(), n_steps=1, learning_rate=learning_rate, progress_bar=False)
+
+
+def test_a_diverged_fit_is_refused_and_its_last_good_checkpoint_kept(tmp_path, monkeypatch):
+    from sb3_rank2reward.ranker import RankerTrainer
+
+    original = RankerTrainer.step
+
+    def diverge_at_step_5(self, step, *args):
+        result = original(self, step, *args)
+        if step == 5:
+            with torch.no_grad():
+                next(self.ranker.parameters()).fill_(float("nan"))  # as an overflowing update leaves them
+        return result
+
+    monkeypatch.setattr(RankerTrainer, "step", diverge_at_step_5)
+    checkpoint = tmp_path / "fit.pt"
+    with pytest.raises(ValueError, match=r"diverged \(its weights became NaN or infinite by step 8\): the learning "
+                                         r"rate 0\.0001 is likely too high"):
+        fit_ranker(ramp_trajectories(), n_steps=10, checkpoint_path=checkpoint, checkpoint_every=4,
+                   progress_bar=False)
+    state = torch.load(checkpoint, weights_only=True)
+    assert state["step"] == 4 and all(torch.isfinite(t).all() for t in state["model"].values())
+
+
+def test_scores_that_overflow_are_an_error_not_a_ranker():
+    from sb3_rank2reward.ranker import warn_if_constant
+
+    with pytest.raises(ValueError, match=r"diverged \(its (weights|scores) .*: the learning rate 10000 is likely"):
+        fit_ranker(ramp_images(), n_steps=5, learning_rate=1e4, hidden_sizes=(8,), progress_bar=False)
+    with pytest.raises(ValueError, match=r"diverged \(its scores of the training frames are NaN or infinite\)"):
+        warn_if_constant({"train_score_std": float("nan"), "learning_rate": 1e4})
+
+
 def test_an_empty_fit_checkpoint_says_so(tmp_path):
     checkpoint = tmp_path / "fit.pt"
     checkpoint.write_bytes(b"")

@@ -277,6 +277,14 @@ def test_batch_must_split_over_ranks(store):
         fit_ranker_from_store(FrameStore(store), [0, 1], batch_size=6, info=DistInfo(rank=0, world_size=4))
 
 
+def test_a_diverged_fit_from_a_store_is_refused_and_writes_no_checkpoint(store, tmp_path):
+    checkpoint = tmp_path / "fit.pt"
+    with pytest.raises(ValueError, match=r"diverged \(its weights became NaN or infinite by step 2\)"):
+        fit_ranker_from_store(FrameStore(store), [0, 1, 2, 3], n_steps=4, batch_size=4, learning_rate=1e30,
+                              checkpoint_path=checkpoint, checkpoint_every=2, workers=0, progress_bar=False)
+    assert not checkpoint.exists()
+
+
 def test_the_slurm_example_in_the_docs_is_the_one_in_examples():
     script = (ROOT / "examples" / "slurm" / "fit_ranker.sbatch").read_text()
     assert f"```bash\n{script}```" in (ROOT / "docs" / "scaling.md").read_text()

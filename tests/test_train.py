@@ -347,6 +347,7 @@ def test_resume_refuses_fewer_steps_than_done_and_follows_a_moved_folder(state_r
     ("--buffer-size", "-5", "buffer_size must be positive"),
     ("--learning-starts", "-10", "learning_starts must be at least 0"),
     ("--alpha", "nan", "alpha must be a finite number"),
+    ("--lr", "inf", "learning_rate must be positive, not inf"),
     ("--net-arch", "0", "net_arch's layer widths must be positive"),
     ("--frame-size", "0", "frame_size must be positive"),
     ("--threads", "0", "--threads must be at least 1"),

@@ -101,7 +101,7 @@ def fit_ranker_from_store(
     :return: the trained, frozen ranker (on the CPU, on every rank) and its metrics (evaluated on rank 0 only)
     """
     info = info or DistInfo()
-    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every)
+    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every, learning_rate)
     if batch_size % info.world_size:
         raise ValueError(f"batch size {batch_size} does not split evenly over {info.world_size} ranks; use a "
                          f"multiple of {info.world_size}")
@@ -162,14 +162,17 @@ def fit_ranker_from_store(
             if recorded is not None:
                 steps.set_postfix(loss=f"{recorded[0]:.4f}", acc=f"{recorded[1]:.3f}")
             done = step + 1
-            if checkpoint is not None and info.is_main and done % checkpoint_every == 0 and done < n_steps:
-                save_fit_checkpoint(checkpoint, {"settings": settings, "step": done, "history": trainer.history,
-                                                 "model": ranker.state_dict(),
-                                                 "optimizer": trainer.optimizer.state_dict()})
+            if checkpoint is not None and done % checkpoint_every == 0 and done < n_steps:
+                trainer.check_finite(done)  # on every rank (the same weights): never a diverged checkpoint
+                if info.is_main:
+                    save_fit_checkpoint(checkpoint, {"settings": settings, "step": done,
+                                                     "history": trainer.history, "model": ranker.state_dict(),
+                                                     "optimizer": trainer.optimizer.state_dict()})
         steps.close()
         train_seconds = time.perf_counter() - loop_start
         train_cpu_seconds = time.process_time() - cpu_start  # this rank's own CPU time (with workers=0: all)
         barrier(info)
+    trainer.check_finite(n_steps)
     starts = None
     if loss == "bt":
         starts = np.stack([store.gather(np.array([i, i]), np.array([0, store.trajectories[i].length - 1]))

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from sb3_rank2reward.ranker import check_learning_rate
 from sb3_rank2reward.reward import METHODS, check_disc_logit_floor
 from sb3_rank2reward.trunk import DISC_INPUTS
 
@@ -117,8 +118,7 @@ class TrainConfig:
         for name in ("seed", "learning_starts", "disc_learning_starts"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be at least 0, not {getattr(self, name)}")
-        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
-            raise ValueError(f"learning_rate must be positive, not {self.learning_rate}")
+        check_learning_rate(self.learning_rate)
         if not math.isfinite(self.alpha):
             raise ValueError(f"alpha must be a finite number, not {self.alpha}")
         if any(width <= 0 for width in self.net_arch):
