@@ -239,6 +239,16 @@ def test_an_interrupted_fit_is_resumed_or_refused_never_deleted(arrays, tmp_path
     assert not checkpoint.exists() and Ranker.load(tmp_path / "r").spec.shape == (3,)
 
 
+def test_fit_ranker_refuses_an_out_inside_its_input_folder(arrays, tmp_path, capsys):
+    before = sorted(p.name for p in arrays.iterdir())
+    for out in (arrays / "ranker", arrays / "rankers" / "r"):
+        err = fails(capsys, ["fit-ranker", str(arrays), "--out", str(out), "--steps", "2"])
+        assert f"--out {out} lies inside the input folder {arrays}" in err
+    assert sorted(p.name for p in arrays.iterdir()) == before, "nothing was written there"
+    beside = ["fit-ranker", str(arrays), "--out", str(tmp_path / "ranker"), "--steps", "2"]
+    assert main(beside) == 0, "beside it is fine"
+
+
 def test_a_diverged_fit_is_an_error_and_saves_no_ranker(arrays, tmp_path, capsys):
     capsys.readouterr()
     assert main(["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", "--lr", "1e30"]) == 2

@@ -39,6 +39,7 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     check_fit_settings(args.loss, args.steps, args.batch_size, args.goal, args.checkpoint_every, args.lr)
     if is_store(path):
         return cmd_fit_ranker_store(args)
+    check_out_outside_input(out, path)
     check_model_dir_replaceable(out, "ranker", RANKER_DIR_FILES)  # before the training, not after it
     checkpoint = fit_checkpoint(out, args.resume)
     if launched_by_torchrun():
@@ -86,6 +87,19 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}")
     return 0
+
+
+def check_out_outside_input(out: Path, path: Path) -> None:
+    """
+    Refuse a ranker directory ``out`` inside the input folder ``path``: its files would be read as input by the
+    next fit from that folder (``weights.pt`` as a video, say).
+
+    :param out: ``--out``
+    :param path: the input folder (or file: nothing is refused)
+    """
+    if path.is_dir() and path.resolve() in out.resolve().parents:
+        raise ValueError(f"--out {out} lies inside the input folder {path}: the ranker's files would then be read "
+                         "as input; choose a folder outside it")
 
 
 def cmd_eval_ranker(args: argparse.Namespace) -> int:
