@@ -33,7 +33,7 @@ def test_train_options_reach_the_config():
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["fit-ranker", "{tmp}", "--out", "{tmp}/r", "--every", "0"], "every must be >= 1"),
+    (["fit-ranker", "{tmp}/clip", "--out", "{tmp}/r", "--every", "0"], "every must be >= 1"),
     (["train", "--env", "Pendulum-v1", "--out", "{tmp}/run", "--method", "env", "--steps", "0"],
      "steps must be positive"),
     (["train", "--env", "Pendulum-v1", "--out", "{tmp}/run", "--ranker", "{tmp}", "--disc-policy-window", "100"],

@@ -408,7 +408,7 @@ def test_an_out_that_cannot_be_written_is_refused_before_any_work(arrays, tmp_pa
             "index-videos": ["index-videos", str(arrays), "--out", out],
             "record-demos": ["record-demos", "--out", out],
             "train": ["train", "--env", "Pendulum-v1", "--method", "env", "--out", out],
-            "fit-ranker --cache": ["fit-ranker", str(tmp_path), "--out", str(tmp_path / "r"), "--encoder", "e.pt",
+            "fit-ranker --cache": ["fit-ranker", str(ranker), "--out", str(tmp_path / "r"), "--encoder", "e.pt",
                                    "--cache", out]}[command]
     monkeypatch.setattr(rankers, "encoder_from_args", lambda args: object() if args.encoder else None)
     _unwritable(monkeypatch, locked)
