@@ -292,6 +292,6 @@ def reading_checkpoint_file(path: str | os.PathLike) -> Iterator[None]:
     try:
         yield
     except Exception as error:  # readers of truncated or foreign files raise many types
-        raise ValueError(f"{path} cannot be read ({unreadable_reason(path, error)}): the checkpoint is damaged; start the run anew in "
-                         "another --out, or restore the file") from error
+        raise ValueError(f"{path} cannot be read ({unreadable_reason(path, error)}): the checkpoint is damaged; "
+                         "start the run anew in another --out, or restore the file") from error
 

@@ -249,6 +249,21 @@ def test_fit_ranker_refuses_an_out_inside_its_input_folder(arrays, tmp_path, cap
     assert main(beside) == 0, "beside it is fine"
 
 
+def test_the_top_folder_of_a_recording_is_refused_naming_its_split(tmp_path, capsys, monkeypatch):
+    import sb3_rank2reward.cli.rankers as rankers
+    from sb3_rank2reward.video.recording import Recording
+
+    recording = tmp_path / "demos"  # record-demos' layout: train/, test/ and horizon/ beside recording.json
+    for split in ("train", "test", "horizon/train"):
+        (recording / split).mkdir(parents=True)
+    Recording(env="pendulum", horizon=200).save(recording)
+    err = fails(capsys, ["fit-ranker", str(recording), "--out", str(tmp_path / "r")])
+    assert f"{recording} is a record-demos recording" in err and f"pass {recording / 'train'}" in err
+    monkeypatch.setattr(rankers.Ranker, "load", lambda path: None)  # the check comes before the ranker is used
+    err = fails(capsys, ["eval-ranker", str(tmp_path / "ranker"), str(recording), "--out", str(tmp_path / "eval")])
+    assert f"pass {recording / 'test'}" in err
+
+
 def test_a_diverged_fit_is_an_error_and_saves_no_ranker(arrays, tmp_path, capsys):
     capsys.readouterr()
     assert main(["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", "--lr", "1e30"]) == 2

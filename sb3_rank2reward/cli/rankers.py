@@ -25,7 +25,7 @@ from sb3_rank2reward.data import as_trajectories, is_array_input, load_named_tra
 from sb3_rank2reward.distributed import launched_by_torchrun
 from sb3_rank2reward.ranker import Ranker, check_fit_settings, fit_ranker
 from sb3_rank2reward.serialization import check_model_dir_replaceable, check_replaceable, write_directory_atomically
-from sb3_rank2reward.video.recording import RECORDING_FILE, Recording
+from sb3_rank2reward.video.recording import HORIZON_FOLDER, RECORDING_FILE, Recording
 from sb3_rank2reward.video.sources import VIDEO_SUFFIXES
 
 
@@ -40,6 +40,7 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     if is_store(path):
         return cmd_fit_ranker_store(args)
     check_out_outside_input(out, path)
+    check_not_a_recording_root(path, "train")
     check_model_dir_replaceable(out, "ranker", RANKER_DIR_FILES)  # before the training, not after it
     checkpoint = fit_checkpoint(out, args.resume)
     if launched_by_torchrun():
@@ -102,6 +103,19 @@ def check_out_outside_input(out: Path, path: Path) -> None:
                          "as input; choose a folder outside it")
 
 
+def check_not_a_recording_root(path: Path, split: str) -> None:
+    """
+    Refuse the top folder of a ``record-demos`` recording as input: its ``train/``, ``test/`` and ``horizon/``
+    together would mix the held-out episodes into a fit and count ``horizon/``'s copies of each episode twice.
+
+    :param path: the input folder
+    :param split: the subfolder the command should read (``"train"`` to fit, ``"test"`` to evaluate)
+    """
+    if path.is_dir() and Recording.load(path) is not None and (path / split).is_dir():
+        raise ValueError(f"{path} is a record-demos recording, whose train/, test/ and {HORIZON_FOLDER}/ hold "
+                         f"different or repeated episodes: pass {path / split}")
+
+
 def cmd_eval_ranker(args: argparse.Namespace) -> int:
     """``sb3-r2r eval-ranker``: per-frame rewards, VOC and curves of held-out videos."""
     ranker = Ranker.load(args.ranker)
@@ -112,6 +126,7 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.ranker) / "eval"
     check_eval = partial(check_replaceable, names=EVAL_FILES, what="ranker evaluation")
     check_eval(out)
+    check_not_a_recording_root(path, "test")
     if is_array_input(path):
         trajectories, names = load_named_trajectory_arrays(path)
     else:
