@@ -404,10 +404,16 @@ def against_gail(results: list[dict], tasks: list[str]) -> list[str]:
             if outcome == "ahead":
                 ahead[target].add(task)
         lines.append(f"| {task} | {variants or 'default'} | {ours['seeds']} / {theirs['seeds']} | {' | '.join(cols)} |")
-    lines += ["", f"Ahead beyond the spread, with some variant: on success at any step on {len(ahead['success'])} "
-              f"of {len(tasks)} tasks, on true return on {len(ahead['return'])} of {len(tasks)} "
-              "(the grid's target: 3 of its 4). A variant found after the default failed is a finding to confirm on "
-              "new seeds, not a test passed."]
+    compared = sorted({line.split(" | ")[0].strip("| ") for line in lines[4:]})
+
+    def listed(found: set[str]) -> str:
+        return f"{len(found)} ({', '.join(sorted(found))})" if found else "0"
+
+    counted = f"{len(compared)} task{'' if len(compared) == 1 else 's'}"
+    lines += ["", f"Ahead beyond the spread, with some variant, of the {counted} compared here: on success "
+              f"at any step on {listed(ahead['success'])}, on true return on {listed(ahead['return'])} (the grid's "
+              "target: 3 of 4 tasks). A variant found after the default failed is a finding to confirm on new seeds, "
+              "not a test passed."]
     # a task the env reward does not learn at this budget cannot tell two learned rewards apart
     # env+VARIANT (e.g. env+fixed) is the oracle for the learned rewards trained with that variant's videos
     oracle = [f"{task}{'' if method == 'env' else f' ({method})'} {mean_std(np.array(r['success_any']))} / "

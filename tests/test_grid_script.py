@@ -93,7 +93,8 @@ def test_rank2reward_is_compared_with_gail_of_the_same_variants(grid):
     lines = grid.against_gail(results, ["button-press-v3", "push-v3"])
     rows = [line for line in lines if line.startswith("| button-press") or line.startswith("| push")]
     assert len(rows) == 1 and "| horizon |" in rows[0] and "| ahead |" in rows[0], rows
-    assert "on success at any step on 1 of 2 tasks, on true return on 0 of 2" in lines[-1]
+    assert ("of the 1 task compared here: on success at any step on 1 (button-press-v3), on true return on 0 "
+            in lines[-1]), lines[-1]
 
 
 def test_the_comparison_shows_the_env_oracle_for_scale(grid):
