@@ -170,7 +170,7 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
 
 def _train_disc_only(callback: DiscriminatorCallback) -> None:
     """D's gradient steps of one update, without the relabel (timed separately)."""
-    assert callback.trainer is not None  # learn() has set D's trainer up
+    assert callback.trainer is not None and callback.expert is not None  # learn() has set D's trainer up
     for _ in range(callback.gradient_steps):
         callback.trainer.step(callback.expert.positives(callback.batch_size, callback.rng),
                               callback._sample_policy_states())
