@@ -9,11 +9,21 @@ import pytest
 import torch
 
 from sb3_rank2reward import Discriminator, fit_ranker
+from sb3_rank2reward.cli import main
 from sb3_rank2reward.experts import collect_pendulum_demos
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # one thread per worker process: two workers with two threads each on two cores run many times slower
     torch.set_num_threads(1)
+
+
+def one_error(capsys, argv):
+    """Run ``sb3-r2r ARGV``, expect one ``error:`` line (exit code 2, no traceback), and return it."""
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"sb3-r2r {argv[0]}: error:") and len(err.strip().splitlines()) == 1, err
+    return err
 
 
 def ramp_trajectories(n: int = 8, length: int = 30, dim: int = 3, seed: int = 0) -> list[np.ndarray]:

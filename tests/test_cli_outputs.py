@@ -13,7 +13,7 @@ import torch
 from sb3_rank2reward import Discriminator, Ranker, fit_ranker
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.serialization import check_replaceable, write_directory_atomically, write_file_atomically
-from tests.conftest import ramp_trajectories
+from tests.conftest import one_error, ramp_trajectories
 
 
 @pytest.fixture
@@ -26,18 +26,9 @@ def arrays(tmp_path):
     return folder
 
 
-def fails(capsys, argv):
-    """Run ``sb3-r2r ARGV``, expect it to fail with one ``error:`` line, and return that line."""
-    capsys.readouterr()
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert err.startswith(f"sb3-r2r {argv[0]}: error:") and len(err.strip().splitlines()) == 1, err
-    return err
-
-
 def test_fit_ranker_never_replaces_a_folder_that_is_not_a_ranker(arrays, tmp_path, capsys):
     before = sorted(p.name for p in arrays.iterdir())
-    err = fails(capsys, ["fit-ranker", str(arrays), "--out", str(arrays), "--steps", "5", "--val-fraction", "0"])
+    err = one_error(capsys, ["fit-ranker", str(arrays), "--out", str(arrays), "--steps", "5", "--val-fraction", "0"])
     assert "holds t0.npy, t1.npy, t2.npy and 5 more, which writing a ranker there would delete" in err
     assert sorted(p.name for p in arrays.iterdir()) == before, "the input is untouched"
     ranker = tmp_path / "ranker"
@@ -48,11 +39,11 @@ def test_fit_ranker_never_replaces_a_folder_that_is_not_a_ranker(arrays, tmp_pat
     assert main(fit) == 0, "a refit replaces the evaluation of the ranker it replaces"
     assert not (ranker / "eval").exists()
     (ranker / "notes.md").write_text("mine")
-    assert "holds notes.md, which writing a ranker there would delete" in fails(capsys, fit)
+    assert "holds notes.md, which writing a ranker there would delete" in one_error(capsys, fit)
     assert (ranker / "notes.md").read_text() == "mine"
     afile = tmp_path / "afile"
     afile.write_text("mine")
-    assert "is a file, not a folder" in fails(capsys, ["fit-ranker", str(arrays), "--out", str(afile / "sub")])
+    assert "is a file, not a folder" in one_error(capsys, ["fit-ranker", str(arrays), "--out", str(afile / "sub")])
 
 
 def test_eval_ranker_writes_only_where_an_evaluation_or_nothing_was(arrays, tmp_path, capsys):
@@ -60,7 +51,7 @@ def test_eval_ranker_writes_only_where_an_evaluation_or_nothing_was(arrays, tmp_
     assert main(["fit-ranker", str(arrays), "--out", str(ranker), "--steps", "5", "--val-fraction", "0"]) == 0
     for out in (ranker, arrays):
         before = sorted(p.name for p in out.iterdir())
-        err = fails(capsys, ["eval-ranker", str(ranker), str(arrays), "--out", str(out)])
+        err = one_error(capsys, ["eval-ranker", str(ranker), str(arrays), "--out", str(out)])
         assert "which writing a ranker evaluation there would delete" in err
         assert sorted(p.name for p in out.iterdir()) == before
     evaluation = ["eval-ranker", str(ranker), str(arrays), "--out", str(tmp_path / "eval")]
@@ -137,7 +128,7 @@ def test_record_demos_refuses_a_folder_that_holds_a_recording(tmp_path, capsys):
     out = tmp_path / "videos"
     out.mkdir()
     (out / "recording.json").write_text("{}")
-    err = fails(capsys, ["record-demos", "--env", "pendulum", "--episodes", "2", "--out", str(out)])
+    err = one_error(capsys, ["record-demos", "--env", "pendulum", "--episodes", "2", "--out", str(out)])
     assert "holds a recording already (recording.json)" in err
     assert [p.name for p in out.iterdir()] == ["recording.json"]
 
@@ -159,14 +150,14 @@ def test_record_demos_refuses_files_it_would_overwrite_before_recording(tmp_path
     (out / "train" / "pendulum_0001.states.npy").unlink()
     (out / "test" / "pendulum_0002.mp4").write_text("mine")
     monkeypatch.setattr(demos, "collect_pendulum_demos", lambda *a, **k: pytest.fail("recorded first"))
-    err = fails(capsys, record)
+    err = one_error(capsys, record)
     assert f"{out / 'train' / 'pendulum_0000.mp4'} exists already (5 of the recording's files do)" in err
     assert (out / "test" / "pendulum_0002.mp4").read_text() == "mine"
 
 
 def test_record_demos_names_pendulum_for_pendulum_v1(tmp_path, capsys):
     pytest.importorskip("metaworld")
-    err = fails(capsys, ["record-demos", "--env", "Pendulum-v1", "--out", str(tmp_path / "videos")])
+    err = one_error(capsys, ["record-demos", "--env", "Pendulum-v1", "--out", str(tmp_path / "videos")])
     assert "--env 'Pendulum-v1': record-demos records 'pendulum' (Pendulum-v1) or a Meta-World v3 task" in err
     assert "'reach-v3'" in err and not (tmp_path / "videos").exists()
 
@@ -189,7 +180,7 @@ def test_record_demos_names_pendulum_for_pendulum_v1(tmp_path, capsys):
 ])
 def test_record_demos_refuses_counts_no_recording_can_have(tmp_path, capsys, options, message):
     out = tmp_path / "videos"
-    assert message in fails(capsys, ["record-demos", "--env", "pendulum", "--out", str(out), *options])
+    assert message in one_error(capsys, ["record-demos", "--env", "pendulum", "--out", str(out), *options])
     assert not out.exists()
 
 
@@ -210,7 +201,8 @@ def test_record_demos_refuses_counts_no_recording_can_have(tmp_path, capsys, opt
     (["--lr", "0"], "--lr must be a positive number, not 0.0"),
 ])
 def test_fit_ranker_refuses_values_no_fit_can_have(arrays, tmp_path, capsys, options, message):
-    assert message in fails(capsys, ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", *options])
+    argv = ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", *options]
+    assert message in one_error(capsys, argv)
     assert not (tmp_path / "r").exists()
 
 
@@ -233,7 +225,7 @@ def test_an_interrupted_fit_is_resumed_or_refused_never_deleted(arrays, tmp_path
     monkeypatch.undo()
     checkpoint = tmp_path / ".r.checkpoint.pt"
     saved = checkpoint.read_bytes()
-    assert "holds an interrupted fit" in fails(capsys, fit)
+    assert "holds an interrupted fit" in one_error(capsys, fit)
     assert checkpoint.read_bytes() == saved, "the interrupted fit's state is kept"
     assert main([*fit, "--resume"]) == 0
     assert not checkpoint.exists() and Ranker.load(tmp_path / "r").spec.shape == (3,)
@@ -242,7 +234,7 @@ def test_an_interrupted_fit_is_resumed_or_refused_never_deleted(arrays, tmp_path
 def test_fit_ranker_refuses_an_out_inside_its_input_folder(arrays, tmp_path, capsys):
     before = sorted(p.name for p in arrays.iterdir())
     for out in (arrays / "ranker", arrays / "rankers" / "r"):
-        err = fails(capsys, ["fit-ranker", str(arrays), "--out", str(out), "--steps", "2"])
+        err = one_error(capsys, ["fit-ranker", str(arrays), "--out", str(out), "--steps", "2"])
         assert f"--out {out} lies inside the input folder {arrays}" in err
     assert sorted(p.name for p in arrays.iterdir()) == before, "nothing was written there"
     beside = ["fit-ranker", str(arrays), "--out", str(tmp_path / "ranker"), "--steps", "2"]
@@ -257,10 +249,10 @@ def test_the_top_folder_of_a_recording_is_refused_naming_its_split(tmp_path, cap
     for split in ("train", "test", "horizon/train"):
         (recording / split).mkdir(parents=True)
     Recording(env="pendulum", horizon=200).save(recording)
-    err = fails(capsys, ["fit-ranker", str(recording), "--out", str(tmp_path / "r")])
+    err = one_error(capsys, ["fit-ranker", str(recording), "--out", str(tmp_path / "r")])
     assert f"{recording} is a record-demos recording" in err and f"pass {recording / 'train'}" in err
     monkeypatch.setattr(rankers.Ranker, "load", lambda path: None)  # the check comes before the ranker is used
-    err = fails(capsys, ["eval-ranker", str(tmp_path / "ranker"), str(recording), "--out", str(tmp_path / "eval")])
+    err = one_error(capsys, ["eval-ranker", str(tmp_path / "ranker"), str(recording), "--out", str(tmp_path / "eval")])
     assert f"pass {recording / 'test'}" in err
 
 
@@ -286,7 +278,7 @@ def test_a_damaged_metrics_file_is_named(tmp_path, capsys, metrics, message):
     with pytest.raises(ValueError, match=r"metrics\.json") as error:
         recorded_input(tmp_path / "r")
     assert message in str(error.value)
-    err = fails(capsys, ["train", "--env", "Pendulum-v1", "--ranker", str(tmp_path / "r"), "--out",
+    err = one_error(capsys, ["train", "--env", "Pendulum-v1", "--ranker", str(tmp_path / "r"), "--out",
                          str(tmp_path / "run"), "--steps", "10"])
     assert message in err
 
@@ -297,7 +289,7 @@ def test_eval_ranker_refuses_a_frame_store(arrays, tmp_path, capsys):
     store = tmp_path / "store"
     store.mkdir()
     (store / "index.json").write_text("{}")
-    assert "is a frame store: eval-ranker reads videos or arrays" in fails(capsys, ["eval-ranker", str(ranker),
+    assert "is a frame store: eval-ranker reads videos or arrays" in one_error(capsys, ["eval-ranker", str(ranker),
                                                                                     str(store)])
 
 
@@ -321,19 +313,19 @@ def test_fit_ranker_names_the_option_at_fault(arrays, tmp_path, capsys, options,
     torch.save({}, tmp_path / "enc.pt")
     options = [o.replace("{tmp}", str(tmp_path)) for o in options]
     source = arrays if options[0] == "--val-fraction" else videos
-    assert message in fails(capsys, ["fit-ranker", str(source), "--out", str(tmp_path / "r"), *options])
+    assert message in one_error(capsys, ["fit-ranker", str(source), "--out", str(tmp_path / "r"), *options])
 
 
 @pytest.mark.parametrize("option", ["--steps", "--demos", "--eval-episodes"])
 def test_demo_refuses_counts_before_running_anything(capsys, option):
-    assert f"{option} must be at least 1, not 0" in fails(capsys, ["demo", option, "0"])
+    assert f"{option} must be at least 1, not 0" in one_error(capsys, ["demo", option, "0"])
 
 
 def test_demo_refuses_a_negative_seed_before_the_reference_returns(capsys, monkeypatch):
     import sb3_rank2reward.cli.demos as demos
 
     monkeypatch.setattr(demos, "reference_returns", lambda *a: pytest.fail("the reference returns were computed"))
-    assert "--seeds must be at least 0 each, not -1" in fails(capsys, ["demo", "--seeds", "0", "-1"])
+    assert "--seeds must be at least 0 each, not -1" in one_error(capsys, ["demo", "--seeds", "0", "-1"])
 
 
 def test_a_missing_env_module_is_one_error_also_when_the_folder_is_on_the_path(tmp_path, monkeypatch):
@@ -364,7 +356,7 @@ def test_arrays_larger_than_memory_are_refused_before_loading(tmp_path, capsys, 
     monkeypatch.setattr(data, "available_memory", lambda: 2**20)  # 0.8 MiB may be used
     loads = []
     monkeypatch.setattr(data, "_load_npy", lambda path: loads.append(path))
-    assert "its arrays need 0.00 GiB, more than the 0.00 GiB (80%)" in fails(
+    assert "its arrays need 0.00 GiB, more than the 0.00 GiB (80%)" in one_error(
         capsys, ["fit-ranker", str(source), "--out", str(tmp_path / "r")])
     assert loads == [], "nothing was loaded"
     monkeypatch.setattr(data, "available_memory", lambda: 2**30)
@@ -379,7 +371,7 @@ def test_an_os_error_is_one_error_line_naming_the_path_and_the_reason(arrays, tm
         raise PermissionError(13, "Permission denied", str(tmp_path / "x"))
 
     monkeypatch.setattr(rankers, "fit_ranker", refused)  # as open() deep inside a command raises it
-    err = fails(capsys, ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5"])
+    err = one_error(capsys, ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5"])
     assert err.strip().endswith(f"error: {tmp_path / 'x'}: Permission denied"), err
 
 
@@ -427,13 +419,13 @@ def test_an_out_that_cannot_be_written_is_refused_before_any_work(arrays, tmp_pa
                                    "--cache", out]}[command]
     monkeypatch.setattr(rankers, "encoder_from_args", lambda args: object() if args.encoder else None)
     _unwritable(monkeypatch, locked)
-    err = fails(capsys, argv)
+    err = one_error(capsys, argv)
     assert f"{locked}: Permission denied: a " in err and f"cannot be written to {out}" in err, err
     assert list(locked.iterdir()) == [], "nothing is left behind"
     afile = tmp_path / "afile"
     afile.write_text("mine")
     argv[argv.index(out)] = str(afile)
-    assert f"{afile} is a file, not a folder" in fails(capsys, argv)
+    assert f"{afile} is a file, not a folder" in one_error(capsys, argv)
 
 
 def test_every_command_prints_warnings_as_one_warning_line(tmp_path):

@@ -8,6 +8,7 @@ from sb3_rank2reward.cli import main
 from sb3_rank2reward.data import load_named_trajectory_arrays, load_trajectory_arrays, split_trajectories
 from sb3_rank2reward.demo import reference_returns
 from sb3_rank2reward.experts import collect_pendulum_demos
+from tests.conftest import one_error
 
 
 def test_pendulum_expert_swings_up_and_beats_random():
@@ -65,15 +66,6 @@ def test_cli_bad_inputs_name_the_file(tmp_path, capsys):
     assert main(["fit-ranker", str(one_trajectory), "--out", str(tmp_path / "r")]) == 2
     assert "single.npz[a]: only one trajectory" in capsys.readouterr().err
     assert not (tmp_path / "r").exists(), "no ranker directory is left behind"
-
-
-def one_error(capsys, argv):
-    """Run ``sb3-r2r ARGV``, expect one ``error:`` line (exit code 2, no traceback), and return it."""
-    capsys.readouterr()
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert err.startswith(f"sb3-r2r {argv[0]}: error:") and len(err.strip().splitlines()) == 1, err
-    return err
 
 
 def test_empty_array_files_are_named_not_a_traceback(tmp_path, capsys):
