@@ -23,7 +23,7 @@ from sb3_rank2reward.cli.options import (
 from sb3_rank2reward.cli.store import cmd_fit_ranker_store, fit_checkpoint, is_store
 from sb3_rank2reward.data import as_trajectories, is_array_input, load_named_trajectory_arrays, split_trajectories
 from sb3_rank2reward.distributed import launched_by_torchrun
-from sb3_rank2reward.ranker import Ranker, check_fit_settings, fit_ranker
+from sb3_rank2reward.ranker import Ranker, fit_ranker
 from sb3_rank2reward.serialization import check_model_dir_replaceable, check_replaceable, write_directory_atomically
 from sb3_rank2reward.video.recording import HORIZON_FOLDER, RECORDING_FILE, Recording
 from sb3_rank2reward.video.sources import VIDEO_SUFFIXES
@@ -36,7 +36,6 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     path, out = Path(args.input), Path(args.out)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
-    check_fit_settings(args.loss, args.steps, args.batch_size, args.goal, args.checkpoint_every, args.lr)
     if is_store(path):
         return cmd_fit_ranker_store(args)
     check_out_outside_input(out, path)

@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from sb3_rank2reward.networks import ImageEncoder
+from sb3_rank2reward.serialization import unreadable_reason
 from sb3_rank2reward.spaces import InputSpec
 
 ENCODER_FILE = "encoder.pt"
@@ -240,8 +241,8 @@ class FeatureCache:
                 raise ValueError(f"an array of shape {getattr(features, 'shape', None)}, not (T, D)")
             return features
         except (OSError, ValueError, EOFError) as error:  # np.load raises these for files it cannot read
-            reason = "empty" if path.stat().st_size == 0 else str(error).split(". ")[0]
-            warnings.warn(f"{path}: damaged feature-cache entry of {source} ({reason}): encoding it again",
+            warnings.warn(f"{path}: damaged feature-cache entry of {source} ({unreadable_reason(path, error)}): "
+                          "encoding it again",
                           UserWarning, stacklevel=2)
             return None
 
