@@ -260,8 +260,26 @@ def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = Fa
     if is_array_input(path):
         return load_trajectory_arrays(path)
     preprocessing = replace(model.preprocessing, trim_idle=None)
-    frames, _, _ = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=model.input_encoder)
+    frame_shape, hint = expected_frame_shape(model)
+    frames, _, _ = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=model.input_encoder,
+                                     frame_shape=frame_shape, frame_shape_hint=hint)
     return frames
+
+
+def expected_frame_shape(model: RewardModel) -> tuple[tuple[int, ...] | None, str]:
+    """
+    The ``(height, width, channels)`` that videos for ``model`` must decode to, and what to do about a video of
+    another size; ``None`` where the model reads encoder features or non-image states.
+
+    :param model: a fitted ranker or discriminator
+    """
+    spec = model.spec
+    if model.input_encoder is not None or spec.kind != "image" or spec.layout != "hwc":
+        return None, ""
+    if model.preprocessing.size is not None:  # every video is resized to the model's size already
+        return spec.shape, ""
+    return spec.shape, ("the network reads frames at the size its ranker was fitted on (fit-ranker had no "
+                        "--size): use videos of that size, or fit the ranker again with --size to resize them all")
 
 
 def discriminator_expert_path(ranker_dir: str | os.PathLike, expert: str | None = None) -> tuple[Path, int | None]:

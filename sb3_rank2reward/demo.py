@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -10,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import SAC
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 
 from sb3_rank2reward.callbacks import DiscriminatorCallback
 from sb3_rank2reward.discriminator import Discriminator
@@ -108,6 +110,8 @@ def train_pendulum(
     # small networks: Pendulum needs no more, and SAC's gradient step is what costs time here
     model = SAC("MlpPolicy", env, learning_rate=1e-3, policy_kwargs=dict(net_arch=[64, 64]), seed=seed,
                 verbose=verbose)
+    # SB3's default logger makes an empty folder in the temp directory per run, even with nothing to log
+    model.set_logger(Logger(None, [HumanOutputFormat(sys.stdout)] if verbose else []))
     callback = DiscriminatorCallback(expert_states, train_freq=disc_train_freq, seed=seed)
     model.learn(steps, callback=callback)
     returns = evaluate_true_return(lambda obs: model.predict(obs, deterministic=True)[0], n_eval_episodes)

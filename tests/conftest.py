@@ -48,6 +48,12 @@ def ramp_images(n: int = 4, length: int = 12, size: int = 16, channels_last: boo
     return trajs
 
 
+@pytest.fixture(scope="session", autouse=True)
+def sb3_log_folder(tmp_path_factory):
+    """SB3's default logger makes a folder in the temp directory at each ``learn``: keep them in pytest's."""
+    os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3_logs"))
+
+
 @pytest.fixture(scope="session")
 def pendulum_demos() -> dict:
     return collect_pendulum_demos(6, seed=1000)

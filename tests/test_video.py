@@ -11,6 +11,7 @@ import pytest
 
 from sb3_rank2reward import Discriminator, Rank2RewardWrapper, Ranker, fit_ranker
 from sb3_rank2reward.cli import main
+from sb3_rank2reward.data import read_expert
 from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.video import (
     FramePreprocessing,
@@ -20,6 +21,7 @@ from sb3_rank2reward.video import (
     read_trajectories,
     write_video,
 )
+from tests.conftest import one_error
 
 
 def moving_square(length: int = 12, size: int = 32, offset: int = 0) -> np.ndarray:
@@ -193,6 +195,23 @@ def test_fit_and_eval_from_videos(tmp_path, capsys):
     assert len(summary["videos"][0]["reward"]) == 16
     assert {"voc_mean", "voc_std", "pearson_t_mean", "increasing_mean"} <= set(summary["summary"])
     assert (out / "eval" / "curves.png").exists()
+
+
+def test_videos_of_another_size_than_a_native_size_ranker_are_named_with_what_to_do(tmp_path, capsys):
+    """A ranker fitted without --size reads frames as they come: eval-ranker and D's expert videos of another
+    size are refused per file, naming it and saying what to do (it said "fit-ranker --size" to eval-ranker)."""
+    for i in range(4):
+        write_video(tmp_path / "videos" / f"clip_{i}.mp4", moving_square(length=12, offset=i % 3))
+    out = tmp_path / "ranker"
+    assert main(["fit-ranker", str(tmp_path / "videos"), "--out", str(out), "--steps", "5"]) == 0
+    write_video(tmp_path / "mixed" / "a.mp4", moving_square(length=12))
+    write_video(tmp_path / "mixed" / "b.mp4", moving_square(length=12, size=48))
+    err = one_error(capsys, ["eval-ranker", str(out), str(tmp_path / "mixed")])
+    assert "b.mp4: frames of shape (48, 48, 3), expected (32, 32, 3)" in err and "--size" in err, err
+    assert main(["eval-ranker", str(out), str(tmp_path / "mixed"), "--skip-bad"]) == 0  # a.mp4 alone
+    assert json.loads((out / "eval" / "summary.json").read_text())["summary"]["n_videos"] == 1
+    with pytest.raises(VideoError, match=r"b\.mp4: frames of shape"):
+        read_expert(tmp_path / "mixed", Ranker.load(out))
 
 
 def test_resume_gives_the_same_ranker_as_an_uninterrupted_run(tmp_path):

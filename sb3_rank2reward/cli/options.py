@@ -215,9 +215,11 @@ def encoder_from_args(args: argparse.Namespace) -> FrozenEncoder | None:
 def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
                 encoder: FrozenEncoder | None = None, cache_dir: str | None = None,
                 training_batch: int | None = None, memory_limit: float | None = None,
-                reports: list[dict] | None = None) -> tuple[list[np.ndarray], list[str]]:
+                reports: list[dict] | None = None, frame_shape: tuple[int, ...] | None = None,
+                frame_shape_hint: str = "") -> tuple[list[np.ndarray], list[str]]:
     """
     Read a folder of videos for a command, printing warnings, skipped files and what was done to each video.
+    ``frame_shape`` and ``frame_shape_hint`` are :func:`read_trajectories`'.
 
     :return: the trajectories and their source files
     """
@@ -229,7 +231,8 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
         warnings.simplefilter("always")
         frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=encoder,
                                                       cache=cache, memory_limit=limit,
-                                                      training_batch=training_batch, reports=reports)
+                                                      training_batch=training_batch, reports=reports,
+                                                      frame_shape=frame_shape, frame_shape_hint=frame_shape_hint)
     for warning in caught:  # every one, also repeats (one per bad file)
         sys.stderr.write(format_warning(warning.message, warning.category, warning.filename, warning.lineno))
     if problems:

@@ -21,7 +21,13 @@ from sb3_rank2reward.cli.options import (
     set_torch_threads,
 )
 from sb3_rank2reward.cli.store import cmd_fit_ranker_store, fit_checkpoint, is_store
-from sb3_rank2reward.data import as_trajectories, is_array_input, load_named_trajectory_arrays, split_trajectories
+from sb3_rank2reward.data import (
+    as_trajectories,
+    expected_frame_shape,
+    is_array_input,
+    load_named_trajectory_arrays,
+    split_trajectories,
+)
 from sb3_rank2reward.distributed import launched_by_torchrun
 from sb3_rank2reward.ranker import Ranker, fit_ranker
 from sb3_rank2reward.serialization import check_model_dir_replaceable, check_replaceable, write_directory_atomically
@@ -130,7 +136,9 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
         trajectories, names = load_named_trajectory_arrays(path)
     else:
         preprocessing = ranker.preprocessing
-        trajectories, names = read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache)
+        frame_shape, hint = expected_frame_shape(ranker)
+        trajectories, names = read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache,
+                                          frame_shape=frame_shape, frame_shape_hint=hint)
     result = reward_curves(ranker, trajectories, names)
 
     def fill(folder: Path) -> None:

@@ -147,6 +147,8 @@ def read_trajectories(
     memory_limit: int | None = None,
     training_batch: int | None = None,
     reports: list[dict] | None = None,
+    frame_shape: tuple[int, ...] | None = None,
+    frame_shape_hint: str = "",
 ) -> tuple[list[np.ndarray], list[TrajectorySource], list[VideoError]]:
     """
     Read every trajectory under ``root`` (see :func:`discover`), one at a time.
@@ -164,6 +166,9 @@ def read_trajectories(
     :param memory_limit: bytes the decoded corpus may take (default: 80% of the memory available)
     :param training_batch: count the memory of training the default CNN with this many pairs per step too
     :param reports: if given, one dict per trajectory kept is appended (see :func:`read_trajectory`)
+    :param frame_shape: without an encoder, the ``(height, width, channels)`` every frame must have after
+        ``preprocessing`` (a fitted ranker's input, say); a video of another size is a bad file
+    :param frame_shape_hint: appended to the message about such a video: what to do about it
     :return: the frame (or feature) arrays, their sources, and the problems passed over
     :raises MemoryBudgetError: the decoded corpus would not fit (a ``ValueError``)
     """
@@ -208,7 +213,11 @@ def read_trajectories(
                     cache.put(source.path, settings, encoder, features)
                 frames.append(features)
             else:
-                frames.append(read_trajectory(source, preprocessing, report))
+                trajectory = read_trajectory(source, preprocessing, report)
+                if frame_shape is not None and trajectory.shape[1:] != tuple(frame_shape):
+                    raise VideoError(f"{source.path}: frames of shape {trajectory.shape[1:]}, expected "
+                                     f"{tuple(frame_shape)}" + (f"; {frame_shape_hint}" if frame_shape_hint else ""))
+                frames.append(trajectory)
             kept.append(source)
             if reports is not None:
                 reports.append(report)
