@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -19,8 +20,11 @@ from sb3_rank2reward.buffers import (
     RankingCache,
     RewardInputBuffer,
     check_relabel_support,
+    n_stored,
+    observation_layout,
     relabel,
     sample_reward_inputs,
+    stored_reward_inputs,
 )
 from sb3_rank2reward.data import Trajectories
 from sb3_rank2reward.discriminator import DiscriminatorTrainer, ExpertSampler
@@ -101,6 +105,10 @@ class DiscriminatorCallback(BaseCallback):
     ``r2r/disc_term``, ``r2r/reward`` and ``r2r/relabel_seconds`` through the model's logger, and (off-policy)
     the spreads of both terms over the buffer at each relabel, ``r2r/ranking_term_std`` and ``r2r/disc_term_std``.
 
+    One callback may serve several ``learn()`` calls of a model (each counts its ``train_freq`` from its own
+    start, as SB3 counts steps); given another model, or a model with another replay buffer, it starts afresh
+    for it: a new optimiser for D and new buffers beside the replay buffer.
+
     Example:
         >>> model.learn(20_000, callback=DiscriminatorCallback(expert_states))  # doctest: +SKIP
 
@@ -164,11 +172,14 @@ class DiscriminatorCallback(BaseCallback):
         self.last_update_step = 0
         self.last_stats: dict[str, float] = {}  # D's loss and accuracies, averaged over its last update
         self.link: RewardLink | None = None
+        self.memory: object = None  # the replay buffer (off-policy) or the model (on-policy) last trained with
         self.expert: ExpertSampler | None = None
         if reward_fn is not None and reward_fn.uses_disc:  # bad expert data fail here, before any training
             self.expert = self._expert_sampler(reward_fn)
         self.trainer: DiscriminatorTrainer | None = None
         self.reward_inputs: RewardInputBuffer | None = None
+        self.layout = "same"  # how the replay buffer's next observations hold the reward inputs
+        self.unchecked: tuple[int, np.ndarray] | None = None  # (slot, reward inputs) of the last step, not compared
         self.ranking: RankingCache | None = None
         self.recent: deque[np.ndarray] = deque(maxlen=ON_POLICY_WINDOW if policy_window is None else policy_window)
         self.resume_from = None if resume_from is None else Path(resume_from)
@@ -191,9 +202,22 @@ class DiscriminatorCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         link = RewardLink(self.training_env, self.given_reward_fn)
-        if self.link is not None and self.trainer is not None and link.reward_fn.disc is self.reward_fn.disc:
-            return  # a further learn() call: keep the optimiser and the stored reward inputs
+        # learn(reset_num_timesteps=True), SB3's default, starts the count again: so does the update schedule
+        self.last_update_step = min(self.last_update_step, self.model.num_timesteps)
+        memory = self.model.replay_buffer if isinstance(self.model, OffPolicyAlgorithm) else self.model
+        if self.link is not None and self.trainer is not None and link.reward_fn.disc is self.reward_fn.disc \
+                and memory is self.memory:
+            return  # a further learn() call of the same model: keep the optimiser and the stored reward inputs
+        self.memory = memory  # what the side buffers mirror: another model (or buffer) gets new ones
         self.link = link
+        if self.given_reward_fn is None and link.vec_wrapper is None and link.reward_fn.uses_disc \
+                and not isinstance(self.training_env.unwrapped, DummyVecEnv):
+            warnings.warn("the sub-environments run in other processes, so the discriminator trained is a copy of "
+                          "the one given to their wrappers, which stays as it was: use callback.reward_fn.disc (to "
+                          "save it, say), or pass reward_fn=LearnedReward(ranker, disc, ...) to train that object",
+                          stacklevel=2)
+        self.trainer, self.reward_inputs, self.layout, self.unchecked, self.ranking = None, None, "same", None, None
+        self.recent.clear()  # another model's states
         self.off_policy = isinstance(self.model, OffPolicyAlgorithm)
         if self.off_policy:
             check_relabel_support(self._replay_buffer)
@@ -206,22 +230,56 @@ class DiscriminatorCallback(BaseCallback):
             self.expert = self._expert_sampler(reward_fn)
         assert reward_fn.disc is not None  # uses_disc
         self.trainer = DiscriminatorTrainer(reward_fn.disc, **self.trainer_kwargs)
-        if self.off_policy and not link.inputs_are_observations:
+        watched = self.off_policy and link.inputs_are_observations
+        layout = observation_layout(self._replay_buffer, spec) if watched else None
+        if layout is not None:
+            self.layout = layout
+        if self.off_policy and layout is None:
             buffer = self._replay_buffer
             # a resumed run restores the inputs from its checkpoint (below); any other filled buffer lacks them
             if self.resume_from is None and (buffer.pos > 0 or buffer.full):
-                raise ValueError("the replay buffer already holds transitions whose reward inputs were not recorded; "
-                                 "start with an empty buffer")
-            model = reward_fn.input_model
-            assert model is not None  # the reward has a discriminator
-            self.reward_inputs = RewardInputBuffer(self._replay_buffer, spec, dtype=model.input_dtype)
+                raise ValueError("the replay buffer already holds transitions whose reward inputs were not recorded" +
+                                 (" (a wrapper around the reward's wrapper changes the observations)"
+                                  if link.inputs_are_observations else "") + "; start with an empty buffer")
+            self.reward_inputs = self._reward_input_buffer(reward_fn)
         if self.off_policy and reward_fn.ranker is not None:
             self.ranking = RankingCache(self._replay_buffer)
         if self.resume_from is not None:
             self._load_state(self.resume_from)
             self.resume_from = None
             if self.off_policy:  # the buffer's rewards are recomputed with the restored D before any gradient step
-                relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
+                relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking, self.layout)
+
+    def _reward_input_buffer(self, reward_fn: LearnedReward) -> RewardInputBuffer:
+        """Somewhere beside the replay buffer to keep the reward inputs the wrapper reports in ``info``."""
+        model = reward_fn.input_model
+        assert model is not None and reward_fn.spec is not None  # the reward has a discriminator
+        return RewardInputBuffer(self._replay_buffer, reward_fn.spec, dtype=model.input_dtype)
+
+    def _check_stored_observations(self) -> None:
+        """
+        Compare the next observations the replay buffer stored at the last step with the inputs the wrapper
+        computed the reward from. Where they differ (a wrapper around the reward's wrapper changes the
+        observations, e.g. ``NormalizeObservation``), the inputs are kept beside the buffer from then on: the
+        slots stored before, which matched, are copied, and the last one is taken from the wrapper's ``info``.
+        """
+        if self.unchecked is None:
+            return
+        slot, inputs = self.unchecked
+        self.unchecked = None
+        spec = self.reward_fn.spec
+        assert spec is not None  # a reward with a discriminator has an input
+        stored = stored_reward_inputs(self._replay_buffer, spec, None, self.layout)
+        if slot < len(stored) and np.array_equal(stored[slot], inputs.astype(stored.dtype, copy=False)):
+            return
+        kept = self._reward_input_buffer(self.reward_fn)
+        n = n_stored(self._replay_buffer)
+        kept.states[:n] = stored
+        kept.states[slot] = inputs
+        self.reward_inputs = kept
+        if self.verbose:
+            print("[r2r] the replay buffer's observations differ from the reward's inputs (a wrapper around "
+                  "Rank2RewardWrapper changes them): keeping the inputs beside the buffer")
 
     def _expert_sampler(self, reward_fn: LearnedReward) -> ExpertSampler:
         """D's positives, checked against the reward's input."""
@@ -262,6 +320,11 @@ class DiscriminatorCallback(BaseCallback):
             return
         with reading_checkpoint_file(folder / "disc_optimizer.pt"):
             self.trainer.optimizer.load_state_dict(torch.load(folder / "disc_optimizer.pt", weights_only=True))
+        with reading_checkpoint_file(folder / "callback_arrays.npz"), \
+                np.load(folder / "callback_arrays.npz", allow_pickle=False) as file:
+            kept = "reward_inputs" in file or "side_states" in file
+        if kept and self.off_policy and self.reward_inputs is None:  # kept by _check_stored_observations
+            self.reward_inputs = self._reward_input_buffer(self.reward_fn)
         targets: tuple[tuple[str, np.ndarray | None], ...] = (
             ("reward_inputs", None if self.reward_inputs is None else self.reward_inputs.states),
             ("ranking_terms", None if self.ranking is None else self.ranking.terms),
@@ -289,8 +352,12 @@ class DiscriminatorCallback(BaseCallback):
             self.logger.record_mean("r2r/disc_term", float(np.mean([info[DISC_KEY] for info in infos])))
         if self.trainer is None:
             return True
+        if self.off_policy:
+            self._check_stored_observations()
         if self.reward_inputs is not None:
             self.reward_inputs.add(self._replay_buffer.pos, [info[REWARD_INPUT_KEY] for info in infos])
+        elif self.off_policy:  # compared with what the buffer stores, at the next step
+            self.unchecked = (self._replay_buffer.pos, np.stack([info[REWARD_INPUT_KEY] for info in infos]))
         if self.ranking is not None:
             self.ranking.add(self._replay_buffer.pos, [info[RANKING_KEY] for info in infos])
         elif not self.off_policy:
@@ -306,6 +373,8 @@ class DiscriminatorCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         if self.trainer is None:
             return
+        if self.off_policy:
+            self._check_stored_observations()
         due = self.num_timesteps - self.last_update_step >= self.train_freq
         if due and self.num_timesteps >= self.learning_starts and self._n_policy_states() >= self.batch_size:
             self.update_discriminator()
@@ -315,7 +384,7 @@ class DiscriminatorCallback(BaseCallback):
         assert spec is not None  # a reward with a discriminator has an input
         if self.off_policy:
             return sample_reward_inputs(self._replay_buffer, spec, self.reward_inputs,
-                                        self.batch_size, self.rng, recent=self.policy_window)
+                                        self.batch_size, self.rng, recent=self.policy_window, layout=self.layout)
         index = self.rng.integers(0, len(self.recent), size=self.batch_size)
         return np.stack([self.recent[i] for i in index])
 
@@ -342,7 +411,7 @@ class DiscriminatorCallback(BaseCallback):
         self.logger.record("r2r/disc_updates", self.n_updates)
         if self.off_policy:
             start = time.perf_counter()
-            terms = relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking)
+            terms = relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking, self.layout)
             self.logger.record("r2r/relabel_seconds", time.perf_counter() - start)
             if terms is not None:
                 self.logger.record("r2r/reward", float(terms.reward.mean()))

@@ -4,6 +4,7 @@ and an on-policy learner's D update shapes the next rollout."""
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from sb3_contrib import TQC
 from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -32,7 +33,7 @@ def assert_fresh(model, callback: DiscriminatorCallback) -> int:
     """Compare every stored reward with the current reward function of its stored next state."""
     buffer = model.replay_buffer
     reward_fn = callback.reward_fn
-    states = stored_reward_inputs(buffer, reward_fn.spec, callback.reward_inputs)
+    states = stored_reward_inputs(buffer, reward_fn.spec, callback.reward_inputs, callback.layout)
     expected = reward_fn(states.reshape(-1, *reward_fn.spec.input_shape)).reward.reshape(len(states), buffer.n_envs)
     np.testing.assert_allclose(buffer.rewards[: len(states)], expected, atol=1e-5, rtol=0)
     return len(states)
@@ -86,9 +87,14 @@ def test_subprocess_envs_receive_new_discriminator(pendulum_ranker, pendulum_dis
         model = SAC("MlpPolicy", env, buffer_size=100, **tiny())
         callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=30, gradient_steps=2, batch_size=32)
         check_before_every_gradient_step(model, callback)
-        model.learn(240, callback=callback)
+        before = {k: v.clone() for k, v in pendulum_disc.state_dict().items()}
+        with pytest.warns(UserWarning, match="use callback.reward_fn.disc"):
+            model.learn(240, callback=callback)
         assert callback.n_updates >= 3
         assert_fresh(model, callback)
+        # which is why it warns: the D given to the wrappers is not the one trained
+        assert all(torch.equal(v, pendulum_disc.state_dict()[k]) for k, v in before.items())
+        assert not all(torch.equal(v, callback.reward_fn.disc.state_dict()[k]) for k, v in before.items())
         # the copies in the subprocesses score a state exactly as the main process does
         state = pendulum_demos["states"][0][:1]
         remote = env.env_method("get_wrapper_attr", "reward_fn")
@@ -158,6 +164,137 @@ def test_reward_from_frames_while_policy_sees_states(pendulum_demos):
     next_obs = model.replay_buffer.next_observations
     np.testing.assert_array_equal(callback.reward_inputs.states[7, 1], angle_image(next_obs[7, 1]))
     assert_fresh(model, callback)
+
+
+class NextStates(gym.Wrapper):
+    """Records every next observation as the env returns it: the states the reward is computed from."""
+
+    def __init__(self, env: gym.Env, record: list) -> None:
+        super().__init__(env)
+        self.record = record
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.record.append(obs)
+        return obs, reward, terminated, truncated, info
+
+
+class RisingImage(gym.Env):
+    """16x16 RGB frames, channels last: the red channel brightens over the episode, the left half is green."""
+
+    observation_space = gym.spaces.Box(0, 255, (16, 16, 3), np.uint8)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.frame(), {}
+
+    def frame(self) -> np.ndarray:
+        image = np.zeros((16, 16, 3), np.uint8)
+        image[..., 0] = 12 * self.t
+        image[:, :8, 1] = 200
+        image[0, 0, 2] = 7 * self.t  # one pixel that a transposed frame puts elsewhere
+        return image
+
+    def step(self, action):
+        self.t += 1
+        return self.frame(), 0.0, False, self.t >= 20, {}
+
+
+def rising_image_frames(n: int = 4) -> list[np.ndarray]:
+    env = RisingImage()
+    trajectories = []
+    for _ in range(n):
+        env.reset()
+        trajectories.append(np.stack([env.frame()] + [env.step(None)[0] for _ in range(19)]))
+    return trajectories
+
+
+def test_image_observations_that_sb3_stores_channels_first_are_relabelled_as_the_reward_saw_them():
+    """SB3 wraps an env of channels-last images in VecTransposeImage, so its buffer holds them channels first;
+    D's negatives and every relabelled reward must still be those of the frames the reward was computed from."""
+    frames = rising_image_frames()
+    ranker, _ = fit_ranker(frames, n_steps=30, hidden_sizes=(16,), progress_bar=False)
+    seen: list = []
+    env = make_vec_env(RisingImage, n_envs=2, seed=0, wrapper_class=lambda e: Rank2RewardWrapper(
+        NextStates(e, seen), ranker, Discriminator.like(ranker)))
+    model = SAC("MlpPolicy", env, buffer_size=500, **tiny())
+    assert model.replay_buffer.next_observations.shape[2:] == (3, 16, 16)  # SB3's VecTransposeImage
+    callback = DiscriminatorCallback(frames, train_freq=50, gradient_steps=2, batch_size=32)
+    negatives = []
+    original_step = callback._sample_policy_states
+    callback._sample_policy_states = lambda: negatives.append(original_step()) or negatives[-1]
+    model.learn(200, callback=callback)
+    assert callback.n_updates >= 2 and callback.layout == "channels_first" and callback.reward_inputs is None
+    next_frames = np.stack(seen).reshape(-1, 2, 16, 16, 3)[: n_stored(model.replay_buffer)]
+    expected = callback.reward_fn(next_frames.reshape(-1, 16, 16, 3)).reward.reshape(-1, 2)
+    np.testing.assert_allclose(model.replay_buffer.rewards[: len(next_frames)], expected, atol=1e-5, rtol=0)
+    real = {frame.tobytes() for frame in next_frames.reshape(-1, 16, 16, 3)}
+    assert all(frame.tobytes() in real for frame in negatives[-1])  # frames the env made, not scrambled ones
+
+
+@pytest.mark.parametrize("outer", ["normalize", "time_aware"])
+def test_a_wrapper_that_changes_observations_around_the_reward_wrapper(pendulum_ranker, pendulum_demos, outer):
+    """The buffer then stores other observations than the reward's inputs (of the same shape or not): the
+    inputs are kept beside it, and every stored reward stays the current reward of the true next state."""
+    seen: list = []
+    inner = Rank2RewardWrapper(NextStates(gym.make("Pendulum-v1"), seen), pendulum_ranker,
+                               Discriminator.like(pendulum_ranker))
+    env = gym.wrappers.NormalizeObservation(inner) if outer == "normalize" else \
+        gym.wrappers.TimeAwareObservation(inner)
+    model = SAC("MlpPolicy", env, buffer_size=1000, **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=100, gradient_steps=2, batch_size=32)
+    model.learn(300, callback=callback)
+    assert callback.n_updates >= 2 and callback.reward_inputs is not None
+    true_next = np.stack(seen)[:300]
+    np.testing.assert_allclose(model.replay_buffer.rewards[:300, 0], callback.reward_fn(true_next).reward,
+                               atol=1e-5, rtol=0)
+
+
+def test_a_resumed_run_keeps_the_reward_inputs_it_kept_beside_the_buffer(tmp_path, pendulum_ranker, pendulum_demos):
+    seen: list = []
+
+    def make(disc):
+        return gym.wrappers.NormalizeObservation(Rank2RewardWrapper(NextStates(gym.make("Pendulum-v1"), seen),
+                                                                    pendulum_ranker, disc))
+
+    disc = Discriminator.like(pendulum_ranker)
+    model = SAC("MlpPolicy", make(disc), buffer_size=1000, **tiny())
+    settings = dict(train_freq=100, gradient_steps=2, batch_size=32)
+    first = DiscriminatorCallback(pendulum_demos["states"], **settings)
+    model.learn(200, callback=first)
+    first.save_state(tmp_path)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    resumed_disc = Discriminator.like(pendulum_ranker)
+    resumed_disc.load_state_dict(disc.state_dict())
+    model = SAC("MlpPolicy", make(resumed_disc), buffer_size=1000, **tiny())
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    model.num_timesteps = 200
+    second = DiscriminatorCallback(pendulum_demos["states"], resume_from=tmp_path, **settings)
+    model.learn(200, callback=second, reset_num_timesteps=False)
+    assert second.reward_inputs is not None and second.n_updates >= 3
+    np.testing.assert_allclose(model.replay_buffer.rewards[:400, 0], second.reward_fn(np.stack(seen)).reward,
+                               atol=1e-5, rtol=0)
+
+
+def test_a_callback_used_for_a_second_learn_and_a_second_model(pendulum_ranker, pendulum_disc, pendulum_demos):
+    """learn() again (SB3 starts counting from 0) keeps updating D; another model gets its own side buffers."""
+    env = Rank2RewardWrapper(gym.make("Pendulum-v1"), pendulum_ranker, pendulum_disc)
+    model = SAC("MlpPolicy", env, buffer_size=300, **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=100, gradient_steps=2, batch_size=32)
+    model.learn(300, callback=callback)
+    assert callback.n_updates == 3
+    model.learn(300, callback=callback)
+    assert callback.n_updates == 6
+    assert_fresh(model, callback)
+    bigger = SAC("MlpPolicy", env, buffer_size=1000, **tiny())
+    check_before_every_gradient_step(bigger, callback)
+    bigger.learn(400, callback=callback)
+    assert callback.n_updates == 10 and assert_fresh(bigger, callback) == 400
+    ppo = PPO("MlpPolicy", env, n_steps=128, batch_size=64, n_epochs=1, seed=0)
+    ppo.learn(256, callback=callback)
+    assert callback.n_updates == 12
 
 
 @pytest.mark.parametrize("algo", [PPO, A2C])
