@@ -28,6 +28,7 @@ from sb3_rank2reward.buffers import (
 )
 from sb3_rank2reward.data import Trajectories
 from sb3_rank2reward.discriminator import DiscriminatorTrainer, ExpertSampler
+from sb3_rank2reward.ranker import check_positive_int
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.serialization import reading_checkpoint_file
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper
@@ -44,7 +45,8 @@ class RewardLink:
 
     :param env: the learner's vectorised environment
     :param reward_fn: the main-process reward to train (default: the first sub-environment's; with a
-        ``SubprocVecEnv`` that is a copy, so pass the one other parts of the program use, e.g. an evaluation env)
+        ``SubprocVecEnv`` that is a copy, so pass the one other parts of the program use, e.g. an evaluation env).
+        With ``Rank2RewardVecWrapper`` only its own reward may be given
     """
 
     def __init__(self, env: VecEnv, reward_fn: LearnedReward | None = None) -> None:
@@ -52,6 +54,11 @@ class RewardLink:
         if self.vec_wrapper is not None:
             if any(env.env_is_wrapped(Rank2RewardWrapper)):
                 raise ValueError("both Rank2RewardVecWrapper and Rank2RewardWrapper are applied: use one of them")
+            if reward_fn is not None and reward_fn is not self.vec_wrapper.reward_fn:
+                # the vec wrapper's reward is the one trained: another one would stay as it is
+                raise ValueError("reward_fn= is not used with Rank2RewardVecWrapper: its reward is computed in this "
+                                 "process, and that one is trained; leave reward_fn out, or pass the same object "
+                                 "as the wrapper's reward=")
             self.reward_fn: LearnedReward = self.vec_wrapper.reward_fn
             self.copies: list[LearnedReward] = []
             self.inputs_are_observations = True
@@ -152,9 +159,12 @@ class DiscriminatorCallback(BaseCallback):
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        if min(train_freq, gradient_steps, batch_size) <= 0:
-            raise ValueError("train_freq, gradient_steps and batch_size must be positive, not "
-                             f"{train_freq}, {gradient_steps} and {batch_size}")
+        # refused here, not at the first update train_freq steps into RL
+        for name, value in (("train_freq", train_freq), ("gradient_steps", gradient_steps),
+                            ("batch_size", batch_size)):
+            check_positive_int(value, name)
+        if policy_window is not None:
+            check_positive_int(policy_window, "policy_window")
         if policy_window is not None and policy_window < batch_size:
             raise ValueError(f"policy_window must be at least batch_size ({batch_size}), not {policy_window}")
         self.given_reward_fn = reward_fn

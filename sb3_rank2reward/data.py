@@ -28,6 +28,7 @@ def as_trajectories(
     min_length: int = 2,
     what: str = "expert trajectories",
     names: Sequence[str] | None = None,
+    key_from_model: bool = False,
 ) -> tuple[list[np.ndarray], InputSpec]:
     """
     Check a set of expert trajectories and return them as a list of arrays with their common spec.
@@ -38,9 +39,14 @@ def as_trajectories(
     :param min_length: the fewest frames a trajectory may have
     :param what: how to name the data in error messages
     :param names: one name per trajectory for error messages (its file, say); default ``what[i]``
+    :param key_from_model: ``key`` is a network's (``spec.key``), not the caller's: plain arrays are taken as the
+        key's values, and dicts are refused for a network of plain arrays (``key=None``)
     :return: the trajectories and the :class:`InputSpec` they share
     """
     if isinstance(trajectories, np.ndarray):
+        if trajectories.ndim == 2:  # split, its rows would be "trajectories" of one number per state
+            raise ValueError(f"{what}: got one array of shape {trajectories.shape}: pass a list of trajectories "
+                             f"([array] for this one), or a stacked (N, T, {trajectories.shape[1]}) array")
         if trajectories.ndim < 2:
             raise ValueError(f"{what}: a stacked array must have shape (N, T, *state_shape), got {trajectories.shape}")
         trajectories = list(trajectories)
@@ -53,7 +59,7 @@ def as_trajectories(
     first = ""
     for i, trajectory in enumerate(trajectories):
         name = f"{what}[{i}]" if names is None else names[i]
-        array = _select(trajectory, key, name)
+        array = _select(trajectory, key, name, key_from_model)
         if array.ndim < 2:
             raise ValueError(f"{name}: expected shape (T, *state_shape), got {array.shape}")
         if len(array) < min_length:
@@ -73,14 +79,17 @@ def as_trajectories(
     return arrays, spec
 
 
-def _select(trajectory: Any, key: str | None, name: str) -> np.ndarray:
+def _select(trajectory: Any, key: str | None, name: str, key_from_model: bool = False) -> np.ndarray:
     if isinstance(trajectory, Mapping):
+        if key is None and key_from_model:
+            raise ValueError(f"{name} is a dict with keys {list(trajectory)}, but the network was fitted on plain "
+                             "arrays: pass the arrays of the key it was fitted on")
         if key is None:
             raise ValueError(f"{name} is a dict with keys {list(trajectory)}; say which one to use with key=")
         if key not in trajectory:
             raise ValueError(f"{name} has no key {key!r} (keys: {list(trajectory)})")
         return np.asarray(trajectory[key])
-    if key is not None:
+    if key is not None and not key_from_model:
         raise ValueError(f"{name} is an array, but key={key!r} was given")
     return np.asarray(trajectory)
 

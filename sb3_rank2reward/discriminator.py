@@ -88,7 +88,8 @@ class ExpertSampler:
     Positives for the discriminator, and for goal-conditioned ones counterfactual negatives: expert frames paired
     with the goal (last frame) of another trajectory.
 
-    :param expert: expert trajectories (or, without goals, one array of frames)
+    :param expert: expert trajectories (arrays, or dicts read at ``spec.key``), or, without goals, one array of
+        frames
     :param spec: the discriminator's input
     :param final_frames: draw positives only from the last ``final_frames`` frames of each trajectory (VICE's
         examples of success); ``None`` draws from all frames
@@ -97,11 +98,13 @@ class ExpertSampler:
     def __init__(self, expert: Trajectories | np.ndarray, spec: InputSpec, final_frames: int | None = None) -> None:
         if not (final_frames is None or final_frames > 0):
             raise ValueError(f"final_frames must be positive, not {final_frames}")
-        if isinstance(expert, np.ndarray) and expert.shape[1:] == spec.shape and not spec.goal:
-            spec.check_batch(expert, what="expert states")
+        if isinstance(expert, np.ndarray) and expert.ndim == len(spec.shape) + 1 and not spec.goal:
+            spec.check_batch(expert, what="expert states")  # one array of frames
             trajs = [expert]
         else:
-            trajs, expert_spec = as_trajectories(expert, key=spec.key, min_length=1, what="expert states")
+            # arrays are taken as the values of the key, as one array of frames is: the key is the network's
+            trajs, expert_spec = as_trajectories(expert, key=spec.key, min_length=1, what="expert states",
+                                                 key_from_model=True)
             if expert_spec.shape != spec.shape or expert_spec.kind != spec.kind:
                 raise ValueError(f"expert states have shape {expert_spec.shape}, the discriminator takes {spec.shape}")
         if spec.goal and len(trajs) < 2:

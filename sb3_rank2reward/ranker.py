@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -262,15 +263,27 @@ def check_learning_rate(learning_rate: float, name: str = "learning_rate") -> No
         raise ValueError(f"{name} must be positive, not {learning_rate}")
 
 
+def check_positive_int(value: int, name: str) -> None:
+    """
+    Refuse a count that is not a positive integer (a ``ValueError`` naming ``name``). A float is refused too,
+    even ``5.0``: ``range`` and array sizes would refuse it later, far from where it was given.
+
+    :param value: the count
+    :param name: how to name it in the message
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value <= 0:
+        raise ValueError(f"{name} must be a positive integer, not {value!r}")
+
+
 def check_fit_settings(loss: str, n_steps: int, batch_size: int, goal: str | None, checkpoint_every: int = 1,
-                       learning_rate: float = 1e-4) -> None:
+                       learning_rate: float = 1e-4, log_every: int = 1) -> None:
     """Refuse settings no ranker can be fitted with (a ``ValueError`` naming the setting)."""
     check_learning_rate(learning_rate)
     if loss not in RANKING_LOSSES:
         raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
-    for name, value in (("n_steps", n_steps), ("batch_size", batch_size), ("checkpoint_every", checkpoint_every)):
-        if not value > 0:
-            raise ValueError(f"{name} must be positive, not {value}")
+    for name, value in (("n_steps", n_steps), ("batch_size", batch_size), ("checkpoint_every", checkpoint_every),
+                        ("log_every", log_every)):
+        check_positive_int(value, name)
     if goal not in (None, "last-frame"):
         raise ValueError(f"goal must be None or 'last-frame', not {goal!r}")
 
@@ -369,7 +382,7 @@ def fit_ranker(
     :param log_every: record the loss every this many steps
     :return: the trained, frozen ranker and a dict of training metrics
     """
-    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every, learning_rate)
+    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every, learning_rate, log_every)
     trajs, spec = as_trajectories(trajectories, key=key)
     if goal is not None:
         spec = spec.with_goal()
@@ -429,26 +442,37 @@ def fit_ranker(
     history = trainer.history
     metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
                                "pairs_per_second": (n_steps - first_step) * batch_size / max(train_seconds, 1e-9)}
-    metrics.update(evaluate_ranker(ranker, trajs, prefix="train_"))
+    metrics.update(evaluate_ranker(ranker, trajs, prefix="train_", check=False))
     warn_if_constant(metrics)
     if val_trajs is not None:
-        metrics.update(evaluate_ranker(ranker, val_trajs, prefix="val_"))
+        metrics.update(evaluate_ranker(ranker, val_trajs, prefix="val_", check=False))
     if checkpoint_path is not None:
         Path(checkpoint_path).unlink(missing_ok=True)
     return ranker, metrics
 
 
-def evaluate_ranker(ranker: Ranker, trajectories: Sequence[np.ndarray], prefix: str = "") -> dict[str, float]:
+def evaluate_ranker(ranker: Ranker, trajectories: Trajectories | np.ndarray, prefix: str = "",
+                    check: bool = True) -> dict[str, float]:
     """
     VOC (Spearman correlation of score and frame index) over trajectories, ``p_RF`` at the ends, and the spread
     of scores within a trajectory (``score_std``; zero means a constant ranker).
 
     :param ranker: the ranker
-    :param trajectories: validated trajectories
+    :param trajectories: trajectories of the ranker's states, as for :func:`fit_ranker` (dicts of Dict
+        observations are read at the ranker's key)
     :param prefix: prepended to each metric's name
+    :param check: validate the trajectories (skip only for trajectories validated before, e.g. a fit's own)
     """
+    arrays: Sequence[np.ndarray]
+    if check:  # as fit_ranker refuses them: an empty set, 1-frame trajectories, states the ranker does not take
+        arrays, spec = as_trajectories(trajectories, key=ranker.spec.key, what="trajectories", key_from_model=True)
+        if spec.shape != ranker.spec.shape or spec.kind != ranker.spec.kind:
+            raise ValueError(f"trajectories have states of shape {spec.shape} ({spec.kind}), the ranker takes "
+                             f"{ranker.spec.shape} ({ranker.spec.kind})")
+    else:
+        arrays = cast(Sequence[np.ndarray], trajectories)  # validated before: arrays of the ranker's states
     vocs, first, last, spreads = [], [], [], []
-    for trajectory in trajectories:
+    for trajectory in arrays:
         scores = ranker.score(with_goal(trajectory) if ranker.spec.goal else trajectory).numpy()
         spreads.append(float(scores.std()))
         vocs.append(value_order_correlation(scores))

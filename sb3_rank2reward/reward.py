@@ -34,6 +34,31 @@ def check_disc_logit_floor(floor: float | None) -> None:
         raise ValueError(f"disc_logit_floor must lie in [{-LOGIT_CLIP:.2f}, {LOGIT_CLIP:.2f}), not {floor}")
 
 
+def check_alpha(alpha: float) -> None:
+    """
+    Refuse a weight of the discriminator term that is not a finite number (NaN or infinite, every reward would be).
+
+    :param alpha: the weight of ``logit D`` in ``rank2reward``
+    """
+    if not math.isfinite(alpha):
+        raise ValueError(f"alpha must be a finite number, not {alpha}")
+
+
+def check_networks(ranker: Ranker | None, disc: Discriminator | None) -> None:
+    """
+    Refuse a ranker that is not a :class:`Ranker` or a discriminator that is not a :class:`Discriminator`
+    (both are scoring networks alike: passed the wrong way round, D's training would overwrite the ranker).
+
+    :param ranker: the ranker, or ``None``
+    :param disc: the discriminator, or ``None``
+    """
+    for name, model, kind in (("ranker", ranker, Ranker), ("disc", disc, Discriminator)):
+        if model is not None and not isinstance(model, kind):
+            swapped = isinstance(ranker, Discriminator) and isinstance(disc, Ranker)
+            raise TypeError(f"{name} must be a {kind.__name__}, got {type(model).__name__}"
+                            + (" (were ranker and disc swapped?)" if swapped else ""))
+
+
 @dataclass
 class RewardTerms:
     """
@@ -107,6 +132,8 @@ class LearnedReward:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, not {method!r}")
         check_disc_logit_floor(disc_logit_floor)
+        check_alpha(alpha)
+        check_networks(ranker, disc)
         self.method = method
         self.alpha = float(alpha)
         self.disc_logit_floor = None if disc_logit_floor is None else float(disc_logit_floor)
@@ -161,24 +188,34 @@ class LearnedReward:
         assert model is not None  # a learned reward has a network
         states = model.to_tensor(next_states, what=what, check=check)
         if ranking is None:
-            ranking = self.ranking_term(states)
-        disc = self.disc_term(states)
+            ranking = self.ranking_term(states, check=False)  # checked (or not, as asked) just above
+        disc = self.disc_term(states, check=False)
         # for the baselines exactly one of the two terms is non-zero
         weight = np.float32(self.alpha) if self.method == "rank2reward" else np.float32(1.0)
         return RewardTerms(reward=(ranking + weight * disc).astype(np.float32), ranking_term=ranking, disc_term=disc)
 
-    def ranking_term(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
-        """``log p_RF(s')`` (zeros for methods without it)."""
+    def ranking_term(self, states: np.ndarray | torch.Tensor, check: bool = True) -> np.ndarray:
+        """
+        ``log p_RF(s')`` (zeros for methods without it).
+
+        :param states: a batch of next states
+        :param check: validate the batch (see :meth:`RewardModel.to_tensor`)
+        """
         if self.ranker is None:
             return np.zeros(len(states), dtype=np.float32)
-        return F.logsigmoid(self.ranker.score(states).clamp(-LOGIT_CLIP, LOGIT_CLIP)).numpy()
+        return F.logsigmoid(self.ranker.score(states, check=check).clamp(-LOGIT_CLIP, LOGIT_CLIP)).numpy()
 
-    def disc_term(self, states: np.ndarray | torch.Tensor) -> np.ndarray:
-        """``logit D(s')`` (``D(s')`` for ``gail``, ``log D(s')`` for ``vice``; zeros without a discriminator)."""
+    def disc_term(self, states: np.ndarray | torch.Tensor, check: bool = True) -> np.ndarray:
+        """
+        ``logit D(s')`` (``D(s')`` for ``gail``, ``log D(s')`` for ``vice``; zeros without a discriminator).
+
+        :param states: a batch of next states
+        :param check: validate the batch (see :meth:`RewardModel.to_tensor`)
+        """
         if self.disc is None:
             return np.zeros(len(states), dtype=np.float32)
         low = -LOGIT_CLIP if self.disc_logit_floor is None else self.disc_logit_floor
-        logit = self.disc.score(states).clamp(low, LOGIT_CLIP)
+        logit = self.disc.score(states, check=check).clamp(low, LOGIT_CLIP)
         if self.method == "gail":
             return torch.sigmoid(logit).numpy()
         if self.method == "vice":

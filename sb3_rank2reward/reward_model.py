@@ -76,11 +76,13 @@ class RewardModel(nn.Module):
         """
         Turn a batch of states into a tensor for this model, checking shape, dtype and finiteness.
 
-        :param states: array of shape ``(batch, *spec.shape)``
+        :param states: array or tensor of shape ``(batch, *spec.shape)``
         :param what: how to name the array in error messages
         :param check: validate the batch (skip only for data validated before)
         """
         if isinstance(states, torch.Tensor):
+            if check:  # checked as an array would be (a CPU tensor's array is a view, not a copy)
+                self.spec.check_batch(states.detach().cpu().numpy(), what=what)
             return states
         states = np.asarray(states)
         if check:
@@ -90,15 +92,18 @@ class RewardModel(nn.Module):
         return torch.from_numpy(np.ascontiguousarray(states))
 
     @torch.inference_mode()
-    def score(self, states: np.ndarray | torch.Tensor, what: str = "states") -> torch.Tensor:
+    def score(self, states: np.ndarray | torch.Tensor, what: str = "states", check: bool = True) -> torch.Tensor:
         """
         Logits of a batch of states, without gradients, in chunks of bounded size.
 
-        :param states: array of shape ``(batch, *spec.shape)``
+        :param states: array or tensor of shape ``(batch, *spec.shape)``
         :param what: how to name the array in error messages
+        :param check: validate the batch (see :meth:`to_tensor`)
         :return: float32 tensor of shape ``(batch,)``
         """
-        tensor = self.to_tensor(states, what=what)
+        tensor = self.to_tensor(states, what=what, check=check)
+        if len(tensor) == 0:  # nothing to score (the encoders cannot reshape an empty batch)
+            return torch.zeros(0)
         was_training = self.training
         self.eval()
         chunk = SCORE_CHUNK[self.spec.kind]

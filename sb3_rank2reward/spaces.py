@@ -94,6 +94,9 @@ class InputSpec:
         :param states: array of shape ``(batch, *input_shape)``
         :param what: how to name the array in the error message
         """
+        if states.shape == self.input_shape:  # one state: the message names the batch axis it lacks
+            raise ValueError(f"{what}: expected a batch of shape (batch, {', '.join(map(str, self.input_shape))}); "
+                             f"got one state of shape {states.shape}: add a batch axis (states[None])")
         if states.shape[1:] != self.input_shape:
             raise ValueError(f"{what} have shape {states.shape[1:]} per state, the network expects "
                              f"{self.input_shape}" + (" (state and goal stacked)" if self.goal else ""))

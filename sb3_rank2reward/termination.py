@@ -16,6 +16,8 @@ import numpy as np
 from gymnasium.core import ActType, ObsType
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_rank2reward.ranker import check_positive_int
+
 ABSORBING_KEY = "absorbing"  # info key: the step is an absorbing step after the environment terminated
 
 
@@ -39,16 +41,17 @@ class FixedHorizon(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
         >>> env = Rank2RewardWrapper(FixedHorizon(gym.make("Hopper-v5")), ranker, disc)  # doctest: +SKIP
 
     :param env: the environment (its time limit, ``env.spec.max_episode_steps``, is the default horizon)
-    :param horizon: the episode length, in steps
+    :param horizon: the episode length, in steps (a positive integer)
     """
 
     def __init__(self, env: gym.Env[ObsType, ActType], horizon: int | None = None) -> None:
         super().__init__(env)
-        spec_horizon = env.spec.max_episode_steps if env.spec is not None else None
-        horizon = horizon or spec_horizon
-        if not horizon or horizon <= 0:
-            raise ValueError(f"{env}: a fixed horizon needs an episode length: the env has no time limit "
-                             "(max_episode_steps); pass one")
+        if horizon is None:
+            horizon = env.spec.max_episode_steps if env.spec is not None else None
+            if horizon is None:
+                raise ValueError(f"{env}: a fixed horizon needs an episode length: the env has no time limit "
+                                 "(max_episode_steps); pass horizon=")
+        check_positive_int(horizon, "horizon")  # 0 is no horizon, and a float would be cut silently
         self.horizon = int(horizon)
         self._t = 0
         self._final: tuple[ObsType, dict[str, Any]] | None = None

@@ -26,13 +26,19 @@ RewardInputFn = Callable[[gym.Env, Any], np.ndarray]
 
 
 def _make_reward(
-    ranker: Ranker | None, disc: Discriminator | None, method: str, alpha: float, reward: LearnedReward | None
+    ranker: Ranker | None, disc: Discriminator | None, method: str | None, alpha: float | None,
+    reward: LearnedReward | None
 ) -> LearnedReward:
     if reward is not None:
         if ranker is not None or disc is not None:
             raise ValueError("pass either reward= or ranker/disc, not both")
+        # they would be dropped: a ready reward has its own
+        if method is not None or alpha is not None:
+            raise ValueError("method and alpha cannot be given with reward=: they are the LearnedReward's own "
+                             "(pass them to LearnedReward, or pass ranker/disc instead of reward=)")
         return reward
-    return LearnedReward(ranker, disc, method=method, alpha=alpha)
+    return LearnedReward(ranker, disc, method="rank2reward" if method is None else method,
+                         alpha=1.0 if alpha is None else alpha)
 
 
 class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
@@ -64,8 +70,8 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     :param env: the environment
     :param ranker: the frozen ranker
     :param disc: the discriminator, retrained during RL by :class:`~sb3_rank2reward.callbacks.DiscriminatorCallback`
-    :param method: which reward (see :data:`~sb3_rank2reward.reward.METHODS`)
-    :param alpha: weight of the discriminator term
+    :param method: which reward (see :data:`~sb3_rank2reward.reward.METHODS`; default ``"rank2reward"``)
+    :param alpha: weight of the discriminator term (default 1.0)
     :param reward_input_fn: ``f(env, next_obs) -> reward input``; ``"camera"`` for the ranker's camera input
         (``CameraFrames.for_model``); ``None`` uses the observation
     :param reward_input_space: the space of ``reward_input_fn``'s output, checked against the networks (set
@@ -80,8 +86,8 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
         env: gym.Env[ObsType, ActType],
         ranker: Ranker | None = None,
         disc: Discriminator | None = None,
-        method: str = "rank2reward",
-        alpha: float = 1.0,
+        method: str | None = None,
+        alpha: float | None = None,
         reward_input_fn: RewardInputFn | Literal["camera"] | None = None,
         reward_input_space: gym.Space | None = None,
         reward: LearnedReward | None = None,
@@ -161,8 +167,8 @@ class Rank2RewardVecWrapper(VecEnvWrapper):
     :param venv: the vectorised environment
     :param ranker: the frozen ranker
     :param disc: the discriminator
-    :param method: which reward (see :data:`~sb3_rank2reward.reward.METHODS`)
-    :param alpha: weight of the discriminator term
+    :param method: which reward (see :data:`~sb3_rank2reward.reward.METHODS`; default ``"rank2reward"``)
+    :param alpha: weight of the discriminator term (default 1.0)
     :param reward: a ready :class:`LearnedReward`, instead of ``ranker``, ``disc``, ``method`` and ``alpha``
     """
 
@@ -173,8 +179,8 @@ class Rank2RewardVecWrapper(VecEnvWrapper):
         venv: VecEnv,
         ranker: Ranker | None = None,
         disc: Discriminator | None = None,
-        method: str = "rank2reward",
-        alpha: float = 1.0,
+        method: str | None = None,
+        alpha: float | None = None,
         reward: LearnedReward | None = None,
     ) -> None:
         inner: VecEnv = venv

@@ -22,6 +22,8 @@ from sb3_rank2reward import (
     fit_ranker,
 )
 from sb3_rank2reward.buffers import check_relabel_support, n_stored, sample_reward_inputs, stored_reward_inputs
+from sb3_rank2reward.discriminator import ExpertSampler
+from sb3_rank2reward.spaces import InputSpec
 
 
 def tiny() -> dict:
@@ -421,3 +423,31 @@ def test_negatives_come_from_the_policy_window(pendulum_ranker, pendulum_disc, p
     assert max(seen) == 120 > window, "the buffer must hold more than the window for the test to mean anything"
     with pytest.raises(ValueError, match="policy_window must be at least batch_size"):
         DiscriminatorCallback(pendulum_demos["states"], batch_size=32, policy_window=16)
+
+
+def test_a_reward_fn_the_vec_wrapper_would_not_train_is_refused(pendulum_ranker, pendulum_disc, pendulum_demos):
+    venv = Rank2RewardVecWrapper(make_vec_env("Pendulum-v1"), pendulum_ranker, pendulum_disc)
+    other = LearnedReward(pendulum_ranker, Discriminator.like(pendulum_ranker, seed=3))
+    model = SAC("MlpPolicy", venv, buffer_size=100, **tiny())
+    with pytest.raises(ValueError, match="reward_fn= is not used with Rank2RewardVecWrapper"):
+        model.learn(10, callback=DiscriminatorCallback(pendulum_demos["states"], reward_fn=other))
+    model.learn(10, callback=DiscriminatorCallback(pendulum_demos["states"], reward_fn=venv.reward_fn))
+
+
+@pytest.mark.parametrize("setting", [dict(gradient_steps=2.0), dict(train_freq=0), dict(batch_size="32"),
+                                     dict(policy_window=300.0)])
+def test_callback_counts_that_are_not_positive_integers_are_refused_at_construction(pendulum_demos, setting):
+    name, value = next(iter(setting.items()))
+    with pytest.raises(ValueError, match=f"{name} must be a positive integer, not {value!r}"):
+        DiscriminatorCallback(pendulum_demos["states"], **setting)
+
+
+def test_expert_states_as_arrays_for_a_network_of_a_dict_key(pendulum_demos):
+    states = pendulum_demos["states"]
+    keyed = InputSpec((3,), "vector", key="state")
+    np.testing.assert_array_equal(ExpertSampler(list(states), keyed).frames,
+                                  ExpertSampler([{"state": s} for s in states], keyed).frames)
+    with pytest.raises(ValueError, match="fitted on plain arrays"):
+        ExpertSampler([{"state": s} for s in states], InputSpec((3,), "vector"))
+    with pytest.raises(ValueError, match=r"expert states have shape \(2,\) per state, the network expects \(3,\)"):
+        ExpertSampler(states[0][:, :2], InputSpec((3,), "vector"))

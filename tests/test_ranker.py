@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from sb3_rank2reward import Ranker, fit_ranker
+from sb3_rank2reward import Ranker, evaluate_ranker, fit_ranker
 from sb3_rank2reward.metrics import spearman, value_order_correlation
 from tests.conftest import ramp_images, ramp_trajectories
 
@@ -162,3 +162,40 @@ def test_an_empty_fit_checkpoint_says_so(tmp_path):
     torch.save(torch.zeros(2), checkpoint)
     with pytest.raises(ValueError, match=r"cannot resume from this checkpoint \(it holds a Tensor"):
         fit_ranker(ramp_trajectories(), n_steps=2, checkpoint_path=checkpoint, progress_bar=False)
+
+
+def test_scoring_an_empty_batch_or_a_tensor(pendulum_ranker, pendulum_demos):
+    assert pendulum_ranker.score(np.zeros((0, 3), np.float32)).shape == (0,)
+    states = pendulum_demos["states"][0]
+    torch.testing.assert_close(pendulum_ranker.score(torch.from_numpy(states)), pendulum_ranker.score(states))
+    with pytest.raises(ValueError, match=r"shape \(5,\) per state"):
+        pendulum_ranker.score(torch.zeros(2, 5))
+    with pytest.raises(ValueError, match="NaN"):
+        pendulum_ranker.progress(torch.full((2, 3), float("nan")))
+
+
+@pytest.mark.parametrize("setting", [dict(n_steps=5.0), dict(batch_size=True), dict(checkpoint_every=0),
+                                     dict(log_every=0)])
+def test_counts_that_are_not_positive_integers_are_refused(setting):
+    name, value = next(iter(setting.items()))
+    with pytest.raises(ValueError, match=f"{name} must be a positive integer, not {value!r}"):
+        fit_ranker(ramp_trajectories(), progress_bar=False, **{"n_steps": 1, **setting})
+
+
+def test_one_trajectory_passed_as_one_array_is_named():
+    with pytest.raises(ValueError, match=r"one array of shape \(30, 3\): pass a list of trajectories"):
+        fit_ranker(ramp_trajectories()[0], n_steps=1, progress_bar=False)
+
+
+def test_evaluate_ranker_checks_its_trajectories(pendulum_ranker, pendulum_demos):
+    states = pendulum_demos["states"]
+    with pytest.raises(ValueError, match="the set is empty"):
+        evaluate_ranker(pendulum_ranker, [])
+    with pytest.raises(ValueError, match="has 1 frame"):
+        evaluate_ranker(pendulum_ranker, [states[0][:1]])
+    with pytest.raises(ValueError, match="fitted on plain arrays"):
+        evaluate_ranker(pendulum_ranker, [{"state": states[0]}])
+    with pytest.raises(ValueError, match=r"shape \(2,\) \(vector\), the ranker takes \(3,\)"):
+        evaluate_ranker(pendulum_ranker, [states[0][:, :2]])
+    key_ranker, _ = fit_ranker([{"state": s} for s in states], key="state", n_steps=5, progress_bar=False)
+    assert evaluate_ranker(key_ranker, [{"state": s} for s in states]) == evaluate_ranker(key_ranker, states)

@@ -84,3 +84,29 @@ def test_disc_logit_floor(pendulum_ranker, pendulum_disc, states):
     for bad in (LOGIT_CLIP, -20.0, float("nan")):
         with pytest.raises(ValueError, match="disc_logit_floor must lie in"):
             LearnedReward(pendulum_ranker, pendulum_disc, disc_logit_floor=bad)
+
+
+def test_networks_passed_the_wrong_way_round_are_refused(pendulum_ranker, pendulum_disc):
+    with pytest.raises(TypeError, match=r"ranker must be a Ranker, got Discriminator \(were ranker and disc swapped"):
+        LearnedReward(pendulum_disc, pendulum_ranker)
+    with pytest.raises(TypeError, match="disc must be a Discriminator, got Ranker"):
+        LearnedReward(None, pendulum_ranker, "gail")
+
+
+@pytest.mark.parametrize("alpha", [float("nan"), float("inf"), -float("inf")])
+def test_an_alpha_that_is_not_finite_is_refused(pendulum_ranker, pendulum_disc, alpha):
+    with pytest.raises(ValueError, match=f"alpha must be a finite number, not {alpha}"):
+        LearnedReward(pendulum_ranker, pendulum_disc, alpha=alpha)
+
+
+def test_empty_batches_tensors_and_single_states(pendulum_ranker, pendulum_disc, states):
+    reward = LearnedReward(pendulum_ranker, pendulum_disc)
+    empty = reward(np.zeros((0, 3), np.float32))
+    assert empty.reward.shape == empty.ranking_term.shape == empty.disc_term.shape == (0,)
+    np.testing.assert_allclose(reward(torch.from_numpy(states)).reward, reward(states).reward, atol=1e-6)
+    with pytest.raises(ValueError, match=r"shape \(5,\) per state, the network expects \(3,\)"):
+        reward(torch.zeros(2, 5))
+    with pytest.raises(ValueError, match="NaN"):
+        reward(torch.full((2, 3), float("nan")))
+    with pytest.raises(ValueError, match=r"one state of shape \(3,\): add a batch axis"):
+        reward(states[0])

@@ -97,3 +97,17 @@ def test_train_warns_and_fixed_horizon_keeps_episodes_whole(ledge_ranker, tmp_pa
     with warnings.catch_warnings():
         warnings.simplefilter("error", TerminationBiasWarning)
         assert main(["train", *tiny, "--out", str(tmp_path / "fixed"), "--fixed-horizon"]) == 0
+
+
+@pytest.mark.parametrize("horizon", [0, -3, 2.5, True])
+def test_a_horizon_that_is_not_a_positive_integer_is_refused(horizon):
+    with pytest.raises(ValueError, match=f"horizon must be a positive integer, not {horizon!r}"):
+        FixedHorizon(gym.make("Pendulum-v1"), horizon)
+
+
+def test_the_time_limit_is_the_default_horizon_and_without_one_a_horizon_is_needed():
+    assert FixedHorizon(gym.make("Pendulum-v1")).horizon == 200
+    unlimited = gym.make("Pendulum-v1", max_episode_steps=None).unwrapped
+    with pytest.raises(ValueError, match="the env has no time limit"):
+        FixedHorizon(unlimited)
+    assert FixedHorizon(unlimited, 7).horizon == 7

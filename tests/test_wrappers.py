@@ -81,3 +81,12 @@ def test_vec_wrapper_matches_gym_wrapper_including_terminal_states(pendulum_rank
 def test_vec_wrapper_refuses_to_sit_above_vecnormalize(pendulum_ranker, pendulum_disc):
     with pytest.raises(ValueError, match="inside VecNormalize"):
         Rank2RewardVecWrapper(VecNormalize(make_vec_env("Pendulum-v1")), pendulum_ranker, pendulum_disc)
+
+
+def test_method_or_alpha_beside_a_ready_reward_is_refused(pendulum_ranker, pendulum_disc):
+    reward = LearnedReward(pendulum_ranker, pendulum_disc)
+    with pytest.raises(ValueError, match="method and alpha cannot be given with reward="):
+        Rank2RewardWrapper(gym.make("Pendulum-v1"), reward=reward, alpha=0.1)
+    with pytest.raises(ValueError, match="method and alpha cannot be given with reward="):
+        Rank2RewardVecWrapper(make_vec_env("Pendulum-v1"), reward=reward, method="gail")
+    assert Rank2RewardWrapper(gym.make("Pendulum-v1"), reward=reward).reward_fn is reward

@@ -101,7 +101,7 @@ def fit_ranker_from_store(
     :return: the trained, frozen ranker (on the CPU, on every rank) and its metrics (evaluated on rank 0 only)
     """
     info = info or DistInfo()
-    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every, learning_rate)
+    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every, learning_rate, log_every)
     if batch_size % info.world_size:
         raise ValueError(f"batch size {batch_size} does not split evenly over {info.world_size} ranks; use a "
                          f"multiple of {info.world_size}")
@@ -189,10 +189,10 @@ def fit_ranker_from_store(
     rng = np.random.default_rng(seed)
     chosen = sorted(rng.choice(train_ids, size=min(eval_trajectories, len(train_ids)), replace=False).tolist())
     metrics["train_eval_trajectories"] = len(chosen)
-    metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, chosen), prefix="train_"))
+    metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, chosen), prefix="train_", check=False))
     warn_if_constant(metrics)
     if val_ids:
-        metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, val_ids), prefix="val_"))
+        metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, val_ids), prefix="val_", check=False))
     if checkpoint is not None:
         checkpoint.unlink(missing_ok=True)
     return ranker, metrics

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 from sb3_rank2reward.ranker import check_learning_rate
-from sb3_rank2reward.reward import METHODS, check_disc_logit_floor
+from sb3_rank2reward.reward import METHODS, check_alpha, check_disc_logit_floor
 from sb3_rank2reward.trunk import DISC_INPUTS
 
 ALGOS = ("sac", "td3", "tqc", "ppo")
@@ -119,8 +118,7 @@ class TrainConfig:
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be at least 0, not {getattr(self, name)}")
         check_learning_rate(self.learning_rate)
-        if not math.isfinite(self.alpha):
-            raise ValueError(f"alpha must be a finite number, not {self.alpha}")
+        check_alpha(self.alpha)
         if any(width <= 0 for width in self.net_arch):
             raise ValueError(f"net_arch's layer widths must be positive, not {self.net_arch}")
         check_disc_logit_floor(self.disc_logit_floor)
