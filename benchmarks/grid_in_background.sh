@@ -1,0 +1,78 @@
+#!/usr/bin/env bash
+# The grid's queue in the background, while the repository is worked on: lanes of one cell each (one core each,
+# at the lowest priority), every finished cell committed as it lands.
+#
+#   benchmarks/grid_in_background.sh start [LANES]   # default 2 lanes; 1 while you build and test
+#   benchmarks/grid_in_background.sh status          # each running cell's last evaluation
+#   benchmarks/grid_in_background.sh stop            # kill the lanes now (cells resume from their checkpoints)
+#   benchmarks/grid_in_background.sh snapshot        # unfinished cells' evaluations so far -> results/in_progress
+#
+# The lanes run a copy of the repository taken at `start` (ROOT/src), so edits to the work tree do not reach a
+# running cell; they read the queue file and write finished cells in this repository, where a loop commits
+# each one (only its own files: whatever else is staged stays staged). Run folders and checkpoints stay in ROOT,
+# outside the repository. A stopped lane loses at most the steps since its cell's last checkpoint (5000 steps).
+set -euo pipefail
+REPO=$(cd "$(dirname "$0")/.." && pwd)
+ROOT=${GRID_ROOT:-$HOME/sb3-r2r-runs}
+STEPS=${GRID_STEPS:-65000}
+PYTHON=${PYTHON:-$REPO/.venv/bin/python}
+RESULTS=$REPO/benchmarks/results/metaworld
+QUEUE=$REPO/benchmarks/metaworld_queue.txt
+mkdir -p "$ROOT/logs"
+
+grid() {  # metaworld_grid.py from the lanes' copy, on this repository's results and queue
+  PYTHONPATH="$ROOT/src:$ROOT/src/benchmarks" "$PYTHON" "$ROOT/src/benchmarks/metaworld_grid.py" \
+    --root "$ROOT" --results "$RESULTS" --steps "$STEPS" "$@"
+}
+
+commit_finished() {  # every finished cell (its result.json landed) in a commit of its own
+  git -C "$REPO" ls-files --others --exclude-standard -- "$RESULTS/steps$STEPS" | grep '/result.json$' |
+    while read -r result; do
+      cell=$(dirname "$result")
+      git -C "$REPO" add -A -- "$cell" "$RESULTS/in_progress"
+      git -C "$REPO" commit -q -m "Grid cell finished: ${cell#benchmarks/results/metaworld/}" -- \
+        "$cell" "$RESULTS/in_progress" || true
+    done
+}
+
+commit_loop() {
+  while pgrep -f "metaworld_grid.py --root $ROOT" > /dev/null; do
+    sleep 120
+    commit_finished
+  done
+  commit_finished  # the last lane's last cell
+}
+
+case "${1:-}" in
+  start)
+    lanes=${2:-2}
+    if pgrep -f "metaworld_grid.py --root $ROOT" > /dev/null; then
+      echo "error: lanes already run on $ROOT (stop them first)" >&2; exit 1
+    fi
+    rm -rf "$ROOT/src" "$ROOT/STOP"
+    git clone -q "$REPO" "$ROOT/src"
+    # without the autogroup, `nice` orders processes of all sessions, so the lanes yield to the work in a shell
+    echo 0 > /proc/sys/kernel/sched_autogroup_enabled 2> /dev/null || true
+    for lane in $(seq "$lanes"); do
+      nohup nice -n 19 "$0" _lane >> "$ROOT/logs/lane$lane.log" 2>&1 < /dev/null &
+      sleep 20  # the next lane finds this lane's cell locked and takes the one after
+    done
+    nohup "$0" _commit >> "$ROOT/logs/commit.log" 2>&1 < /dev/null &
+    echo "started $lanes lane(s) on $ROOT (logs in $ROOT/logs)"
+    ;;
+  status)
+    for csv in "$ROOT"/metaworld/steps"$STEPS"/*/*/seed*/eval.csv; do
+      [ -f "$csv" ] && [ ! -f "$(dirname "$csv")/result.json" ] && echo "$csv: $(tail -n 1 "$csv" | cut -d, -f1-4)"
+    done
+    pgrep -af "sb3_rank2reward.cli" | cut -c1-200 || echo "no cell running"
+    ;;
+  stop)
+    pkill -f "metaworld_grid.py --root $ROOT" || true
+    pkill -f "sb3_rank2reward.cli" || true
+    echo "lanes stopped; \`$0 start\` resumes their cells from the last checkpoints"
+    ;;
+  snapshot) grid --queue "$QUEUE" --snapshot ;;
+  _lane) grid --queue "$QUEUE" --workers 1 ;;
+  _commit) commit_loop ;;
+  *) echo "usage: $0 start [LANES] | status | stop | snapshot" >&2; exit 2 ;;
+esac
