@@ -11,7 +11,7 @@ from stable_baselines3.her import HerReplayBuffer
 from sb3_rank2reward.reward import LearnedReward, RewardTerms
 from sb3_rank2reward.spaces import InputSpec
 
-RELABEL_CHUNK = 65_536
+RELABEL_CHUNK_BYTES = 64 * 2**20  # a transposed view is copied this much at a time (64 MiB)
 """Stored states relabelled per pass where they must be copied first (images that SB3 stored transposed)."""
 
 
@@ -146,7 +146,8 @@ def relabel(
         return None
     known = None if ranking is None or reward_fn.ranker is None else ranking.fill(states, reward_fn).reshape(-1)
     # A transposed view is copied a chunk of slots at a time, not the whole buffer at once.
-    step = len(states) if states.flags.c_contiguous else max(1, RELABEL_CHUNK // buffer.n_envs)
+    slot_bytes = states[0].nbytes
+    step = len(states) if states.flags.c_contiguous else max(1, RELABEL_CHUNK_BYTES // slot_bytes)
     parts = []
     for start in range(0, len(states), step):
         chunk = np.ascontiguousarray(states[start:start + step]).reshape(-1, *spec.input_shape)

@@ -62,6 +62,7 @@ class RewardLink:
             self.reward_fn: LearnedReward = self.vec_wrapper.reward_fn
             self.copies: list[LearnedReward] = []
             self.inputs_are_observations = True
+            self.in_process = True
             return
         if not all(env.env_is_wrapped(Rank2RewardWrapper)):
             raise ValueError("the learner's environment computes no learned reward: wrap every sub-environment in "
@@ -75,8 +76,8 @@ class RewardLink:
                 raise ValueError("sub-environments use different rewards (method, alpha, disc_logit_floor): "
                                  f"{mine} vs {theirs}")
         self.env = env
-        in_process = isinstance(env.unwrapped, DummyVecEnv)
-        self.stale = [i for i, r in enumerate(copies) if not in_process or r.disc is not self.reward_fn.disc]
+        self.in_process = isinstance(env.unwrapped, DummyVecEnv)
+        self.stale = [i for i, r in enumerate(copies) if not self.in_process or r.disc is not self.reward_fn.disc]
         self.inputs_are_observations = all(env.get_attr("reward_input_is_observation"))
 
     def push_disc(self) -> None:
@@ -183,6 +184,7 @@ class DiscriminatorCallback(BaseCallback):
         self.last_stats: dict[str, float] = {}  # D's loss and accuracies, averaged over its last update
         self.link: RewardLink | None = None
         self.memory: object = None  # the replay buffer (off-policy) or the model (on-policy) last trained with
+        self.linked_env: VecEnv | None = None  # the training env of the last learn()
         self.expert: ExpertSampler | None = None
         if reward_fn is not None and reward_fn.uses_disc:  # bad expert data fail here, before any training
             self.expert = self._expert_sampler(reward_fn)
@@ -190,6 +192,9 @@ class DiscriminatorCallback(BaseCallback):
         self.reward_inputs: RewardInputBuffer | None = None
         self.layout = "same"  # how the replay buffer's next observations hold the reward inputs
         self.unchecked: tuple[int, np.ndarray] | None = None  # (slot, reward inputs) of the last step, not compared
+        # slots the buffer held before the callback watched it, and slots written since (the first are
+        # overwritten once the second reach the buffer's size)
+        self.unwatched_slots, self.watched_slots = 0, 0
         self.ranking: RankingCache | None = None
         self.recent: deque[np.ndarray] = deque(maxlen=ON_POLICY_WINDOW if policy_window is None else policy_window)
         self.resume_from = None if resume_from is None else Path(resume_from)
@@ -215,10 +220,12 @@ class DiscriminatorCallback(BaseCallback):
         # learn(reset_num_timesteps=True), SB3's default, starts the count again: so does the update schedule
         self.last_update_step = min(self.last_update_step, self.model.num_timesteps)
         memory = self.model.replay_buffer if isinstance(self.model, OffPolicyAlgorithm) else self.model
-        if self.link is not None and self.trainer is not None and link.reward_fn.disc is self.reward_fn.disc \
-                and memory is self.memory:
-            return  # a further learn() call of the same model: keep the optimiser and the stored reward inputs
-        self.memory = memory  # what the side buffers mirror: another model (or buffer) gets new ones
+        # the same reward: the same D, or the same env of other processes (whose reward_fn is a new copy each time)
+        same_reward = self.link is not None and (link.reward_fn.disc is self.reward_fn.disc or (
+            not link.in_process and self.training_env is self.linked_env))
+        if same_reward and self.trainer is not None and memory is self.memory:
+            return  # a further learn() call of the same model: keep the optimiser, the D trained, the stored inputs
+        self.memory, self.linked_env = memory, self.training_env  # another model (or buffer) gets new side buffers
         self.link = link
         if self.given_reward_fn is None and link.vec_wrapper is None and link.reward_fn.uses_disc \
                 and not isinstance(self.training_env.unwrapped, DummyVecEnv):
@@ -244,6 +251,9 @@ class DiscriminatorCallback(BaseCallback):
         layout = observation_layout(self._replay_buffer, spec) if watched else None
         if layout is not None:
             self.layout = layout
+            buffer = self._replay_buffer  # stored before the callback watched: unverified until overwritten
+            self.unwatched_slots = 0 if self.resume_from is not None else n_stored(buffer)
+            self.watched_slots = 0
         if self.off_policy and layout is None:
             buffer = self._replay_buffer
             # a resumed run restores the inputs from its checkpoint (below); any other filled buffer lacks them
@@ -277,11 +287,17 @@ class DiscriminatorCallback(BaseCallback):
             return
         slot, inputs = self.unchecked
         self.unchecked = None
+        self.watched_slots += 1
         spec = self.reward_fn.spec
         assert spec is not None  # a reward with a discriminator has an input
         stored = stored_reward_inputs(self._replay_buffer, spec, None, self.layout)
         if slot < len(stored) and np.array_equal(stored[slot], inputs.astype(stored.dtype, copy=False)):
             return
+        if self.unwatched_slots and self.watched_slots < self._replay_buffer.buffer_size:
+            raise ValueError(f"the replay buffer held {self.unwatched_slots} steps of transitions stored before "
+                             "DiscriminatorCallback watched it, and a wrapper around Rank2RewardWrapper changes the "
+                             "observations, so their reward inputs are not known: start with an empty buffer, or "
+                             "pass the callback to every learn() call")
         kept = self._reward_input_buffer(self.reward_fn)
         n = n_stored(self._replay_buffer)
         kept.states[:n] = stored
@@ -306,7 +322,8 @@ class DiscriminatorCallback(BaseCallback):
         """
         folder = Path(folder)
         meta = {"n_updates": self.n_updates, "last_update_step": self.last_update_step,
-                "rng": self.rng.bit_generator.state, "last_stats": self.last_stats}
+                "rng": self.rng.bit_generator.state, "last_stats": self.last_stats,
+                "unwatched_slots": self.unwatched_slots, "watched_slots": self.watched_slots}
         (folder / "callback.json").write_text(json.dumps(meta))
         if self.trainer is None:
             return
@@ -326,6 +343,8 @@ class DiscriminatorCallback(BaseCallback):
             self.n_updates, self.last_update_step = int(meta["n_updates"]), int(meta["last_update_step"])
             self.rng.bit_generator.state = meta["rng"]
             self.last_stats = dict(meta.get("last_stats", {}))
+            self.unwatched_slots = int(meta.get("unwatched_slots", 0))
+            self.watched_slots = int(meta.get("watched_slots", 0))
         if self.trainer is None:
             return
         with reading_checkpoint_file(folder / "disc_optimizer.pt"):
@@ -373,6 +392,10 @@ class DiscriminatorCallback(BaseCallback):
         elif not self.off_policy:
             self.recent.extend(info[REWARD_INPUT_KEY] for info in infos)
         return True
+
+    def _on_training_end(self) -> None:
+        # a learn() stopped by a callback returns before the buffer stores the last step: nothing to compare
+        self.unchecked = None
 
     def _n_policy_states(self) -> int:
         if self.off_policy:

@@ -7,7 +7,7 @@ import numbers
 import os
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -451,6 +451,25 @@ def fit_ranker(
     return ranker, metrics
 
 
+def _checked_trajectories(ranker: Ranker, trajectories: Trajectories | np.ndarray) -> Iterator[np.ndarray]:
+    """
+    The trajectories, each checked as fit_ranker checks them (an empty set, 1-frame trajectories, states the
+    ranker does not take) as it is reached: a lazy sequence is read one trajectory at a time.
+    """
+    if isinstance(trajectories, np.ndarray) or len(trajectories) == 0:  # in memory already, or nothing to read
+        batches: Iterable[tuple[str, Trajectories | np.ndarray]] = [("trajectories", trajectories)]
+    else:
+        batches = ((f"trajectories[{i}]", cast(Trajectories, [trajectory]))
+                   for i, trajectory in enumerate(trajectories))
+    for what, batch in batches:
+        arrays, spec = as_trajectories(batch, key=ranker.spec.key, what="trajectories",
+                                       names=None if what == "trajectories" else [what], key_from_model=True)
+        if spec.shape != ranker.spec.shape or spec.kind != ranker.spec.kind:
+            raise ValueError(f"{what} have states of shape {spec.shape} ({spec.kind}), the ranker takes "
+                             f"{ranker.spec.shape} ({ranker.spec.kind})")
+        yield from arrays
+
+
 def evaluate_ranker(ranker: Ranker, trajectories: Trajectories | np.ndarray, prefix: str = "",
                     check: bool = True) -> dict[str, float]:
     """
@@ -463,14 +482,8 @@ def evaluate_ranker(ranker: Ranker, trajectories: Trajectories | np.ndarray, pre
     :param prefix: prepended to each metric's name
     :param check: validate the trajectories (skip only for trajectories validated before, e.g. a fit's own)
     """
-    arrays: Sequence[np.ndarray]
-    if check:  # as fit_ranker refuses them: an empty set, 1-frame trajectories, states the ranker does not take
-        arrays, spec = as_trajectories(trajectories, key=ranker.spec.key, what="trajectories", key_from_model=True)
-        if spec.shape != ranker.spec.shape or spec.kind != ranker.spec.kind:
-            raise ValueError(f"trajectories have states of shape {spec.shape} ({spec.kind}), the ranker takes "
-                             f"{ranker.spec.shape} ({ranker.spec.kind})")
-    else:
-        arrays = cast(Sequence[np.ndarray], trajectories)  # validated before: arrays of the ranker's states
+    arrays: Iterable[np.ndarray] = _checked_trajectories(ranker, trajectories) if check \
+        else cast(Sequence[np.ndarray], trajectories)  # validated before: arrays of the ranker's states
     vocs, first, last, spreads = [], [], [], []
     for trajectory in arrays:
         scores = ranker.score(with_goal(trajectory) if ranker.spec.goal else trajectory).numpy()

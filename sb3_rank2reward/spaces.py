@@ -94,7 +94,8 @@ class InputSpec:
         :param states: array of shape ``(batch, *input_shape)``
         :param what: how to name the array in the error message
         """
-        if states.shape == self.input_shape:  # one state: the message names the batch axis it lacks
+        # one state: the message names the batch axis it lacks (a goal spec's (2, ...) is read as state and goal)
+        if states.shape == self.input_shape and not self.goal:
             raise ValueError(f"{what}: expected a batch of shape (batch, {', '.join(map(str, self.input_shape))}); "
                              f"got one state of shape {states.shape}: add a batch axis (states[None])")
         if states.shape[1:] != self.input_shape:

@@ -19,6 +19,7 @@ from sb3_rank2reward import (
     LearnedReward,
     Rank2RewardVecWrapper,
     Rank2RewardWrapper,
+    buffers,
     fit_ranker,
 )
 from sb3_rank2reward.buffers import check_relabel_support, n_stored, sample_reward_inputs, stored_reward_inputs
@@ -213,9 +214,10 @@ def rising_image_frames(n: int = 4) -> list[np.ndarray]:
     return trajectories
 
 
-def test_image_observations_that_sb3_stores_channels_first_are_relabelled_as_the_reward_saw_them():
+def test_image_observations_that_sb3_stores_channels_first_are_relabelled_as_the_reward_saw_them(monkeypatch):
     """SB3 wraps an env of channels-last images in VecTransposeImage, so its buffer holds them channels first;
     D's negatives and every relabelled reward must still be those of the frames the reward was computed from."""
+    monkeypatch.setattr(buffers, "RELABEL_CHUNK_BYTES", 5000)  # 3 slots of 2 frames: the relabel goes in chunks
     frames = rising_image_frames()
     ranker, _ = fit_ranker(frames, n_steps=30, hidden_sizes=(16,), progress_bar=False)
     seen: list = []
@@ -297,6 +299,66 @@ def test_a_callback_used_for_a_second_learn_and_a_second_model(pendulum_ranker, 
     ppo = PPO("MlpPolicy", env, n_steps=128, batch_size=64, n_epochs=1, seed=0)
     ppo.learn(256, callback=callback)
     assert callback.n_updates == 12
+
+
+def normalized_pendulum(ranker, disc, seen: list | None = None) -> gym.Env:
+    """Pendulum whose observations NormalizeObservation changes around the reward's wrapper."""
+    env = gym.make("Pendulum-v1")
+    return gym.wrappers.NormalizeObservation(Rank2RewardWrapper(
+        env if seen is None else NextStates(env, seen), ranker, disc))
+
+
+def test_a_second_learn_with_subprocess_envs_keeps_the_trained_d_and_the_kept_inputs(pendulum_ranker,
+                                                                                    pendulum_demos):
+    """A SubprocVecEnv's reward_fn is a new copy each time it is asked for: a second learn() of the same model
+    must go on with the D trained so far and the reward inputs kept beside the buffer, not start afresh."""
+    disc = Discriminator.like(pendulum_ranker)
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
+                       wrapper_class=lambda e: gym.wrappers.NormalizeObservation(
+                           Rank2RewardWrapper(e, pendulum_ranker, disc)))
+    try:
+        model = SAC("MlpPolicy", env, buffer_size=500, **tiny())
+        callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=100, gradient_steps=2, batch_size=32)
+        with pytest.warns(UserWarning, match="copy"):
+            model.learn(200, callback=callback)
+        trained, kept = callback.reward_fn.disc, callback.reward_inputs
+        assert kept is not None and callback.n_updates == 2
+        first_inputs = kept.states[:100].copy()
+        model.learn(200, callback=callback)
+        assert callback.reward_fn.disc is trained and callback.reward_inputs is kept and callback.n_updates == 4
+        np.testing.assert_array_equal(kept.states[:100], first_inputs)  # not overwritten by normalised ones
+        assert_fresh(model, callback)
+    finally:
+        env.close()
+
+
+def test_a_buffer_filled_before_the_callback_watched_it_is_refused_once_its_inputs_are_unknown(pendulum_ranker,
+                                                                                             pendulum_demos):
+    """Transitions stored without the callback cannot be checked against the reward's inputs: when a wrapper
+    turns out to change the observations, their inputs are not known, and the run stops with an error."""
+    model = SAC("MlpPolicy", normalized_pendulum(pendulum_ranker, Discriminator.like(pendulum_ranker)),
+                buffer_size=1000, **tiny())
+    model.learn(100)
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=50, gradient_steps=2, batch_size=32)
+    with pytest.raises(ValueError, match="held 100 steps of transitions stored before DiscriminatorCallback"):
+        model.learn(100, callback=callback, reset_num_timesteps=False)
+
+
+def test_a_learn_stopped_by_another_callback_leaves_nothing_to_compare(pendulum_ranker, pendulum_disc,
+                                                                       pendulum_demos):
+    """SB3 stores no transition for the step on which a callback stops learn(): the next learn() must not
+    compare that step's inputs with a slot never written (and switch to keeping inputs beside the buffer)."""
+    class StopAt(BaseCallback):
+        def _on_step(self) -> bool:
+            return self.num_timesteps < 150
+
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=1000, **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=50, gradient_steps=2, batch_size=32)
+    model.learn(300, callback=CallbackList([callback, StopAt()]))
+    assert callback.unchecked is None and n_stored(model.replay_buffer) == 149
+    model.learn(100, callback=callback, reset_num_timesteps=False)
+    assert callback.reward_inputs is None  # the buffer's observations are the inputs: nothing kept beside it
+    assert_fresh(model, callback)
 
 
 @pytest.mark.parametrize("algo", [PPO, A2C])

@@ -1,3 +1,6 @@
+import weakref
+from collections.abc import Sequence
+
 import numpy as np
 import pytest
 import torch
@@ -199,3 +202,26 @@ def test_evaluate_ranker_checks_its_trajectories(pendulum_ranker, pendulum_demos
         evaluate_ranker(pendulum_ranker, [states[0][:, :2]])
     key_ranker, _ = fit_ranker([{"state": s} for s in states], key="state", n_steps=5, progress_bar=False)
     assert evaluate_ranker(key_ranker, [{"state": s} for s in states]) == evaluate_ranker(key_ranker, states)
+
+
+def test_evaluate_ranker_reads_a_lazy_sequence_one_trajectory_at_a_time(pendulum_ranker, pendulum_demos):
+    """Checked and scored as each is read: a sequence that loads its trajectories on access is never all held."""
+    states = pendulum_demos["states"][:6]
+    alive: list = []
+
+    class Lazy(Sequence):
+        def __len__(self):
+            return len(states)
+
+        def __getitem__(self, i):
+            if isinstance(i, slice):
+                raise TypeError("not sliced")
+            array = states[i].copy()
+            alive.append(weakref.ref(array))
+            assert sum(ref() is not None for ref in alive) <= 2, "more than one trajectory held at a time"
+            return array
+
+    assert evaluate_ranker(pendulum_ranker, Lazy()) == evaluate_ranker(pendulum_ranker, states)
+    bad = [states[0], states[1][:, :2]]
+    with pytest.raises(ValueError, match=r"trajectories\[1\] have states of shape \(2,\)"):
+        evaluate_ranker(pendulum_ranker, bad)

@@ -5,6 +5,7 @@ import torch.nn.functional as F
 
 from sb3_rank2reward import Discriminator, LearnedReward
 from sb3_rank2reward.reward import LOGIT_CLIP
+from sb3_rank2reward.spaces import InputSpec
 
 
 @pytest.fixture()
@@ -110,3 +111,12 @@ def test_empty_batches_tensors_and_single_states(pendulum_ranker, pendulum_disc,
         reward(torch.full((2, 3), float("nan")))
     with pytest.raises(ValueError, match=r"one state of shape \(3,\): add a batch axis"):
         reward(states[0])
+
+
+def test_a_goal_spec_reads_a_batch_of_two_states_as_a_shape_error_not_as_one_state():
+    """For a goal spec one input is (state, goal) stacked, shape (2, 3): two states without goals must not be
+    taken for one input lacking its batch axis (stacking them as told would read state 1 as the goal)."""
+    spec = InputSpec((3,), "vector", goal=True)
+    with pytest.raises(ValueError, match=r"expects \(2, 3\) \(state and goal stacked\)"):
+        spec.check_batch(np.zeros((2, 3), np.float32))
+    spec.check_batch(np.zeros((1, 2, 3), np.float32))
