@@ -28,7 +28,7 @@ from sb3_rank2reward.buffers import (
 )
 from sb3_rank2reward.data import Trajectories
 from sb3_rank2reward.discriminator import DiscriminatorTrainer, ExpertSampler
-from sb3_rank2reward.ranker import check_positive_int
+from sb3_rank2reward.ranker import check_non_negative_int, check_positive_int
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.serialization import reading_checkpoint_file
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper
@@ -162,8 +162,9 @@ class DiscriminatorCallback(BaseCallback):
         super().__init__(verbose)
         # refused here, not at the first update train_freq steps into RL
         for name, value in (("train_freq", train_freq), ("gradient_steps", gradient_steps),
-                            ("batch_size", batch_size)):
+                            ("batch_size", batch_size), ("vice_final_frames", vice_final_frames)):
             check_positive_int(value, name)
+        check_non_negative_int(learning_starts, "learning_starts")
         if policy_window is not None:
             check_positive_int(policy_window, "policy_window")
         if policy_window is not None and policy_window < batch_size:

@@ -275,6 +275,13 @@ def check_positive_int(value: int, name: str) -> None:
         raise ValueError(f"{name} must be a positive integer, not {value!r}")
 
 
+def check_non_negative_int(value: int, name: str) -> None:
+    """Refuse a count that is not a non-negative integer (a ``ValueError`` naming ``name``), as
+    :func:`check_positive_int` but allowing 0."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer, not {value!r}")
+
+
 def check_fit_settings(loss: str, n_steps: int, batch_size: int, goal: str | None, checkpoint_every: int = 1,
                        learning_rate: float = 1e-4, log_every: int = 1) -> None:
     """Refuse settings no ranker can be fitted with (a ``ValueError`` naming the setting)."""

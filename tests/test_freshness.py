@@ -497,11 +497,18 @@ def test_a_reward_fn_the_vec_wrapper_would_not_train_is_refused(pendulum_ranker,
 
 
 @pytest.mark.parametrize("setting", [dict(gradient_steps=2.0), dict(train_freq=0), dict(batch_size="32"),
-                                     dict(policy_window=300.0)])
+                                     dict(policy_window=300.0), dict(vice_final_frames=0)])
 def test_callback_counts_that_are_not_positive_integers_are_refused_at_construction(pendulum_demos, setting):
     name, value = next(iter(setting.items()))
     with pytest.raises(ValueError, match=f"{name} must be a positive integer, not {value!r}"):
         DiscriminatorCallback(pendulum_demos["states"], **setting)
+
+
+@pytest.mark.parametrize("value", [-1, 100.0])
+def test_learning_starts_must_be_a_non_negative_integer(pendulum_demos, value):
+    with pytest.raises(ValueError, match=f"learning_starts must be a non-negative integer, not {value!r}"):
+        DiscriminatorCallback(pendulum_demos["states"], learning_starts=value)
+    DiscriminatorCallback(pendulum_demos["states"], learning_starts=0)
 
 
 def test_expert_states_as_arrays_for_a_network_of_a_dict_key(pendulum_demos):
