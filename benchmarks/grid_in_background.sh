@@ -6,6 +6,7 @@
 #   benchmarks/grid_in_background.sh status          # each running cell's last evaluation
 #   benchmarks/grid_in_background.sh stop            # kill the lanes now (cells resume from their checkpoints)
 #   benchmarks/grid_in_background.sh snapshot        # unfinished cells' evaluations so far -> results/in_progress
+#   benchmarks/grid_in_background.sh commit          # commit the finished cells now (the lanes do every 2 min)
 #
 # The lanes run a copy of the repository taken at `start` (ROOT/src), so edits to the work tree do not reach a
 # running cell; they read the queue file and write finished cells in this repository, where a loop commits
@@ -26,7 +27,7 @@ grid() {  # metaworld_grid.py from the lanes' copy, on this repository's results
 }
 
 commit_finished() {  # every finished cell (its result.json landed) in a commit of its own
-  git -C "$REPO" ls-files --others --exclude-standard -- "$RESULTS/steps$STEPS" | grep '/result.json$' |
+  git -C "$REPO" ls-files --others --exclude-standard -- "$RESULTS/steps$STEPS" | { grep '/result.json$' || true; } |
     while read -r result; do
       cell=$(dirname "$result")
       git -C "$REPO" add -A -- "$cell" "$RESULTS/in_progress"
@@ -72,7 +73,8 @@ case "${1:-}" in
     echo "lanes stopped; \`$0 start\` resumes their cells from the last checkpoints"
     ;;
   snapshot) grid --queue "$QUEUE" --snapshot ;;
+  commit) commit_finished ;;
   _lane) grid --queue "$QUEUE" --workers 1 ;;
   _commit) commit_loop ;;
-  *) echo "usage: $0 start [LANES] | status | stop | snapshot" >&2; exit 2 ;;
+  *) echo "usage: $0 start [LANES] | status | stop | snapshot | commit" >&2; exit 2 ;;
 esac
