@@ -7,6 +7,7 @@
 #   benchmarks/grid_in_background.sh stop            # kill the lanes now (cells resume from their checkpoints)
 #   benchmarks/grid_in_background.sh snapshot        # unfinished cells' evaluations so far -> results/in_progress
 #   benchmarks/grid_in_background.sh commit          # commit the finished cells now (the lanes do every 2 min)
+#   benchmarks/grid_in_background.sh report          # the 65k table, figures and docs block from committed cells
 #
 # The lanes run a copy of the repository taken at `start` (ROOT/src), so edits to the work tree do not reach a
 # running cell; they read the queue file and write finished cells in this repository, where a loop commits
@@ -74,7 +75,15 @@ case "${1:-}" in
     ;;
   snapshot) grid --queue "$QUEUE" --snapshot ;;
   commit) commit_finished ;;
+  report)  # the 65k table, figures and docs block from the committed cells: the grid's methods and variants
+    cd "$REPO"
+    grid --report --tasks button-press-v3 drawer-open-v3 reach-v3 push-v3 door-close-v3 hammer-v3 --methods \
+      rank2reward rank2reward+alpha0.1 rank2reward+alpha0.3 rank2reward+mixup rank2reward+floor-2 \
+      rank2reward+horizon rank2reward+horizon+window5000 rank2reward+horizon+dfreq5000 rank2reward+demos100+horizon \
+      rank2reward+fixed+noise+horizon rank2reward+fixed+noise+horizon+window5000 \
+      gail gail+horizon gail+horizon+window5000 gail+horizon+dfreq5000 gail+demos100+horizon \
+      gail+fixed+noise+horizon gail+fixed+noise+horizon+window5000 ranking_only env env+fixed ;;
   _lane) grid --queue "$QUEUE" --workers 1 ;;
   _commit) commit_loop ;;
-  *) echo "usage: $0 start [LANES] | status | stop | snapshot | commit" >&2; exit 2 ;;
+  *) echo "usage: $0 start [LANES] | status | stop | snapshot | commit | report" >&2; exit 2 ;;
 esac
