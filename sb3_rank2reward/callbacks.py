@@ -228,8 +228,7 @@ class DiscriminatorCallback(BaseCallback):
             return  # a further learn() call of the same model: keep the optimiser, the D trained, the stored inputs
         self.memory, self.linked_env = memory, self.training_env  # another model (or buffer) gets new side buffers
         self.link = link
-        if self.given_reward_fn is None and link.vec_wrapper is None and link.reward_fn.uses_disc \
-                and not isinstance(self.training_env.unwrapped, DummyVecEnv):
+        if self.given_reward_fn is None and link.reward_fn.uses_disc and not link.in_process:
             warnings.warn("the sub-environments run in other processes, so the discriminator trained is a copy of "
                           "the one given to their wrappers, which stays as it was: use callback.reward_fn.disc (to "
                           "save it, say), or pass reward_fn=LearnedReward(ranker, disc, ...) to train that object",
@@ -252,8 +251,8 @@ class DiscriminatorCallback(BaseCallback):
         layout = observation_layout(self._replay_buffer, spec) if watched else None
         if layout is not None:
             self.layout = layout
-            buffer = self._replay_buffer  # stored before the callback watched: unverified until overwritten
-            self.unwatched_slots = 0 if self.resume_from is not None else n_stored(buffer)
+            # stored before the callback watched: unverified until overwritten (a resumed run's count is loaded)
+            self.unwatched_slots = 0 if self.resume_from is not None else n_stored(self._replay_buffer)
             self.watched_slots = 0
         if self.off_policy and layout is None:
             buffer = self._replay_buffer

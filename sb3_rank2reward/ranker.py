@@ -463,18 +463,19 @@ def _checked_trajectories(ranker: Ranker, trajectories: Trajectories | np.ndarra
     The trajectories, each checked as fit_ranker checks them (an empty set, 1-frame trajectories, states the
     ranker does not take) as it is reached: a lazy sequence is read one trajectory at a time.
     """
-    if isinstance(trajectories, np.ndarray) or len(trajectories) == 0:  # in memory already, or nothing to read
-        batches: Iterable[tuple[str, Trajectories | np.ndarray]] = [("trajectories", trajectories)]
-    else:
-        batches = ((f"trajectories[{i}]", cast(Trajectories, [trajectory]))
-                   for i, trajectory in enumerate(trajectories))
-    for what, batch in batches:
+    def checked(batch: Trajectories | np.ndarray, name: str | None) -> list[np.ndarray]:
         arrays, spec = as_trajectories(batch, key=ranker.spec.key, what="trajectories",
-                                       names=None if what == "trajectories" else [what], key_from_model=True)
+                                       names=None if name is None else [name], key_from_model=True)
         if spec.shape != ranker.spec.shape or spec.kind != ranker.spec.kind:
-            raise ValueError(f"{what} have states of shape {spec.shape} ({spec.kind}), the ranker takes "
-                             f"{ranker.spec.shape} ({ranker.spec.kind})")
-        yield from arrays
+            raise ValueError(f"{name or 'trajectories'} have states of shape {spec.shape} ({spec.kind}), the "
+                             f"ranker takes {ranker.spec.shape} ({ranker.spec.kind})")
+        return arrays
+
+    if isinstance(trajectories, np.ndarray) or len(trajectories) == 0:  # in memory already, or nothing to read
+        yield from checked(trajectories, None)
+        return
+    for i, trajectory in enumerate(trajectories):
+        yield from checked(cast(Trajectories, [trajectory]), f"trajectories[{i}]")
 
 
 def evaluate_ranker(ranker: Ranker, trajectories: Trajectories | np.ndarray, prefix: str = "",
