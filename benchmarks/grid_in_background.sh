@@ -77,7 +77,7 @@ case "${1:-}" in
   commit) commit_finished ;;
   report)  # the 65k table, figures and docs block from the committed cells: the grid's methods and variants
     cd "$REPO"
-    grid --report --tasks button-press-v3 drawer-open-v3 reach-v3 push-v3 door-close-v3 hammer-v3 --methods \
+    grid --report --tasks button-press-v3 drawer-open-v3 reach-v3 push-v3 door-open-v3 door-close-v3 hammer-v3 --methods \
       rank2reward rank2reward+alpha0.1 rank2reward+alpha0.3 rank2reward+mixup rank2reward+floor-2 \
       rank2reward+horizon rank2reward+horizon+window5000 rank2reward+horizon+dfreq5000 rank2reward+demos100+horizon \
       rank2reward+fixed+noise+horizon rank2reward+fixed+noise+horizon+window5000 \
