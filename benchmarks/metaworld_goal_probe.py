@@ -8,7 +8,14 @@ the goal prefers those; one that ignores the marker cannot tell the second pair 
 in the first: the comparison is then antisymmetric). Reported per reward term: the fraction of pairs ordered the
 right way and the mean difference. The distance of hand and goal (the environment's reward) gives the reference.
 The hand is moved by restoring the simulator's state at episode j's end, then the marker is moved; nothing else
-changes.
+changes. "distance_correlation" asks the question that needs no own frame: over the frames of the other episodes'
+ends (j != i), how well the score orders them by the hand's distance to episode i's goal (Spearman's rank
+correlation with minus the distance, mean over i; 1 for the environment's reward).
+
+A goal-conditioned ranker (``fit-ranker --goal last-frame``) is given episode i's own end frame as the goal, as
+a run would give it the last frame of an expert video to that episode's goal. ``--fit-disc VIDEOS`` trains a
+goal-conditioned D here, with no RL: expert frames with their own video's goal against the same frames with
+another video's goal (the counterfactual negatives a run's D also gets), and probes it.
 
     python benchmarks/metaworld_goal_probe.py --task reach-v3 --ranker RANKER --disc RUN/final/disc --episodes 12
 """
@@ -25,12 +32,20 @@ import numpy as np
 import torch
 
 from sb3_rank2reward import Discriminator, Ranker
+from sb3_rank2reward.data import read_expert
+from sb3_rank2reward.discriminator import DiscriminatorTrainer, ExpertSampler
 from sb3_rank2reward.experts.metaworld import expert_policy
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.training.envs import make_task_env
 from sb3_rank2reward.trunk import can_split, split_ranker
 from sb3_rank2reward.video import Recording
+
+
+def rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation of two vectors (no ties expected: continuous scores)."""
+    rank_a, rank_b = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
+    return float(np.corrcoef(rank_a, rank_b)[0, 1])
 
 
 def expert_end_states(env: gym.Env, task: str, episodes: int) -> list[dict]:
@@ -78,10 +93,23 @@ if __name__ == "__main__":
     parser.add_argument("--episodes", type=int, default=12)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_goal_probe.json"))
     parser.add_argument("--save-frames", type=Path, help="write the first pair's frames here (.npz)")
+    parser.add_argument("--fit-disc", type=Path, metavar="VIDEOS",
+                        help="goal-conditioned rankers: train D on these expert videos' counterfactual goals")
+    parser.add_argument("--fit-disc-steps", type=int, default=500, help="gradient steps of --fit-disc (batches of 64)")
+    parser.add_argument("--label", help="the result's key in --out (default: 'TASK CAMERA SIZE')")
     args = parser.parse_args()
     torch.set_num_threads(1)
     ranker = Ranker.load(args.ranker)
     disc = Discriminator.load(args.disc) if args.disc else None
+    disc_fit: dict[str, float] = {}
+    if args.fit_disc:
+        if disc is not None or not ranker.spec.goal:
+            raise SystemExit("error: --fit-disc trains a goal-conditioned D: give a goal-conditioned ranker, no --disc")
+        disc = Discriminator.like(ranker)
+        sampler, trainer = ExpertSampler(read_expert(args.fit_disc, ranker), disc.spec), DiscriminatorTrainer(disc)
+        rng = np.random.default_rng(0)
+        for _ in range(args.fit_disc_steps):
+            disc_fit = trainer.step(sampler.positives(64, rng), sampler.counterfactuals(64, rng))
     if disc is not None and disc.input_encoder is not None and can_split(ranker):
         ranker = split_ranker(ranker)  # D reads the ranker's trunk: score both through it
     reward = LearnedReward(ranker, disc, "rank2reward" if disc is not None else "ranking_only")
@@ -91,6 +119,12 @@ if __name__ == "__main__":
     env = make_task_env(args.task, seed=321, render=True, recording=recording, max_episode_steps=150)
     ends = expert_end_states(env, args.task, args.episodes)
     n = len(ends)
+    spec = reward.spec
+    goal_conditioned = spec is not None and spec.goal
+    if goal_conditioned and camera.encoder is not None:
+        raise SystemExit("error: a goal-conditioned ranker on a frozen encoder's features is not probed here")
+    # the goal of a goal-conditioned ranker: each episode's own end frame, marker and hand at its goal
+    goal_frames = [camera.preprocessing(frame_at(env, end, end["goal"])) for end in ends] if goal_conditioned else []
     # scores[term][i, j]: the frame with the hand where episode j ended and the marker at episode i's goal
     scores = {"ranking_term": np.zeros((n, n)), "disc_logit": np.zeros((n, n)), "true_distance": np.zeros((n, n))}
     frames: dict[str, Any] = {}  # Any: with ndarray values, mypy matches np.savez(**frames) against allow_pickle
@@ -98,6 +132,8 @@ if __name__ == "__main__":
         inputs = [camera.preprocessing(frame_at(env, ends[j], target["goal"])) for j in range(n)]
         if camera.encoder is not None:
             inputs = list(camera.encoder(np.stack(inputs)))
+        if goal_conditioned:
+            inputs = [np.stack([frame, goal_frames[i]]) for frame in inputs]
         terms = reward(np.stack(inputs), check=False)
         scores["ranking_term"][i] = terms.ranking_term
         scores["disc_logit"][i] = terms.disc_term if disc is not None else np.nan
@@ -108,7 +144,9 @@ if __name__ == "__main__":
     marker, hand = np.nonzero(~np.eye(n, dtype=bool))  # every pair (i, j) with i != j
     result = {"task": args.task, "camera": recording.camera, "frame_size": recording.frame_size,
               "episodes": n, "pairs": len(marker), "ranker": str(args.ranker),
-              "disc": str(args.disc) if args.disc else None,
+              "disc": str(args.disc) if args.disc else None, "goal_conditioned": bool(goal_conditioned),
+              "disc_fit": {"videos": str(args.fit_disc), "steps": args.fit_disc_steps, **disc_fit} if args.fit_disc
+              else None,
               "expert_success": float(np.mean([e["success"] for e in ends]))}
     for term, score in scores.items():
         if term == "disc_logit" and disc is None:
@@ -118,13 +156,16 @@ if __name__ == "__main__":
             "hand_at_marker": ordering(score[marker, marker], score[marker, hand]),
             # the same arm pose: the marker under the hand against the marker at another episode's goal
             "marker_under_hand": ordering(score[hand, hand], score[marker, hand]),
+            # the other episodes' ends (j != i) ordered by their hand's distance to episode i's goal
+            "distance_correlation": float(np.mean([
+                rank_correlation(np.delete(score[i], i), np.delete(scores["true_distance"][i], i)) for i in range(n)])),
         }
     print(json.dumps(result, indent=1))
     if args.save_frames:
         np.savez(args.save_frames, **frames)
     # one entry per task, camera and frame size: the file keeps those of other calls
     kept = json.loads(args.out.read_text()) if args.out.is_file() else {}
-    kept[f"{args.task} {recording.camera} {recording.frame_size}"] = result
+    kept[args.label or f"{args.task} {recording.camera} {recording.frame_size}"] = result
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_name(f".{args.out.name}.tmp")
     tmp.write_text(json.dumps(kept, indent=1) + "\n")
