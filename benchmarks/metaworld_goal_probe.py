@@ -35,17 +35,12 @@ from sb3_rank2reward import Discriminator, Ranker
 from sb3_rank2reward.data import read_expert
 from sb3_rank2reward.discriminator import DiscriminatorTrainer, ExpertSampler
 from sb3_rank2reward.experts.metaworld import expert_policy
+from sb3_rank2reward.metrics import spearman
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.training.envs import make_task_env
 from sb3_rank2reward.trunk import can_split, split_ranker
 from sb3_rank2reward.video import Recording
-
-
-def rank_correlation(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman's rank correlation of two vectors (no ties expected: continuous scores)."""
-    rank_a, rank_b = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
-    return float(np.corrcoef(rank_a, rank_b)[0, 1])
 
 
 def expert_end_states(env: gym.Env, task: str, episodes: int) -> list[dict]:
@@ -119,12 +114,9 @@ if __name__ == "__main__":
     env = make_task_env(args.task, seed=321, render=True, recording=recording, max_episode_steps=150)
     ends = expert_end_states(env, args.task, args.episodes)
     n = len(ends)
-    spec = reward.spec
-    goal_conditioned = spec is not None and spec.goal
+    goal_conditioned = ranker.spec.goal
     if goal_conditioned and camera.encoder is not None:
         raise SystemExit("error: a goal-conditioned ranker on a frozen encoder's features is not probed here")
-    # the goal of a goal-conditioned ranker: each episode's own end frame, marker and hand at its goal
-    goal_frames = [camera.preprocessing(frame_at(env, end, end["goal"])) for end in ends] if goal_conditioned else []
     # scores[term][i, j]: the frame with the hand where episode j ended and the marker at episode i's goal
     scores = {"ranking_term": np.zeros((n, n)), "disc_logit": np.zeros((n, n)), "true_distance": np.zeros((n, n))}
     frames: dict[str, Any] = {}  # Any: with ndarray values, mypy matches np.savez(**frames) against allow_pickle
@@ -132,8 +124,8 @@ if __name__ == "__main__":
         inputs = [camera.preprocessing(frame_at(env, ends[j], target["goal"])) for j in range(n)]
         if camera.encoder is not None:
             inputs = list(camera.encoder(np.stack(inputs)))
-        if goal_conditioned:
-            inputs = [np.stack([frame, goal_frames[i]]) for frame in inputs]
+        if goal_conditioned:  # the goal: episode i's own end frame (inputs[i]: hand and marker at its goal)
+            inputs = [np.stack([frame, inputs[i]]) for frame in inputs]
         terms = reward(np.stack(inputs), check=False)
         scores["ranking_term"][i] = terms.ranking_term
         scores["disc_logit"][i] = terms.disc_term if disc is not None else np.nan
@@ -158,7 +150,7 @@ if __name__ == "__main__":
             "marker_under_hand": ordering(score[hand, hand], score[marker, hand]),
             # the other episodes' ends (j != i) ordered by their hand's distance to episode i's goal
             "distance_correlation": float(np.mean([
-                rank_correlation(np.delete(score[i], i), np.delete(scores["true_distance"][i], i)) for i in range(n)])),
+                spearman(np.delete(score[i], i), np.delete(scores["true_distance"][i], i)) for i in range(n)])),
         }
     print(json.dumps(result, indent=1))
     if args.save_frames:
