@@ -87,6 +87,12 @@ EXPERT_VARIANTS = {
     # the policy's time at the goal after success is a state D never sees in the expert's data
     "horizon": ["--max-steps", "150", "--steps-after-success", "150"],
 }
+# variants of the ranker only (fit-ranker options): the default videos, a ranker of its own
+RANKER_VARIANTS = {
+    # goal-conditioned: the ranker and D take each frame with the goal, the last frame of its video; in RL, the
+    # scripted expert renders each episode's goal (random goals on reach: the goal is not otherwise in the frame)
+    "goal": ["--goal", "last-frame"],
+}
 RECORD_DEMOS_OPTIONS = {**RECORDING_VARIANTS, **DEMO_VARIANTS}  # every variant's record-demos options
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 GRID_HEADING = "####"  # sections under "### The grid", the last of the page
@@ -130,14 +136,17 @@ def ensure_videos(name: str, task: str, options: list[str], args: argparse.Names
     return videos
 
 
-def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...] = ()) -> tuple[Path, Path]:
+def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...] = (),
+                  ranker_variants: tuple[str, ...] = ()) -> tuple[Path, Path]:
     name = "-".join([task, *recording])
     options = [option for variant in recording for option in RECORD_DEMOS_OPTIONS[variant]]
-    videos, ranker = ensure_videos(name, task, options, args), args.root / "rankers" / f"{name}-bce"
-    with preparing(args.root, f"ranker-{name}"):
+    ranker_name = "-".join([name, *ranker_variants])
+    videos, ranker = ensure_videos(name, task, options, args), args.root / "rankers" / f"{ranker_name}-bce"
+    fit_options = [option for variant in ranker_variants for option in RANKER_VARIANTS[variant]]
+    with preparing(args.root, f"ranker-{ranker_name}"):
         if not (ranker / "weights.pt").exists():
             sb3_r2r(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2000",
-                     "--val-fraction", "0.1", "--resume", "--threads", "1"])
+                     "--val-fraction", "0.1", "--resume", "--threads", "1", *fit_options])
     return videos / "train", ranker
 
 
@@ -149,15 +158,17 @@ def ensure_expert_videos(task: str, args: argparse.Namespace, recording: tuple[s
     return ensure_videos("-".join([task, *recording, *expert]), task, options, args) / "train"
 
 
-def split_method(method: str) -> tuple[str, list[str], tuple[str, ...], tuple[str, ...]]:
+def split_method(method: str) -> tuple[str, list[str], tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
     """
-    ``"rank2reward+fixed+alpha0.1"`` -> the base method, its extra train options, its recording variants and its
-    variants of D's expert videos.
+    ``"rank2reward+fixed+alpha0.1"`` -> the base method, its extra train options, its recording variants, its
+    variants of D's expert videos and its ranker variants.
     """
     name, *variants = method.split("+")
-    extra, recording, expert = [], [], []
+    extra, recording, expert, ranker = [], [], [], []
     for variant in variants:
-        if variant in EXPERT_VARIANTS:
+        if variant in RANKER_VARIANTS:
+            ranker.append(variant)
+        elif variant in EXPERT_VARIANTS:
             expert.append(variant)
         elif variant in RECORDING_VARIANTS:
             recording.append(variant)
@@ -167,9 +178,9 @@ def split_method(method: str) -> tuple[str, list[str], tuple[str, ...], tuple[st
         elif variant in VARIANTS:
             extra += VARIANTS[variant]
         else:
-            raise SystemExit(f"error: unknown variant {variant!r} of {method!r} "
-                             f"(known: {sorted([*VARIANTS, *RECORD_DEMOS_OPTIONS, *EXPERT_VARIANTS])})")
-    return name, extra, tuple(sorted(recording)), tuple(sorted(expert))
+            known = sorted([*VARIANTS, *RECORD_DEMOS_OPTIONS, *EXPERT_VARIANTS, *RANKER_VARIANTS])
+            raise SystemExit(f"error: unknown variant {variant!r} of {method!r} (known: {known})")
+    return name, extra, tuple(sorted(recording)), tuple(sorted(expert)), tuple(sorted(ranker))
 
 
 def cell_name(steps: int, task: str, method: str, seed: int) -> Path:
@@ -264,10 +275,10 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
     if not take_lock(run):
         return
     try:
-        base, extra, recording, expert_variants = split_method(method)
+        base, extra, recording, expert_variants, ranker_variants = split_method(method)
         reward = []
         if base != "env":
-            expert, ranker = ensure_ranker(task, args, recording)
+            expert, ranker = ensure_ranker(task, args, recording, ranker_variants)
             if expert_variants:
                 expert = ensure_expert_videos(task, args, recording, expert_variants)
             reward = ["--ranker", str(ranker), "--expert", str(expert)]
@@ -613,8 +624,8 @@ if __name__ == "__main__":
         # videos and rankers before the workers start (a queue's cells make theirs as they come, under a lock)
         learned = sorted({(task, *split_method(method)[2:]) for task, method, _ in cells
                           if split_method(method)[0] != "env"})
-        for task, recording, expert in learned:
-            ensure_ranker(task, args, recording)
+        for task, recording, expert, ranker_variants in learned:
+            ensure_ranker(task, args, recording, ranker_variants)
             if expert:
                 ensure_expert_videos(task, args, recording, expert)
     if args.prepare:

@@ -73,7 +73,14 @@ class CameraFrames:
             raise ValueError(_size_mismatch(width, height, got, expected))
 
     def __call__(self, env: gym.Env, obs: Any) -> np.ndarray:
-        frame = env.render()
+        return self.from_frame(env.render())
+
+    def from_frame(self, frame: Any) -> np.ndarray:
+        """
+        The reward input of one raw frame, as :meth:`__call__` makes it from a render (used for goal images too).
+
+        :param frame: an ``(H, W, 3)`` uint8 RGB frame, as the environment renders it
+        """
         if not isinstance(frame, np.ndarray) or frame.ndim != 3 or frame.dtype != np.uint8:
             raise ValueError("the environment must render RGB frames (render_mode='rgb_array'); "
                              f"render() returned {type(frame).__name__} {getattr(frame, 'shape', '')}")

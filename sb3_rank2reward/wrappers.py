@@ -23,6 +23,7 @@ DISC_KEY = "r2r_disc"  # the discriminator term
 REWARD_INPUT_KEY = "r2r_reward_input"  # what the reward was computed from (read by DiscriminatorCallback)
 
 RewardInputFn = Callable[[gym.Env, Any], np.ndarray]
+GoalFn = Callable[[gym.Env], np.ndarray]
 
 
 def _make_reward(
@@ -79,6 +80,9 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     :param reward: a ready :class:`LearnedReward`, instead of ``ranker``, ``disc``, ``method`` and ``alpha``
     :param goal: for goal-conditioned networks: the goal, in the form of one reward input (a preprocessed frame,
         or its features); change it with :meth:`set_goal`
+    :param goal_fn: for goal-conditioned networks whose goal changes with the episode: ``f(env) -> goal`` (one
+        reward input), called after every reset, such as a goal image of the episode's task variation; it is
+        closed with the wrapper if it has a ``close()``
     """
 
     def __init__(
@@ -92,6 +96,7 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
         reward_input_space: gym.Space | None = None,
         reward: LearnedReward | None = None,
         goal: np.ndarray | None = None,
+        goal_fn: GoalFn | None = None,
     ) -> None:
         super().__init__(env)
         self.reward_fn = _make_reward(ranker, disc, method, alpha, reward)
@@ -105,11 +110,18 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
             reward_input_fn, reward_input_space = CameraFrames.for_model(model), CameraFrames.space(model)
         self.reward_input_fn = reward_input_fn
         self.goal: np.ndarray | None = None
+        self.goal_fn = goal_fn
         spec = self.reward_fn.spec
+        if goal_fn is not None and goal is not None:
+            raise ValueError("pass either goal= (one goal) or goal_fn= (a goal per episode), not both")
         if spec is not None and spec.goal:
-            if goal is None:
-                raise ValueError("the networks are goal-conditioned: pass goal= (one reward input, e.g. a frame)")
-            self.set_goal(goal)
+            if goal is None and goal_fn is None:
+                raise ValueError("the networks are goal-conditioned: pass goal= (one reward input, e.g. a frame) "
+                                 "or goal_fn= (a goal per episode)")
+            if goal is not None:
+                self.set_goal(goal)
+        elif goal_fn is not None:
+            raise ValueError("goal_fn= is for goal-conditioned networks; these are not goal-conditioned")
         if spec is not None:
             if reward_input_fn is None:
                 spec.check_space(env.observation_space)
@@ -119,7 +131,7 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     @property
     def reward_input_is_observation(self) -> bool:
         """Whether the reward is computed from the observation alone (so a replay buffer holds its inputs)."""
-        return self.reward_input_fn is None and self.goal is None
+        return self.reward_input_fn is None and self.goal is None and self.goal_fn is None
 
     def set_goal(self, goal: np.ndarray) -> None:
         """Set the goal that goal-conditioned networks are given from the next step on."""
@@ -130,7 +142,17 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
         spec.check_batch(np.stack([goal, goal])[None], what="goal")
         self.goal = goal
 
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[ObsType, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        if self.goal_fn is not None:  # the goal of this episode, before its first reward
+            self.set_goal(self.goal_fn(self.env))
+        return obs, info
+
     def step(self, action: ActType) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self.goal_fn is not None and self.goal is None:
+            raise RuntimeError("goal_fn= gives each episode its goal at reset(): call reset() before step()")
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         info[ENV_REWARD_KEY] = float(env_reward)
         spec = self.reward_fn.spec
@@ -147,6 +169,12 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
         info[RANKING_KEY], info[DISC_KEY] = float(terms.ranking_term[0]), float(terms.disc_term[0])
         info[REWARD_INPUT_KEY] = reward_input
         return obs, float(terms.reward[0]), terminated, truncated, info
+
+    def close(self) -> None:
+        close_goal_fn = getattr(self.goal_fn, "close", None)
+        if close_goal_fn is not None:
+            close_goal_fn()
+        super().close()
 
     def load_discriminator_state(self, state_dict: dict) -> None:
         """Copy new discriminator weights in (how the callback updates copies in subprocesses)."""

@@ -89,3 +89,65 @@ def test_cli_goal_conditioned_fit_and_eval(tmp_path, capsys):
     assert "goal AUC" in capsys.readouterr().out
     summary = json.loads((out / "eval" / "summary.json").read_text())["summary"]
     assert 0.0 <= summary["goal_auc"] <= 1.0
+
+
+class EpisodeGoals:
+    """A goal per episode (a new direction at each reset), as a goal image of each task variation would be."""
+
+    def __init__(self) -> None:
+        self.given: list[np.ndarray] = []
+        self.closed = False
+
+    def __call__(self, env: gym.Env) -> np.ndarray:
+        angle = 0.7 * len(self.given)
+        self.given.append(np.array([np.cos(angle), np.sin(angle), 0.0], np.float32))
+        return self.given[-1]
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_a_goal_per_episode_is_set_at_reset_stored_with_each_state_and_kept_fresh(pendulum_demos):
+    trajs = pendulum_demos["states"]
+    ranker, _ = fit_ranker(trajs, goal="last-frame", n_steps=50, hidden_sizes=(16,), progress_bar=False)
+    disc = Discriminator.like(ranker)
+    goals = EpisodeGoals()
+    # Pendulum's episodes are 200 steps: 2 episodes in each of 2 envs, a buffer of 200 per env that wraps
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, wrapper_class=Rank2RewardWrapper,
+                       wrapper_kwargs=dict(ranker=ranker, disc=disc, goal_fn=goals))
+    model = SAC("MlpPolicy", env, buffer_size=400, **tiny())
+    callback = DiscriminatorCallback(trajs, train_freq=40, gradient_steps=2, batch_size=32)
+    check_before_every_gradient_step(model, callback)
+    model.learn(700, callback=callback)
+    assert model.replay_buffer.full, "the buffer has wrapped"
+    assert callback.n_updates >= 5 and len(goals.given) >= 4
+    stored_goals = callback.reward_inputs.states[:, :, 1]  # (steps, envs, 3): each state's goal
+    given = {tuple(g) for g in goals.given}
+    assert {tuple(g) for g in stored_goals.reshape(-1, 3)} <= given, "every stored goal is one that was given"
+    for i in range(2):  # one goal per episode: within an env, the goal changes only where an episode starts
+        changes = np.flatnonzero((np.diff(stored_goals[:, i], axis=0) != 0).any(axis=1))
+        assert 1 <= len(changes) <= 2
+    for wrapper in env.envs:
+        assert tuple(wrapper.goal) in given, "the wrapper's goal is the one its last reset was given"
+    assert_fresh(model, callback)
+    env.close()
+    assert goals.closed, "closing the wrapper closes its goal_fn"
+
+
+def test_goal_fn_is_refused_where_it_cannot_apply(pendulum_demos, pendulum_ranker):
+    trajs = pendulum_demos["states"]
+    ranker, _ = fit_ranker(trajs, goal="last-frame", n_steps=2, hidden_sizes=(16,), progress_bar=False)
+    disc = Discriminator.like(ranker)
+    with pytest.raises(ValueError, match="not both"):
+        Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc, goal=trajs[0][-1], goal_fn=EpisodeGoals())
+    with pytest.raises(ValueError, match="not goal-conditioned"):
+        Rank2RewardWrapper(gym.make("Pendulum-v1"), pendulum_ranker, method="ranking_only", goal_fn=EpisodeGoals())
+    env = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc, goal_fn=EpisodeGoals())
+    assert not env.reward_input_is_observation
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(env.action_space.sample())
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    wrong = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc, goal_fn=lambda env: np.zeros(5, np.float32))
+    with pytest.raises(ValueError, match="goal"):
+        wrong.reset(seed=0)

@@ -270,3 +270,76 @@ def test_an_unknown_camera_is_refused_with_the_task_s_cameras(tmp_path, capsys):
                  "--out", str(out)]) == 2
     assert "no camera 'nosuchcam'" in capsys.readouterr().err
     assert not out.exists() and not list(tmp_path.glob(".*")), "nothing is left behind"
+
+
+def test_expert_goal_frames_are_the_last_frames_of_the_expert_s_videos():
+    """The goal image of an episode: the last frame of the video record-demos makes of the same task variation."""
+    import gc
+
+    import gymnasium as gym
+
+    from sb3_rank2reward.envs.metaworld import make_metaworld_env
+    from sb3_rank2reward.experts.metaworld import ExpertGoalFrames
+
+    for horizon in (0, 120):  # the ranker's videos (10 steps after success), D's videos to the horizon
+        (episode,) = record_metaworld_demos("reach-v3", 1, seed=4, size=32, max_steps=150, horizon=horizon)
+        env = make_metaworld_env("reach-v3", seed=4, size=32, max_episode_steps=150)
+        goals = ExpertGoalFrames("reach-v3", size=32, max_steps=150, horizon=horizon)
+        obs, _ = env.reset()
+        np.testing.assert_allclose(obs, episode["states"][0], atol=1e-6)
+        goal = goals(env)
+        assert goals.last_success_step == episode["success_step"]
+        np.testing.assert_array_equal(goal, episode["frames"][-1])
+        env.reset()
+        assert not np.array_equal(goals(env), goal), "the next episode's variation has a goal of its own"
+        goals.close()
+        env.close()
+        del env, goals
+        gc.collect()
+    with pytest.raises(ValueError, match="not a Meta-World env"):
+        ExpertGoalFrames("reach-v3", size=16)(gym.make("Pendulum-v1"))
+    gc.collect()
+
+
+def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_path, capsys):
+    import gc
+
+    from sb3_rank2reward.experts.metaworld import ExpertGoalFrames
+    from sb3_rank2reward.training.config import TrainConfig
+    from sb3_rank2reward.training.run import TrainingRun
+    from tests.test_freshness import assert_fresh
+
+    videos, ranker = tmp_path / "videos", tmp_path / "ranker"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "3", "--size", "32", "--test-fraction", "0",
+                 "--horizon", "150", "--out", str(videos)]) == 0
+    assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "4",
+                 "--val-fraction", "0", "--goal", "last-frame"]) == 0
+    config = TrainConfig(env="reach-v3", ranker=str(ranker), out=str(tmp_path / "run"), steps=320, learning_starts=50,
+                         batch_size=16, eval_freq=10_000, eval_episodes=1, disc_train_freq=100,
+                         disc_learning_starts=100, disc_batch_size=16, disc_gradient_steps=1)
+    run = TrainingRun(config)
+    try:
+        run.train()
+        callback, model = run.disc_callback, run.model
+        assert callback is not None and callback.n_updates >= 2
+        stored = callback.reward_inputs.states[:320, 0]  # (steps, 2, 32, 32, 3): each frame and its goal
+        episode_goals = [stored[0, 1], stored[150, 1], stored[300, 1]]
+        for start, goal in zip((0, 150, 300), episode_goals, strict=True):
+            assert (stored[start : start + 150, 1] == goal).all(), "one goal for the whole episode"
+        assert not np.array_equal(episode_goals[0], episode_goals[1]), "each episode its own variation's goal"
+        # the goal is the last frame of D's expert videos (run to the horizon) of the episode's variation
+        eval_env = run.eval_env
+        assert eval_env.goal_fn is not None and eval_env.goal_fn.frames.horizon == 150
+        eval_env.reset(seed=3)
+        expected = ExpertGoalFrames("reach-v3", size=32, max_steps=200, horizon=150)
+        np.testing.assert_array_equal(eval_env.goal, expected(eval_env))
+        expected.close()
+        assert_fresh(model, callback)
+    finally:
+        run.close()
+        del run
+        gc.collect()
+    # a goal-conditioned ranker on a task without a built-in goal image: one error line
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(ranker), "--out", str(tmp_path / "p"),
+                 "--steps", "10"]) == 2
+    assert "goal image" in capsys.readouterr().err

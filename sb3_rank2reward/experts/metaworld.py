@@ -126,3 +126,78 @@ def record_metaworld_demos(task: str, n_episodes: int, **kwargs: Any) -> list[di
     :param kwargs: see :func:`iter_metaworld_demos`
     """
     return list(iter_metaworld_demos(task, n_episodes, **kwargs))
+
+
+class ExpertGoalFrames:
+    """
+    The goal image of each episode of a Meta-World task env, for goal-conditioned rewards: the last frame of the
+    scripted expert's video of the episode's own task variation, recorded as :func:`iter_metaworld_demos`
+    records one (without action noise).
+
+    A second ("shadow") env takes the task env's variation (goal and object positions, Meta-World's
+    ``_last_rand_vec``), starts where the task env starts, and the expert drives it. Only the last frame is
+    rendered: about 1 ms per expert step on reach-v3.
+
+    Example:
+        >>> env = make_metaworld_env("reach-v3", seed=0)  # doctest: +SKIP
+        >>> goals = ExpertGoalFrames("reach-v3")  # doctest: +SKIP
+        >>> obs, _ = env.reset()  # doctest: +SKIP
+        >>> goals(env).shape  # doctest: +SKIP
+        (84, 84, 3)
+
+    :param task: the Meta-World task
+    :param camera: the camera (the task env's)
+    :param size: frame size in pixels (the task env's)
+    :param max_steps: the most steps the expert takes before its first success counts as failed
+    :param steps_after_success: the steps the video runs on after the first success
+    :param horizon: run on to at least this many steps (0: end with the ranker's video); the discriminator's
+        expert videos of ``record-demos --horizon`` end there
+    """
+
+    def __init__(self, task: str, camera: str = DEFAULT_CAMERA, size: int = DEFAULT_FRAME_SIZE,
+                 max_steps: int = 200, steps_after_success: int = 10, horizon: int = 0) -> None:
+        if steps_after_success < 0 or horizon < 0 or max_steps < 1:
+            raise ValueError(f"steps_after_success ({steps_after_success}) and horizon ({horizon}) must be >= 0 and "
+                             f"max_steps ({max_steps}) >= 1")
+        self.task, self.max_steps, self.horizon = task, max_steps, horizon
+        self.steps_after_success = steps_after_success
+        self.policy = expert_policy(task)
+        self.shadow = make_metaworld_env(task, camera=camera, size=size,
+                                         max_episode_steps=max(max_steps, horizon) + 1)
+        shadow_base: Any = self.shadow.unwrapped  # a SawyerXYZEnv: its attributes are not on gym.Env
+        shadow_base._freeze_rand_vec = True  # reset() keeps the variation copied in
+        self.shadow_base = shadow_base
+        self.last_success_step: int | None = None
+
+    def __call__(self, env: gym.Env) -> np.ndarray:
+        """
+        The goal frame of the episode ``env`` has just started (call it after ``env.reset()``).
+
+        :param env: the task env, a Meta-World task (any wrappers around it)
+        :raises RuntimeError: the expert does not succeed within ``max_steps`` from this variation
+        """
+        base: Any = env.unwrapped
+        if not hasattr(base, "_last_rand_vec"):
+            raise ValueError(f"{type(base).__name__} is not a Meta-World env: no task variation to copy")
+        self.shadow_base._last_rand_vec = np.array(base._last_rand_vec)
+        obs, _ = self.shadow.reset()
+        success_step, end = None, self.max_steps
+        for step in range(max(self.max_steps, self.horizon)):
+            obs, _, terminated, truncated, info = self.shadow.step(self.policy.get_action(obs))
+            if success_step is None and info["success"]:
+                success_step = step + 1
+                end = max(min(success_step + self.steps_after_success, self.max_steps), self.horizon)
+            if success_step is None and step + 1 >= self.max_steps:
+                break
+            if (success_step is not None and step + 1 >= end) or terminated or truncated:
+                break
+        if success_step is None:
+            raise RuntimeError(f"{self.task}: the scripted expert did not succeed within {self.max_steps} steps from "
+                               "this episode's task variation, so there is no goal frame")
+        self.last_success_step = success_step
+        return np.asarray(self.shadow.render())
+
+    def close(self) -> None:
+        """Close the shadow env and collect it (an old rendering context collected later blanks new frames)."""
+        self.shadow.close()
+        gc.collect()

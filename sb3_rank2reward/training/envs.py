@@ -12,7 +12,9 @@ import numpy as np
 from gymnasium.core import ActType, ObsType
 
 from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, DEFAULT_FRAME_SIZE, is_metaworld_task, make_metaworld_env
+from sb3_rank2reward.experts.metaworld import ExpertGoalFrames
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.termination import FixedHorizon
 from sb3_rank2reward.video import FramePreprocessing, Recording
 from sb3_rank2reward.wrappers import Rank2RewardWrapper
@@ -138,8 +140,58 @@ def rendered_frame_size(env_id: str, recording: Recording | None) -> int | None:
     return frame_size or (DEFAULT_FRAME_SIZE if is_metaworld_task(env_id) else None)
 
 
+class ExpertGoalImages:
+    """
+    A ``goal_fn`` for :class:`~sb3_rank2reward.wrappers.Rank2RewardWrapper` on a Meta-World task: each episode's
+    goal is the last frame of the scripted expert's video of its task variation
+    (:class:`~sb3_rank2reward.experts.metaworld.ExpertGoalFrames`), preprocessed as the camera's frames are.
+
+    :param frames: the goal frames of the task
+    :param camera: the reward's camera input (its preprocessing and encoder)
+    """
+
+    def __init__(self, frames: ExpertGoalFrames, camera: CameraFrames) -> None:
+        self.frames, self.camera = frames, camera
+
+    def __call__(self, env: gym.Env) -> np.ndarray:
+        return self.camera.from_frame(self.frames(env))
+
+    def close(self) -> None:
+        """Close the goal frames' shadow env."""
+        self.frames.close()
+
+
+def expert_goal_images(env_id: str, reward: LearnedReward, recording: Recording | None, horizon: int = 0
+                       ) -> ExpertGoalImages | None:
+    """
+    Goal images for a goal-conditioned reward (``None`` for others): Meta-World tasks only, whose scripted expert
+    renders the goal of each task variation as the expert videos show it.
+
+    :param env_id: the task
+    :param reward: the learned reward
+    :param recording: how the expert videos were recorded (camera and frame size)
+    :param horizon: the goal is the expert's frame at this step, if later than 10 steps after its first success
+        (the end of the discriminator's expert videos of ``record-demos --horizon``)
+    :raises ValueError: a goal-conditioned reward on a task that is not a Meta-World one, or read from its
+        observation
+    """
+    spec = reward.spec
+    if spec is None or not spec.goal:
+        return None
+    model = reward.input_model
+    if not is_metaworld_task(env_id) or model is None or not reward.reads_camera:
+        raise ValueError(f"{env_id}: the ranker is goal-conditioned, so each episode needs a goal image; train makes "
+                         "them for Meta-World tasks only (the scripted expert renders each episode's goal). Elsewhere "
+                         "pass Rank2RewardWrapper(goal_fn=...) from Python")
+    camera = recording.camera if recording is not None and recording.camera else DEFAULT_CAMERA
+    size = rendered_frame_size(env_id, recording)
+    assert size is not None  # Meta-World tasks render at a size of ours
+    return ExpertGoalImages(ExpertGoalFrames(env_id, camera=camera, size=size, horizon=horizon),
+                            CameraFrames.for_model(model))
+
+
 def wrap_reward(env: gym.Env, reward: LearnedReward, fixed_horizon: bool = False,
-                horizon: int | None = None) -> Rank2RewardWrapper:
+                horizon: int | None = None, goal_fn: ExpertGoalImages | None = None) -> Rank2RewardWrapper:
     """
     Put the learned reward on ``env``: from camera frames (preprocessed as the networks' training frames were)
     for networks fitted on video, from the observation otherwise (:attr:`LearnedReward.reads_camera`).
@@ -149,7 +201,9 @@ def wrap_reward(env: gym.Env, reward: LearnedReward, fixed_horizon: bool = False
     :param fixed_horizon: episodes last ``horizon`` steps even when the env terminates (see
         :class:`~sb3_rank2reward.termination.FixedHorizon`), so that ending early is not rewarded
     :param horizon: the episode length for ``fixed_horizon`` (default: the env's time limit)
+    :param goal_fn: each episode's goal, for goal-conditioned rewards (:func:`expert_goal_images`)
     """
     if fixed_horizon:
         env = FixedHorizon(env, horizon)
-    return Rank2RewardWrapper(env, reward=reward, reward_input_fn="camera" if reward.reads_camera else None)
+    return Rank2RewardWrapper(env, reward=reward, reward_input_fn="camera" if reward.reads_camera else None,
+                              goal_fn=goal_fn)

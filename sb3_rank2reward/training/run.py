@@ -34,7 +34,7 @@ from sb3_rank2reward.serialization import reading_checkpoint_file, write_directo
 from sb3_rank2reward.termination import TerminationBiasCheck
 from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
 from sb3_rank2reward.training.config import TrainConfig
-from sb3_rank2reward.training.envs import make_task_env, rendered_frame_size, wrap_reward
+from sb3_rank2reward.training.envs import expert_goal_images, make_task_env, rendered_frame_size, wrap_reward
 from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, plot_learning_curve
 from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
 from sb3_rank2reward.trunk import can_split, split_ranker
@@ -93,6 +93,21 @@ def warn_if_expert_ends_early(expert: list[np.ndarray], episode_steps: int | Non
                       stacklevel=2)
 
 
+def goal_horizon(expert: list[np.ndarray] | None, episode_steps: int | None) -> int:
+    """
+    The step at which an episode's goal image is taken, to look like the last frames of D's expert videos: the
+    episode length where those run as long as an episode (``record-demos --horizon``), else 0 (10 steps after
+    the expert's first success, where the ranker's videos end).
+
+    :param expert: D's expert trajectories (``None``: no D)
+    :param episode_steps: the learner's episode length in steps (``None``: unknown)
+    """
+    if not expert or episode_steps is None:
+        return 0
+    frames = float(np.median([len(e) for e in expert]))
+    return episode_steps if frames >= SHORT_EXPERT * (episode_steps + 1) else 0
+
+
 def _max_episode_steps(config: TrainConfig) -> int | None:
     if config.max_episode_steps is None and is_metaworld_task(config.env):
         return DEFAULT_EPISODE_STEPS
@@ -126,26 +141,37 @@ class TrainingRun:
         if self.ranker is not None and config.disc_input == "trunk" and can_split(self.ranker):
             self.ranker = split_ranker(self.ranker)
         self.recording = _recording(config)
-        self.disc_expert: Path | None = None  # where D's expert trajectories come from (set with D's callback)
         self.reward = self._reward()
         render = self.reward.reads_camera
         steps = self.episode_steps = _max_episode_steps(config)
+        # D's expert trajectories, read before anything is made: a bad path fails here
+        self.disc_expert_trajectories, self.disc_expert = self._read_disc_expert()
+        # goal-conditioned rewards: each episode's goal image, like the last frames of D's expert videos
+        horizon = goal_horizon(self.disc_expert_trajectories, steps)
+        eval_goals = expert_goal_images(config.env, self.reward, self.recording, horizon)  # refuses other tasks
 
         def make(rank: int) -> Callable[[], gym.Env]:
             def thunk() -> gym.Env:
                 env = make_task_env(config.env, seed=config.seed * 100 + rank, render=render,
                                     recording=self.recording, max_episode_steps=steps)
-                return Monitor(wrap_reward(env, self.reward, config.fixed_horizon, steps))
+                goals = expert_goal_images(config.env, self.reward, self.recording, horizon)
+                return Monitor(wrap_reward(env, self.reward, config.fixed_horizon, steps, goal_fn=goals))
             return thunk
 
         thunks = [make(i) for i in range(config.n_envs)]
-        self.env = CheckedSubprocVecEnv(thunks, name=config.env) if config.vec_env == "subproc" else DummyVecEnv(thunks)
+        try:
+            self.env = (CheckedSubprocVecEnv(thunks, name=config.env) if config.vec_env == "subproc"
+                        else DummyVecEnv(thunks))
+        except BaseException:
+            if eval_goals is not None:
+                eval_goals.close()
+            raise
         try:  # a run that fails to start closes what it opened and leaves its --out as it was
             self.env.seed(config.seed)
             # the evaluation env computes the same reward, with the same D: in this process, it is the one trained
             self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=render,
                                                       recording=self.recording, max_episode_steps=steps),
-                                        self.reward, config.fixed_horizon, steps)
+                                        self.reward, config.fixed_horizon, steps, goal_fn=eval_goals)
             if render:
                 self._check_frame_size()
             self.checkpoint = self.out / CHECKPOINT_DIR
@@ -259,13 +285,20 @@ class TrainingRun:
             self.reward.disc.load_state_dict(saved.state_dict())
         return model
 
-    def _disc_callback(self) -> DiscriminatorCallback | None:
+    def _read_disc_expert(self) -> tuple[list[np.ndarray] | None, Path | None]:
+        """D's expert trajectories and where they were read from (``None, None`` for a reward without D)."""
         if not self.reward.uses_disc:
-            return None
+            return None, None
         config = self.config
         assert config.ranker is not None and self.ranker is not None  # a reward with D has a ranker
         expert, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
-        self.disc_expert = path.resolve()
+        return expert, path.resolve()
+
+    def _disc_callback(self) -> DiscriminatorCallback | None:
+        expert, path = self.disc_expert_trajectories, self.disc_expert
+        if expert is None or path is None:
+            return None
+        config = self.config
         if config.verbose:
             print(f"discriminator: {len(expert)} expert trajectories from {self.disc_expert} "
                   f"(median {np.median([len(e) for e in expert]):.0f} frames)", flush=True)
