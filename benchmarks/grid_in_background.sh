@@ -82,7 +82,8 @@ case "${1:-}" in
       rank2reward+horizon rank2reward+horizon+window5000 rank2reward+horizon+dfreq5000 rank2reward+demos100+horizon \
       rank2reward+fixed+noise+horizon rank2reward+fixed+noise+horizon+window5000 \
       gail gail+horizon gail+horizon+window5000 gail+horizon+dfreq5000 gail+demos100+horizon \
-      gail+fixed+noise+horizon gail+fixed+noise+horizon+window5000 ranking_only env env+fixed ;;
+      gail+fixed+noise+horizon gail+fixed+noise+horizon+window5000 rank2reward+goal+horizon gail+goal+horizon \
+      ranking_only env env+fixed ;;
   _lane) grid --queue "$QUEUE" --workers 1 ;;
   _commit) commit_loop ;;
   *) echo "usage: $0 start [LANES] | status | stop | snapshot | commit | report" >&2; exit 2 ;;

@@ -157,3 +157,9 @@ def test_a_queue_passes_over_finished_cells(grid, tmp_path, monkeypatch):
     monkeypatch.setattr(grid, "finished", lambda run, steps: run.name == "seed0")
     assert grid.next_queued(queue, set(), args) == ("reach-v3", "env", 1)
     assert grid.next_queued(queue, {("reach-v3", "env", 1)}, args) is None
+
+
+def test_a_method_s_variants_are_sorted_into_what_they_change(grid):
+    assert grid.split_method("rank2reward+goal+horizon+window5000") == (
+        "rank2reward", ["--disc-policy-window", "5000"], (), ("horizon",), ("goal",))
+    assert grid.split_method("gail+fixed+noise") == ("gail", ["--fixed-variation", "0"], ("fixed", "noise"), (), ())
