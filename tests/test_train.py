@@ -377,3 +377,29 @@ def test_two_new_runs_into_one_folder_do_not_mix(state_ranker, tmp_path, monkeyp
         TrainingRun(config)
     assert json.loads((out / "config.json").read_text()) == {"env": "other"}, "the other run's config stays"
     assert sorted(p.name for p in out.iterdir()) == ["config.json"]
+
+
+def test_reward_inputs_that_would_not_fit_in_memory_are_refused_before_the_run_starts(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("pygame")
+    import sb3_rank2reward.training.run as run_module
+
+    videos, ranker = tmp_path / "videos", tmp_path / "ranker"
+    assert main(["record-demos", "--env", "pendulum", "--episodes", "2", "--size", "24", "--test-fraction", "0",
+                 "--out", str(videos)]) == 0
+    assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "8",
+                 "--val-fraction", "0"]) == 0
+    # 24x24 frames, 1728 bytes each: 10,000 of them (the buffer of a 10,000-step run) need 16.5 MiB, 8 MiB fit
+    monkeypatch.setattr(run_module, "available_memory", lambda: 10 * 2**20)
+    out = tmp_path / "run"
+    argv = ["train", "--env", "Pendulum-v1", "--ranker", str(ranker), "--steps", "10000", "--out", str(out),
+            "--disc-input", "frames", "--expert", str(videos / "train")]
+    assert main(argv) == 2
+    error = capsys.readouterr().err
+    assert error.count("error:") == 1 and "Traceback" not in error
+    assert "would take 0.02 GiB" in error and "more than the 0.01 GiB that may be used (80% of the 0.01 GiB" in error
+    assert "(10000 transitions of 1.7 KiB, a frame each)" in error, error
+    assert "lower --buffer-size to at most 4854 transitions" in error and "--disc-input trunk" in error, error
+    assert not out.exists(), "refused before anything is written"
+    # the same budget holds the buffer of a shorter run: it starts
+    assert main([*argv[:5], "--steps", "200", *argv[7:], "--learning-starts", "50", "--eval-freq", "100",
+                 "--eval-episodes", "1", "--max-episode-steps", "50", "--verbose", "0"]) == 0

@@ -39,6 +39,7 @@ from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, plot_learn
 from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
 from sb3_rank2reward.trunk import can_split, split_ranker
 from sb3_rank2reward.video import Recording
+from sb3_rank2reward.video.memory import USABLE_SHARE, MemoryBudgetError, available_memory, gib
 
 CONFIG_FILE = "config.json"
 RESULT_FILE = "result.json"
@@ -177,7 +178,8 @@ class TrainingRun:
             self.checkpoint = self.out / CHECKPOINT_DIR
             self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
             self.model = self._load_model() if self.resuming else self._new_model()
-            self.disc_callback = self._disc_callback()  # reads D's expert videos: a bad path fails here
+            self.disc_callback = self._disc_callback()
+            self._check_reward_input_memory()
             if self.model.num_timesteps > config.steps:
                 raise ValueError(f"{self.out} has run {self.model.num_timesteps} steps already: --steps must be at "
                                  f"least that, not {config.steps}")
@@ -316,6 +318,34 @@ class TrainingRun:
                 resume_from=self.checkpoint / CALLBACK_DIR if self.resuming else None, verbose=config.verbose)
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from None
+
+    def _check_reward_input_memory(self, limit: int | None = None) -> None:
+        """
+        Refuse, before anything is written, a run whose reward inputs kept beside the replay buffer (camera frames
+        or features, for D's updates and relabelling) would not fit in memory once the buffer is full.
+
+        :param limit: bytes they may take (default: :data:`USABLE_SHARE` of the memory available)
+        """
+        model = self.reward.input_model
+        buffer = getattr(self.model, "replay_buffer", None)
+        if self.disc_callback is None or buffer is None or model is None or not self.reward.reads_camera:
+            return  # no D to retrain, an on-policy learner, or a reward read from the observation (SB3 keeps it)
+        slots = buffer.buffer_size * buffer.n_envs
+        per_slot = int(np.prod(model.spec.input_shape)) * model.input_dtype.itemsize
+        available = available_memory() if limit is None else None
+        limit = int(USABLE_SHARE * available) if available is not None else int(limit or 0)
+        if slots * per_slot <= limit:
+            return
+        what = "a frame and its goal image" if model.spec.goal else (
+            "a frame" if model.spec.kind == "image" else "a feature vector")
+        have = (f"{gib(limit)} that may be used ({USABLE_SHARE:.0%} of the {gib(available)} available)"
+                if available is not None else f"the limit of {gib(limit)}")
+        fix = f"lower --buffer-size to at most {limit // per_slot} transitions"
+        if self.config.disc_input == "frames" and self.ranker is not None and can_split(self.ranker):
+            fix += ", or keep the ranker's trunk features instead of frames (--disc-input trunk)"
+        raise MemoryBudgetError(f"the reward inputs kept beside the replay buffer for the discriminator would take "
+                                f"{gib(slots * per_slot)} ({slots} transitions of {per_slot / 1024:.1f} KiB, {what} "
+                                f"each), more than the {have}: {fix}")
 
     def _write_progress(self, rows: list[dict[str, float]]) -> None:
         if rows:
