@@ -59,6 +59,17 @@ def test_expert_sampler_counterfactual_goals_come_from_other_trajectories():
         ExpertSampler(trajs[:1], disc.spec)
 
 
+def learn_with_goals(trajs, ranker, disc, steps: int, buffer_size: int, **goal_kwargs):
+    """SAC on Pendulum (2 envs) with a goal-conditioned reward, freshness asserted before every gradient step."""
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, wrapper_class=Rank2RewardWrapper,
+                       wrapper_kwargs=dict(ranker=ranker, disc=disc, **goal_kwargs))
+    model = SAC("MlpPolicy", env, buffer_size=buffer_size, **tiny())
+    callback = DiscriminatorCallback(trajs, train_freq=40, gradient_steps=2, batch_size=32)
+    check_before_every_gradient_step(model, callback)
+    model.learn(steps, callback=callback)
+    return model, callback
+
+
 def test_goal_conditioned_rank2reward_stays_fresh(pendulum_demos):
     trajs = pendulum_demos["states"]
     ranker, _ = fit_ranker(trajs, goal="last-frame", n_steps=50, hidden_sizes=(16,), progress_bar=False)
@@ -68,12 +79,7 @@ def test_goal_conditioned_rank2reward_stays_fresh(pendulum_demos):
         Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc)
     with pytest.raises(ValueError, match="goal-conditioned"):
         Rank2RewardVecWrapper(make_vec_env("Pendulum-v1"), ranker, disc)
-    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, wrapper_class=Rank2RewardWrapper,
-                       wrapper_kwargs=dict(ranker=ranker, disc=disc, goal=upright))
-    model = SAC("MlpPolicy", env, buffer_size=100, **tiny())
-    callback = DiscriminatorCallback(trajs, train_freq=40, gradient_steps=2, batch_size=32)
-    check_before_every_gradient_step(model, callback)
-    model.learn(300, callback=callback)
+    model, callback = learn_with_goals(trajs, ranker, disc, 300, buffer_size=100, goal=upright)
     assert callback.reward_inputs is not None and callback.n_updates >= 3
     np.testing.assert_array_equal(callback.reward_inputs.states[5, 0, 1], upright), "the goal is stored with each state"
     assert_fresh(model, callback)
@@ -113,12 +119,8 @@ def test_a_goal_per_episode_is_set_at_reset_stored_with_each_state_and_kept_fres
     disc = Discriminator.like(ranker)
     goals = EpisodeGoals()
     # Pendulum's episodes are 200 steps: 2 episodes in each of 2 envs, a buffer of 200 per env that wraps
-    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0, wrapper_class=Rank2RewardWrapper,
-                       wrapper_kwargs=dict(ranker=ranker, disc=disc, goal_fn=goals))
-    model = SAC("MlpPolicy", env, buffer_size=400, **tiny())
-    callback = DiscriminatorCallback(trajs, train_freq=40, gradient_steps=2, batch_size=32)
-    check_before_every_gradient_step(model, callback)
-    model.learn(700, callback=callback)
+    model, callback = learn_with_goals(trajs, ranker, disc, 700, buffer_size=400, goal_fn=goals)
+    env = model.get_env()
     assert model.replay_buffer.full, "the buffer has wrapped"
     assert callback.n_updates >= 5 and len(goals.given) >= 4
     stored_goals = callback.reward_inputs.states[:, :, 1]  # (steps, envs, 3): each state's goal

@@ -36,6 +36,16 @@ def state_ranker(tmp_path_factory):
     return ranker
 
 
+def pendulum_video_ranker(folder):
+    """Two recorded Pendulum videos (24x24) in ``folder/videos`` and a ranker fitted on them in ``folder/ranker``."""
+    videos, ranker = folder / "videos", folder / "ranker"
+    assert main(["record-demos", "--env", "pendulum", "--episodes", "2", "--size", "24", "--test-fraction", "0",
+                 "--out", str(videos)]) == 0
+    assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "8",
+                 "--val-fraction", "0"]) == 0
+    return videos, ranker
+
+
 def read_rows(run_dir):
     with (run_dir / "eval.csv").open() as file:
         return list(csv.DictReader(file))
@@ -216,11 +226,7 @@ def test_video_ranker_on_a_gymnasium_env_reads_resized_camera_frames_and_refuses
     pytest.importorskip("pygame")
     from sb3_rank2reward.video import FramePreprocessing
 
-    videos, ranker = tmp_path / "videos", tmp_path / "ranker"
-    assert main(["record-demos", "--env", "pendulum", "--episodes", "2", "--size", "24", "--test-fraction", "0",
-                 "--out", str(videos)]) == 0
-    assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "8",
-                 "--val-fraction", "0"]) == 0
+    _, ranker = pendulum_video_ranker(tmp_path)
     # frames, not the trunk's features, are the reward input with disc_input="frames" (tests/test_trunk.py: trunk)
     config = TrainConfig(env="Pendulum-v1", ranker=str(ranker), out=str(tmp_path / "run"), steps=1,
                          disc_input="frames")
@@ -383,11 +389,7 @@ def test_reward_inputs_that_would_not_fit_in_memory_are_refused_before_the_run_s
     pytest.importorskip("pygame")
     import sb3_rank2reward.training.run as run_module
 
-    videos, ranker = tmp_path / "videos", tmp_path / "ranker"
-    assert main(["record-demos", "--env", "pendulum", "--episodes", "2", "--size", "24", "--test-fraction", "0",
-                 "--out", str(videos)]) == 0
-    assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "8",
-                 "--val-fraction", "0"]) == 0
+    videos, ranker = pendulum_video_ranker(tmp_path)
     # 24x24 frames, 1728 bytes each: 10,000 of them (the buffer of a 10,000-step run) need 16.5 MiB, 8 MiB fit
     monkeypatch.setattr(run_module, "available_memory", lambda: 10 * 2**20)
     out = tmp_path / "run"
