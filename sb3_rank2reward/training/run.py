@@ -150,6 +150,10 @@ class TrainingRun:
         # goal-conditioned rewards: each episode's goal image, like the last frames of D's expert videos
         horizon = goal_horizon(self.disc_expert_trajectories, steps)
         eval_goals = expert_goal_images(config.env, self.reward, self.recording, horizon)  # refuses other tasks
+        if eval_goals is not None and config.verbose:
+            end = f"step {horizon}" if horizon else "10 steps after its first success"
+            print(f"goals: each episode's goal image is the scripted expert's frame at {end} from the episode's "
+                  "task variation", flush=True)
 
         def make(rank: int) -> Callable[[], gym.Env]:
             def thunk() -> gym.Env:
