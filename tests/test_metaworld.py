@@ -275,6 +275,7 @@ def test_an_unknown_camera_is_refused_with_the_task_s_cameras(tmp_path, capsys):
 def test_expert_goal_frames_are_the_last_frames_of_the_expert_s_videos():
     """The goal image of an episode: the last frame of the video record-demos makes of the same task variation."""
     import gc
+    import warnings
 
     import gymnasium as gym
 
@@ -296,8 +297,24 @@ def test_expert_goal_frames_are_the_last_frames_of_the_expert_s_videos():
         env.close()
         del env, goals
         gc.collect()
+    # an expert that fails from a variation: its frame at max_steps is the goal, warned about once and counted
+    env = make_metaworld_env("reach-v3", seed=4, size=16, max_episode_steps=150)
+    goals = ExpertGoalFrames("reach-v3", size=16, max_steps=20)
+    goals.policy = type("Idle", (), {"get_action": staticmethod(lambda obs: np.zeros(4))})()
+    warned = []
+    for _ in range(2):
+        env.reset()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert goals(env).shape == (16, 16, 3)
+        warned.append(sum("did not succeed within 20 steps" in str(w.message) for w in caught))
+    assert goals.failures == 2 and goals.last_success_step is None
+    assert warned == [1, 0], "warned the first time only"
     with pytest.raises(ValueError, match="not a Meta-World env"):
-        ExpertGoalFrames("reach-v3", size=16)(gym.make("Pendulum-v1"))
+        goals(gym.make("Pendulum-v1"))
+    goals.close()
+    env.close()
+    del env, goals
     gc.collect()
 
 

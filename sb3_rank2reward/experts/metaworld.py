@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -167,14 +168,16 @@ class ExpertGoalFrames:
         shadow_base: Any = self.shadow.unwrapped  # a SawyerXYZEnv: its attributes are not on gym.Env
         shadow_base._freeze_rand_vec = True  # reset() keeps the variation copied in
         self.shadow_base = shadow_base
-        self.last_success_step: int | None = None
+        self.last_success_step: int | None = None  # of the last goal made (None: the expert did not succeed)
+        self.failures = 0  # goals made from an expert that did not succeed
 
     def __call__(self, env: gym.Env) -> np.ndarray:
         """
-        The goal frame of the episode ``env`` has just started (call it after ``env.reset()``).
+        The goal frame of the episode ``env`` has just started (call it after ``env.reset()``). Where the expert
+        does not succeed within ``max_steps`` from this variation, its frame there is the goal, with a warning
+        (the first time), and :attr:`failures` counts it: a run goes on rather than stop at one such episode.
 
         :param env: the task env, a Meta-World task (any wrappers around it)
-        :raises RuntimeError: the expert does not succeed within ``max_steps`` from this variation
         """
         base: Any = env.unwrapped
         if not hasattr(base, "_last_rand_vec"):
@@ -192,8 +195,11 @@ class ExpertGoalFrames:
             if (success_step is not None and step + 1 >= end) or terminated or truncated:
                 break
         if success_step is None:
-            raise RuntimeError(f"{self.task}: the scripted expert did not succeed within {self.max_steps} steps from "
-                               "this episode's task variation, so there is no goal frame")
+            if not self.failures:
+                warnings.warn(f"{self.task}: the scripted expert did not succeed within {self.max_steps} steps from "
+                              "this episode's task variation; its frame there is the episode's goal image (counted "
+                              "in ExpertGoalFrames.failures, warned once)", RuntimeWarning, stacklevel=2)
+            self.failures += 1
         self.last_success_step = success_step
         return np.asarray(self.shadow.render())
 
