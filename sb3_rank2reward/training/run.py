@@ -323,12 +323,11 @@ class TrainingRun:
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from None
 
-    def _check_reward_input_memory(self, limit: int | None = None) -> None:
+    def _check_reward_input_memory(self) -> None:
         """
         Refuse, before anything is written, a run whose reward inputs kept beside the replay buffer (camera frames
-        or features, for D's updates and relabelling) would not fit in memory once the buffer is full.
-
-        :param limit: bytes they may take (default: :data:`USABLE_SHARE` of the memory available)
+        or features, for D's updates and relabelling) would not fit in :data:`USABLE_SHARE` of the memory
+        available once the buffer is full.
         """
         model = self.reward.input_model
         buffer = getattr(self.model, "replay_buffer", None)
@@ -336,14 +335,13 @@ class TrainingRun:
             return  # no D to retrain, an on-policy learner, or a reward read from the observation (SB3 keeps it)
         slots = buffer.buffer_size * buffer.n_envs
         per_slot = int(np.prod(model.spec.input_shape)) * model.input_dtype.itemsize
-        available = available_memory() if limit is None else None
-        limit = int(USABLE_SHARE * available) if available is not None else int(limit or 0)
+        available = available_memory()
+        limit = int(USABLE_SHARE * available)
         if slots * per_slot <= limit:
             return
         what = "a frame and its goal image" if model.spec.goal else (
             "a frame" if model.spec.kind == "image" else "a feature vector")
-        have = (f"{gib(limit)} that may be used ({USABLE_SHARE:.0%} of the {gib(available)} available)"
-                if available is not None else f"the limit of {gib(limit)}")
+        have = f"{gib(limit)} that may be used ({USABLE_SHARE:.0%} of the {gib(available)} available)"
         fix = f"lower --buffer-size to at most {limit // per_slot} transitions"
         if self.config.disc_input == "frames" and self.ranker is not None and can_split(self.ranker):
             fix += ", or keep the ranker's trunk features instead of frames (--disc-input trunk)"
