@@ -15,7 +15,8 @@ correlation with minus the distance, mean over i; 1 for the environment's reward
 A goal-conditioned ranker (``fit-ranker --goal last-frame``) is given episode i's own end frame as the goal, as
 a run would give it the last frame of an expert video to that episode's goal. ``--fit-disc VIDEOS`` trains a
 goal-conditioned D here, with no RL: expert frames with their own video's goal against the same frames with
-another video's goal (the counterfactual negatives a run's D also gets), and probes it.
+another video's goal (the counterfactual negatives a run's D also gets), and probes it; ``--disc-input trunk``
+makes that D an MLP on the ranker's trunk features of frame and goal, as ``train`` does by default.
 
     python benchmarks/metaworld_goal_probe.py --task reach-v3 --ranker RANKER --disc RUN/final/disc --episodes 12
 """
@@ -91,6 +92,8 @@ if __name__ == "__main__":
     parser.add_argument("--fit-disc", type=Path, metavar="VIDEOS",
                         help="goal-conditioned rankers: train D on these expert videos' counterfactual goals")
     parser.add_argument("--fit-disc-steps", type=int, default=500, help="gradient steps of --fit-disc (batches of 64)")
+    parser.add_argument("--disc-input", choices=("frames", "trunk"), default="frames",
+                        help="--fit-disc: D's input, the frames (a CNN of its own) or the ranker's trunk features")
     parser.add_argument("--label", help="the result's key in --out (default: 'TASK CAMERA SIZE')")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -100,6 +103,8 @@ if __name__ == "__main__":
     if args.fit_disc:
         if disc is not None or not ranker.spec.goal:
             raise SystemExit("error: --fit-disc trains a goal-conditioned D: give a goal-conditioned ranker, no --disc")
+        if args.disc_input == "trunk":
+            ranker = split_ranker(ranker)
         disc = Discriminator.like(ranker)
         sampler, trainer = ExpertSampler(read_expert(args.fit_disc, ranker), disc.spec), DiscriminatorTrainer(disc)
         rng = np.random.default_rng(0)
@@ -115,8 +120,6 @@ if __name__ == "__main__":
     ends = expert_end_states(env, args.task, args.episodes)
     n = len(ends)
     goal_conditioned = ranker.spec.goal
-    if goal_conditioned and camera.encoder is not None:
-        raise SystemExit("error: a goal-conditioned ranker on a frozen encoder's features is not probed here")
     # scores[term][i, j]: the frame with the hand where episode j ended and the marker at episode i's goal
     scores = {"ranking_term": np.zeros((n, n)), "disc_logit": np.zeros((n, n)), "true_distance": np.zeros((n, n))}
     frames: dict[str, Any] = {}  # Any: with ndarray values, mypy matches np.savez(**frames) against allow_pickle
@@ -137,7 +140,8 @@ if __name__ == "__main__":
     result = {"task": args.task, "camera": recording.camera, "frame_size": recording.frame_size,
               "episodes": n, "pairs": len(marker), "ranker": str(args.ranker),
               "disc": str(args.disc) if args.disc else None, "goal_conditioned": bool(goal_conditioned),
-              "disc_fit": {"videos": str(args.fit_disc), "steps": args.fit_disc_steps, **disc_fit} if args.fit_disc
+              "disc_fit": {"videos": str(args.fit_disc), "steps": args.fit_disc_steps, "input": args.disc_input,
+                           **disc_fit} if args.fit_disc
               else None,
               "expert_success": float(np.mean([e["success"] for e in ends]))}
     for term, score in scores.items():

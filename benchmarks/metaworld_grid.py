@@ -18,7 +18,9 @@ CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ra
 `rank2reward+fixed+alpha0.1` starts every episode, recorded or in RL, from one task variation (one goal and
 object position; its own videos and ranker) and weights D by 0.1; `+topview` records with the topview camera;
 `+noise` records the expert with action noise (std 0.5), so that one-variation videos are not one episode repeated;
-`+horizon` gives D expert videos recorded to the RL episodes' 150 steps (the ranker's end 10 steps after success).
+`+horizon` gives D expert videos recorded to the RL episodes' 150 steps (the ranker's end 10 steps after success);
+`+goal` fits a goal-conditioned ranker and gives each episode its goal image, with a D of its own CNN on frame
+and goal (`+goal+trunk`: D on the ranker's trunk features of both).
 
     python benchmarks/metaworld_grid.py --calibrate --steps 60000          # env oracle on reach-v3, 3 seeds
     python benchmarks/metaworld_grid.py --steps 30000 --workers 2            # runs the cells, prints their table
@@ -58,6 +60,7 @@ TASKS = ["reach-v3", "button-press-v3", "drawer-open-v3", "push-v3"]
 METHODS = ["rank2reward", "gail", "ranking_only", "env"]
 VARIANTS = {  # method+variant -> extra train options
     "frames": ["--disc-input", "frames"],
+    "trunk": ["--disc-input", "trunk"],  # the default, named: +goal cells take frames unless +trunk (below)
     "alpha0.1": ["--alpha", "0.1"],
     "alpha0.3": ["--alpha", "0.3"],
     "mixup": ["--disc-mixup"],
@@ -180,6 +183,10 @@ def split_method(method: str) -> tuple[str, list[str], tuple[str, ...], tuple[st
         else:
             known = sorted([*VARIANTS, *RECORD_DEMOS_OPTIONS, *EXPERT_VARIANTS, *RANKER_VARIANTS])
             raise SystemExit(f"error: unknown variant {variant!r} of {method!r} (known: {known})")
+    if "goal" in ranker and "--disc-input" not in extra:
+        # the grid's first +goal cells ran when a goal-conditioned ranker was not split: D had a CNN of its own.
+        # They keep that meaning; +goal+trunk is D on the trunk features of frame and goal (train's default now)
+        extra += VARIANTS["frames"]
     return name, extra, tuple(sorted(recording)), tuple(sorted(expert)), tuple(sorted(ranker))
 
 

@@ -193,7 +193,8 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int])
         buffer = ReplayBuffer(n, obs_space, action_space, n_envs=1)
         buffer.pos, buffer.full = 0, True
         side = RewardInputBuffer(buffer, spec, dtype=dtype)
-        chunk = rng.random((min(n, 10_000), *spec.input_shape)) * (255 if spec.kind == "image" else 1)
+        rows = max(1, min(n, 10_000, 2**30 // (8 * int(np.prod(spec.input_shape)))))  # at most 1 GiB of float64
+        chunk = rng.random((rows, *spec.input_shape)) * (255 if spec.kind == "image" else 1)
         for i in range(0, n, len(chunk)):
             side.states[i : i + len(chunk), 0] = chunk[: n - i].astype(dtype)
         ranking = RankingCache(buffer)

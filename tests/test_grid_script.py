@@ -161,5 +161,6 @@ def test_a_queue_passes_over_finished_cells(grid, tmp_path, monkeypatch):
 
 def test_a_method_s_variants_are_sorted_into_what_they_change(grid):
     assert grid.split_method("rank2reward+goal+horizon+window5000") == (
-        "rank2reward", ["--disc-policy-window", "5000"], (), ("horizon",), ("goal",))
+        "rank2reward", ["--disc-policy-window", "5000", "--disc-input", "frames"], (), ("horizon",), ("goal",))
+    assert grid.split_method("rank2reward+goal+horizon+trunk")[1] == ["--disc-input", "trunk"]
     assert grid.split_method("gail+fixed+noise") == ("gail", ["--fixed-variation", "0"], ("fixed", "noise"), (), ())

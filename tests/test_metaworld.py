@@ -318,7 +318,9 @@ def test_expert_goal_frames_are_the_last_frames_of_the_expert_s_videos():
     gc.collect()
 
 
-def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_path, capsys):
+@pytest.mark.parametrize("disc_input", ["trunk", "frames"])
+def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_path, capsys, disc_input):
+    """With the default ``--disc-input trunk``, ranker and D read the trunk features of frame and goal image."""
     import gc
 
     from sb3_rank2reward.experts.metaworld import ExpertGoalFrames
@@ -326,6 +328,7 @@ def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_pat
     from sb3_rank2reward.training.run import TrainingRun
     from tests.test_freshness import assert_fresh
 
+    gc.collect()  # the rendering envs a test before this one left behind, before this one renders
     videos, ranker = tmp_path / "videos", tmp_path / "ranker"
     assert main(["record-demos", "--env", "reach-v3", "--episodes", "3", "--size", "32", "--test-fraction", "0",
                  "--horizon", "150", "--out", str(videos)]) == 0
@@ -333,13 +336,17 @@ def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_pat
                  "--val-fraction", "0", "--goal", "last-frame"]) == 0
     config = TrainConfig(env="reach-v3", ranker=str(ranker), out=str(tmp_path / "run"), steps=320, learning_starts=50,
                          batch_size=16, eval_freq=10_000, eval_episodes=1, disc_train_freq=100,
-                         disc_learning_starts=100, disc_batch_size=16, disc_gradient_steps=1)
+                         disc_learning_starts=100, disc_batch_size=16, disc_gradient_steps=1,
+                         disc_input=disc_input)
     run = TrainingRun(config)
     try:
+        trunk = run.ranker.input_encoder
+        assert (trunk is not None) == (disc_input == "trunk") and run.reward.disc.spec.goal
         run.train()
         callback, model = run.disc_callback, run.model
         assert callback is not None and callback.n_updates >= 2
-        stored = callback.reward_inputs.states[:320, 0]  # (steps, 2, 32, 32, 3): each frame and its goal
+        stored = callback.reward_inputs.states[:320, 0]  # each frame (or its features) and its goal's
+        assert stored.shape[1:] == ((2, 32, 32, 3) if trunk is None else (2, *run.ranker.spec.shape))
         episode_goals = [stored[0, 1], stored[150, 1], stored[300, 1]]
         for start, goal in zip((0, 150, 300), episode_goals, strict=True):
             assert (stored[start : start + 150, 1] == goal).all(), "one goal for the whole episode"
@@ -349,13 +356,16 @@ def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_pat
         assert eval_env.goal_fn is not None and eval_env.goal_fn.frames.horizon == 150
         eval_env.reset(seed=3)
         expected = ExpertGoalFrames("reach-v3", size=32, max_steps=200, horizon=150)
-        np.testing.assert_array_equal(eval_env.goal, expected(eval_env))
+        goal_frame = expected(eval_env)
+        np.testing.assert_array_equal(eval_env.goal, goal_frame if trunk is None else trunk(goal_frame[None])[0])
         expected.close()
         assert_fresh(model, callback)
     finally:
         run.close()
         del run
         gc.collect()
+    if disc_input == "frames":
+        return
     # a goal-conditioned ranker on a task without a built-in goal image: one error line
     assert main(["train", "--env", "Pendulum-v1", "--ranker", str(ranker), "--out", str(tmp_path / "p"),
                  "--steps", "10"]) == 2

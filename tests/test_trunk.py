@@ -11,6 +11,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, Ranker, fit_ranker
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.overlap import overlapped
+from sb3_rank2reward.ranker import with_goal
 from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.run import TrainingRun
 from sb3_rank2reward.trunk import can_split, split_ranker
@@ -44,6 +45,27 @@ def test_split_ranker_scores_what_the_image_ranker_scores(tmp_path):
     loaded = Ranker.load(tmp_path / "split")
     np.testing.assert_array_equal(loaded.input_encoder(batch), features16)
     np.testing.assert_array_equal(loaded.score(features16).numpy(), half.score(features16).numpy())
+
+
+def test_a_goal_conditioned_ranker_splits_into_a_head_on_both_feature_vectors():
+    frames = ramp_images(n=4, length=12, size=20)
+    goals = [np.full_like(t[-1], 40 * i) for i, t in enumerate(frames)]  # a goal image per video, not its end
+    ranker, _ = fit_ranker(frames, goal="last-frame", n_steps=150, hidden_sizes=(16, 16), progress_bar=False)
+    assert can_split(ranker)
+    split = split_ranker(ranker, feature_dtype="float32")
+    assert split.spec.goal and split.spec.kind == "vector"
+    trunk = split.input_encoder
+    # each frame with its goal image and with another video's: a head that mixed the halves up would differ
+    pairs = np.concatenate([with_goal(t, g) for t in frames for g in goals])  # (n, 2, 20, 20, 3)
+    features = trunk(pairs.reshape(-1, *pairs.shape[2:])).reshape(len(pairs), 2, -1)
+    np.testing.assert_allclose(split.score(features).numpy(), ranker.score(pairs).numpy(), atol=1e-5)
+    swapped = features[:, ::-1].copy()
+    assert not np.allclose(split.score(swapped).numpy(), split.score(features).numpy(), atol=1e-3), \
+        "frame and goal are told apart"
+    # a discriminator beside it reads the two feature vectors, and its expert states are features too
+    disc = Discriminator.like(split, hidden_sizes=(16,))
+    assert disc.spec.goal and disc.input_encoder is trunk and disc.net.head[0].in_features == 2 * features.shape[2]
+    assert disc.probability(features).shape == (len(pairs),)
 
 
 def test_only_plain_camera_rankers_are_split(pendulum_ranker):
@@ -138,6 +160,23 @@ def test_frames_option_keeps_a_cnn_discriminator(camera_ranker, tmp_path):
         run.close()
     with pytest.raises(ValueError, match="disc_input"):
         TrainConfig(env="Pendulum-v1", ranker=str(camera_ranker), out=str(tmp_path / "r2"), disc_input="pixels")
+
+
+def test_a_checkpoint_whose_discriminator_takes_other_inputs_is_refused_on_resume(camera_ranker, tmp_path):
+    """A run directory written by a version whose D read frames where this one's reads trunk features."""
+    out = tmp_path / "run"
+    base = dict(env="Pendulum-v1", ranker=str(camera_ranker), out=str(out), learning_starts=20, eval_freq=1000,
+                eval_episodes=1, max_episode_steps=30, disc_train_freq=20, disc_gradient_steps=1, checkpoint_freq=40,
+                batch_size=8, disc_batch_size=8, net_arch=[8], buffer_size=100, steps=40)
+    run = TrainingRun(TrainConfig(disc_input="frames", **base))
+    try:
+        run.train()
+    finally:
+        run.close()
+    config_file = out / "config.json"
+    config_file.write_text(config_file.read_text().replace('"disc_input": "frames"', '"disc_input": "trunk"'))
+    with pytest.raises(ValueError, match=r"checkpoint's discriminator takes .*kind='image'.* start it again"):
+        TrainingRun(TrainConfig(**{**base, "steps": 80}), resume=True)
 
 
 def test_metaworld_renders_without_reflections():

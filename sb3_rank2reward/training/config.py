@@ -39,8 +39,8 @@ class TrainConfig:
     :param disc_batch_size: expert and policy states per discriminator gradient step (each)
     :param disc_input: for rankers of camera frames: ``"trunk"``, the ranker is split at its convolutional
         trunk and D is an MLP on the trunk's cached features (one CNN pass per frame, cheap updates and
-        relabelling); ``"frames"``, D has a CNN of its own on the frames (so has D beside a goal-conditioned
-        ranker, which is not split)
+        relabelling; goal-conditioned: the features of the frame and of its goal image); ``"frames"``, D has a
+        CNN of its own on the frames
     :param disc_mixup: train D on mixup of expert and policy states (``lam ~ Beta(1, 1)``), which keeps its
         logits graded instead of saturated
     :param disc_logit_floor: clip ``logit D`` from below at this value (default: at ``-11.51``, D clipped at

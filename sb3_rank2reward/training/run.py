@@ -288,6 +288,10 @@ class TrainingRun:
                 model.load_replay_buffer(self.checkpoint / BUFFER_FILE)
         if self.reward.disc is not None:
             saved = Discriminator.load(self.checkpoint / DISC_DIR)
+            if saved.spec != self.reward.disc.spec:  # e.g. a run whose D had a CNN of its own, now split
+                raise ValueError(f"{self.checkpoint / DISC_DIR}: the checkpoint's discriminator takes {saved.spec}, "
+                                 f"this run's takes {self.reward.disc.spec}: the run was made by another version "
+                                 "of sb3-rank2reward; start it again in a new --out")
             self.reward.disc.load_state_dict(saved.state_dict())
         return model
 
@@ -339,8 +343,9 @@ class TrainingRun:
         limit = int(USABLE_SHARE * available)
         if slots * per_slot <= limit:
             return
-        what = "a frame and its goal image" if model.spec.goal else (
-            "a frame" if model.spec.kind == "image" else "a feature vector")
+        what = ("a frame" if model.spec.kind == "image" else "a feature vector") + (
+            " and its goal image's" if model.spec.goal and model.spec.kind != "image" else
+            " and its goal image" if model.spec.goal else "")
         have = f"{gib(limit)} that may be used ({USABLE_SHARE:.0%} of the {gib(available)} available)"
         fix = f"lower --buffer-size to at most {limit // per_slot} transitions"
         if self.config.disc_input == "frames" and self.ranker is not None and can_split(self.ranker):
