@@ -6,6 +6,12 @@ ranker and final D with the episode's goal image, are set against minus the hand
 Spearman's rank correlation over all steps ("pooled") and within each episode (mean): near 1, the reward
 rises as the hand nears its goal; near 0, it does not tell the policy where the goal is.
 
+``--expert-after STEP`` asks whether the reward would pay the policy for going the rest of the way: each
+deterministic episode is run again from the same start, the policy acting up to ``STEP`` and the scripted expert
+(which drives the hand onto the goal) after it. The reward terms of the last 10 steps of both are compared: if
+they are higher where the expert ends (at the goal) than where the policy stays, the reward points at the goal
+and the policy has not found it; if not, the reward itself does not ask for the last centimetres.
+
     python benchmarks/metaworld_goal_reward_on_policy.py RUN [RUN ...]   # writes benchmarks/results/...json
 """
 
@@ -23,46 +29,102 @@ from stable_baselines3 import SAC
 
 from sb3_rank2reward import Discriminator, Ranker
 from sb3_rank2reward.data import read_ranker_expert
+from sb3_rank2reward.experts.metaworld import expert_policy
 from sb3_rank2reward.metrics import spearman
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.training.config import TrainConfig
 from sb3_rank2reward.training.envs import expert_goal_images, make_task_env, wrap_reward
 from sb3_rank2reward.training.run import goal_horizon
+from sb3_rank2reward.trunk import can_split, split_ranker
 from sb3_rank2reward.video import Recording
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY
 
 GOAL_SEED = 20_000  # start states used by neither training nor the runs' own evaluations
 
 
-def reward_on_policy(run: Path, episodes: int, noise: float) -> dict:
-    """Reward terms and hand-goal distances along ``episodes`` episodes of the run's final policy."""
+def run_env(run: Path) -> tuple[Any, SAC]:
+    """The run's reward (its ranker, split like the run's if its D reads the trunk, and final D) on a fresh env
+    with a goal image per episode, and its final policy."""
     config = TrainConfig(**json.loads((run / "config.json").read_text()))
     assert config.ranker is not None
     ranker = Ranker.load(config.ranker)
     disc = Discriminator.load(run / "final" / "disc")
+    if disc.input_encoder is not None and can_split(ranker):
+        ranker = split_ranker(ranker)  # D reads the ranker's trunk: both score through it, as in the run
     reward = LearnedReward(ranker, disc, method=config.method, alpha=config.alpha)
     expert, _ = read_ranker_expert(config.ranker, ranker, config.expert)
     recording = Recording.load(config.ranker)  # the videos' camera and frame size, as the run rendered
     env = wrap_reward(make_task_env(config.env, seed=GOAL_SEED, render=True, recording=recording,
                                     max_episode_steps=150), reward,
                       goal_fn=expert_goal_images(config.env, reward, recording, goal_horizon(expert, 150)))
-    model = SAC.load(run / "final" / "model.zip", device="cpu")
-    rng = np.random.default_rng(0)
-    rows: dict[str, list[list[float]]] = {"ranking": [], "disc": [], "minus_distance": []}
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=GOAL_SEED + episode)
-        base: Any = env.unwrapped  # a Meta-World SawyerXYZEnv: its attributes are not on gym.Env
-        ranking, disc_terms, minus_distance = [], [], []
-        done = False
-        while not done:
+    return env, SAC.load(run / "final" / "model.zip", device="cpu")
+
+
+def run_episode(env: Any, model: SAC, seed: int, noise: float, rng: np.random.Generator,
+                expert: Any = None, expert_after: int = 0) -> dict[str, list[float]]:
+    """
+    One episode's reward terms and minus the hand-goal distance per step.
+
+    :param expert: a scripted expert that acts from step ``expert_after`` on (``None``: the policy throughout)
+    """
+    obs, _ = env.reset(seed=seed)
+    base: Any = env.unwrapped  # a Meta-World SawyerXYZEnv: its attributes are not on gym.Env
+    rows: dict[str, list[float]] = {"ranking": [], "disc": [], "reward": [], "minus_distance": []}
+    done = False
+    while not done:
+        if expert is not None and len(rows["ranking"]) >= expert_after:
+            action = np.clip(expert.get_action(obs), -1, 1)
+        else:
             action, _ = model.predict(obs, deterministic=True)
             action = np.clip(action + rng.normal(0, noise, action.shape), -1, 1) if noise else action
-            obs, _, terminated, truncated, info = env.step(action)
-            ranking.append(info[RANKING_KEY])
-            disc_terms.append(info[DISC_KEY])
-            minus_distance.append(-float(np.linalg.norm(base.tcp_center - base._target_pos)))
-            done = terminated or truncated
-        for name, values in (("ranking", ranking), ("disc", disc_terms), ("minus_distance", minus_distance)):
+        obs, reward, terminated, truncated, info = env.step(action)
+        rows["reward"].append(float(reward))  # the learned reward, as the learner is given it
+        rows["ranking"].append(info[RANKING_KEY])
+        rows["disc"].append(info[DISC_KEY])
+        rows["minus_distance"].append(-float(np.linalg.norm(base.tcp_center - base._target_pos)))
+        done = terminated or truncated
+    return rows
+
+
+def expert_takes_over(run: Path, episodes: int, expert_after: int) -> dict:
+    """The reward terms of the last 10 steps where the policy stays against where the expert ends (the goal)."""
+    env, model = run_env(run)
+    rng = np.random.default_rng(0)
+    scripted = expert_policy(json.loads((run / "config.json").read_text())["env"])
+    last = slice(-10, None)
+    per_episode: dict[str, list[float]] = {k: [] for k in (
+        "policy_distance_m", "expert_distance_m", "ranking_gain", "disc_gain", "reward_gain", "expert_leg_spearman")}
+    for episode in range(episodes):
+        policy = run_episode(env, model, GOAL_SEED + episode, 0.0, rng)
+        expert = run_episode(env, model, GOAL_SEED + episode, 0.0, rng, scripted, expert_after)
+        per_episode["policy_distance_m"].append(-float(np.mean(policy["minus_distance"][last])))
+        per_episode["expert_distance_m"].append(-float(np.mean(expert["minus_distance"][last])))
+        for term in ("ranking", "disc", "reward"):
+            per_episode[f"{term}_gain"].append(float(np.mean(expert[term][last]) - np.mean(policy[term][last])))
+        # on the expert's way from where the policy was to the goal: does the reward rise step by step?
+        leg = slice(expert_after, None)
+        per_episode["expert_leg_spearman"].append(spearman(np.array(expert["reward"][leg]),
+                                                           np.array(expert["minus_distance"][leg])))
+    env.close()
+    del env
+    gc.collect()
+    result: dict[str, Any] = {"run": str(run), "cell": f"{run.parent.name}/{run.name}", "episodes": episodes,
+                              "expert_after": expert_after, "per_episode": per_episode}
+    for key, values in per_episode.items():
+        result[f"{key}_mean"] = float(np.mean(values))
+    for term in ("ranking", "disc", "reward"):  # episodes where it is higher at the goal than where the policy stays
+        result[f"{term}_prefers_goal"] = float(np.mean(np.array(per_episode[f"{term}_gain"]) > 0))
+    return result
+
+
+def reward_on_policy(run: Path, episodes: int, noise: float) -> dict:
+    """Reward terms and hand-goal distances along ``episodes`` episodes of the run's final policy."""
+    env, model = run_env(run)
+    rng = np.random.default_rng(0)
+    rows: dict[str, list[list[float]]] = {"ranking": [], "disc": [], "reward": [], "minus_distance": []}
+    for episode in range(episodes):
+        episode_rows = run_episode(env, model, GOAL_SEED + episode, noise, rng)
+        for name, values in episode_rows.items():
             rows[name].append(values)
     env.close()
     del env
@@ -83,12 +145,20 @@ if __name__ == "__main__":
     parser.add_argument("runs", type=Path, nargs="+", help="run folders of `sb3-r2r train` with a goal image")
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.5], help="action noise std per pass")
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_goal_reward_on_policy.json"))
+    parser.add_argument("--expert-after", type=int, metavar="STEP",
+                        help="instead: the policy acts to STEP, then the scripted expert (see above)")
+    parser.add_argument("--out", type=Path, help="default: benchmarks/results/metaworld_goal_reward_on_policy.json, "
+                        "or ..._expert_after.json with --expert-after")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    results = [reward_on_policy(run, args.episodes, noise) for run in args.runs for noise in args.noise]
+    name = "metaworld_goal_reward_on_policy" + ("_expert_after" if args.expert_after is not None else "")
+    args.out = args.out or Path(f"benchmarks/results/{name}.json")
+    results = ([expert_takes_over(run, args.episodes, args.expert_after) for run in args.runs]
+               if args.expert_after is not None else
+               [reward_on_policy(run, args.episodes, noise) for run in args.runs for noise in args.noise])
     for row in results:
-        print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items() if k != "run"}))
+        print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()
+                          if k not in ("run", "per_episode")}))
     tmp = args.out.with_name(f".{args.out.name}.tmp")
     tmp.write_text(json.dumps(results, indent=1) + "\n")
     tmp.replace(args.out)
