@@ -343,6 +343,9 @@ def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_pat
         trunk = run.ranker.input_encoder
         assert (trunk is not None) == (disc_input == "trunk") and run.reward.disc.spec.goal
         run.train()
+        said = ("it reads the ranker's trunk features of the frame and of its goal image" if trunk is not None else
+                "its own CNN reads the frames and their goal images")
+        assert said in capsys.readouterr().out
         callback, model = run.disc_callback, run.model
         assert callback is not None and callback.n_updates >= 2
         stored = callback.reward_inputs.states[:320, 0]  # each frame (or its features) and its goal's

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shlex
 from pathlib import Path
 
@@ -47,7 +48,8 @@ def test_first_hour_commands_give_a_ranker_a_curve_and_an_agent(tmp_path, capsys
     assert (tmp_path / "runs/reach/learning_curve.png").is_file()
     assert (tmp_path / "runs/reach/eval.csv").read_text().count("\n") >= 2
     horizon = (tmp_path / "videos/reach/horizon/train").resolve()
-    assert f"discriminator: 2 expert trajectories from {horizon} (median 151 frames)" in capsys.readouterr().out
+    said = f"discriminator: 2 expert trajectories from {horizon} (median 151 frames); it reads the ranker's trunk "
+    assert re.search(re.escape(said) + r"features \(\d+ values each\)", capsys.readouterr().out)
     result = json.loads((tmp_path / "runs/reach/result.json").read_text())
     assert result["disc_expert"] == str(horizon), \
         "D learns from the episodes run on to the horizon, which record-demos wrote beside the ranker's videos"

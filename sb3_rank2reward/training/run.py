@@ -311,7 +311,7 @@ class TrainingRun:
         config = self.config
         if config.verbose:
             print(f"discriminator: {len(expert)} expert trajectories from {self.disc_expert} "
-                  f"(median {np.median([len(e) for e in expert]):.0f} frames)", flush=True)
+                  f"(median {np.median([len(e) for e in expert]):.0f} frames); {self._disc_input_line()}", flush=True)
         if config.method != "vice":  # vice's positives are the final frames alone
             spec = self.eval_env.spec
             steps = self.episode_steps or (spec.max_episode_steps if spec is not None else None)
@@ -326,6 +326,20 @@ class TrainingRun:
                 resume_from=self.checkpoint / CALLBACK_DIR if self.resuming else None, verbose=config.verbose)
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from None
+
+    def _disc_input_line(self) -> str:
+        """What D reads, for the verbose output: the ranker's trunk features, frames through its own CNN, states."""
+        disc = self.reward.disc
+        assert disc is not None  # called for rewards with D
+        spec, encoder = disc.spec, disc.input_encoder
+        goal = " of the frame and of its goal image" if spec.goal else ""
+        if encoder is not None and encoder.config.kind == "conv_trunk":
+            return f"it reads the ranker's trunk features{goal} ({int(np.prod(spec.shape))} values each)"
+        if encoder is not None:
+            return f"it reads the frozen encoder's features{goal} ({int(np.prod(spec.shape))} values each)"
+        if spec.kind == "image":
+            return "its own CNN reads the frames" + (" and their goal images" if spec.goal else "")
+        return "it reads the states" + (" and their goals" if spec.goal else "")
 
     def _check_reward_input_memory(self) -> None:
         """
