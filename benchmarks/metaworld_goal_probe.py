@@ -105,7 +105,7 @@ if __name__ == "__main__":
             raise SystemExit("error: --fit-disc trains a goal-conditioned D: give a goal-conditioned ranker, no --disc")
         if args.disc_input == "trunk":
             ranker = split_ranker(ranker)
-        disc = Discriminator.like(ranker)
+        disc = Discriminator.like(ranker)  # as train makes it: a head as wide as the (unsplit) ranker's
         sampler, trainer = ExpertSampler(read_expert(args.fit_disc, ranker), disc.spec), DiscriminatorTrainer(disc)
         rng = np.random.default_rng(0)
         for _ in range(args.fit_disc_steps):

@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 
 from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
-from sb3_rank2reward.networks import NetworkConfig, VectorEncoder
+from sb3_rank2reward.networks import UNSPLIT_HIDDEN_SIZES, NetworkConfig, VectorEncoder
 from sb3_rank2reward.ranker import Ranker, mixup
 from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.spaces import InputSpec
@@ -35,10 +35,12 @@ class Discriminator(RewardModel):
         A fresh discriminator with the ranker's input (and its input standardisation, for vectors).
 
         :param ranker: the ranker whose input spec to copy
-        :param hidden_sizes: hidden layers of the head; the ranker's by default
+        :param hidden_sizes: hidden layers of the head; by default the ranker's (for a ranker split at its trunk,
+            those of its head before the split)
         :param seed: seeds the initial weights
         """
-        sizes = ranker.config.hidden_sizes if hidden_sizes is None else tuple(hidden_sizes)
+        default = ranker.config.extra.get(UNSPLIT_HIDDEN_SIZES, ranker.config.hidden_sizes)
+        sizes = tuple(default if hidden_sizes is None else hidden_sizes)
         config = NetworkConfig(ranker.spec, hidden_sizes=sizes, random_shift=ranker.config.random_shift)
         disc = cls._seeded(config, seed)
         disc.frame_preprocessing = ranker.frame_preprocessing

@@ -17,6 +17,9 @@ from sb3_rank2reward.spaces import InputSpec
 # (policy states early in training) cannot blow up the logits.
 FEATURE_CLIP = 10.0
 MIN_STD = 1e-3
+UNSPLIT_HIDDEN_SIZES = "unsplit_hidden_sizes"
+"""Key of ``NetworkConfig.extra`` for a ranker split at its trunk: the head sizes of the ranker before the split,
+which a discriminator beside it takes by default (the split head's first layer is the ranker's projection)."""
 
 
 @dataclass

@@ -21,7 +21,7 @@ import io
 
 import torch
 
-from sb3_rank2reward.networks import ImageEncoder, NetworkConfig
+from sb3_rank2reward.networks import UNSPLIT_HIDDEN_SIZES, ImageEncoder, NetworkConfig
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.video.encoders import EncoderConfig, FrozenEncoder
@@ -68,7 +68,7 @@ def split_ranker(ranker: Ranker, feature_dtype: str = "float16") -> Ranker:
     halves = 2 if goal else 1  # a goal ranker projects its frame's and its goal's features alike
     head_config = NetworkConfig(InputSpec((projection.in_features,), "vector", goal=goal),
                                 hidden_sizes=(halves * projection.out_features, *config.hidden_sizes),
-                                feature_clip=None)
+                                feature_clip=None, extra={UNSPLIT_HIDDEN_SIZES: list(config.hidden_sizes)})
     split = Ranker(head_config, loss=ranker.loss, frame_preprocessing=ranker.frame_preprocessing)
     # the head is [projection (of each half), ReLU, *the ranker's head]: the same layers in the same order
     head = split.net.head

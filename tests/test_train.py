@@ -268,11 +268,11 @@ def test_a_run_started_before_a_setting_existed_resumes_with_its_default(state_r
     args[args.index("--steps") + 1] = "120"
     assert main(args) == 0
     config = json.loads((out / "config.json").read_text())
-    del config["disc_input"]  # as written by a version without the setting
+    del config["disc_policy_window"]  # as written by a version without the setting
     (out / "config.json").write_text(json.dumps(config))
     args[args.index("--steps") + 1] = "240"
     assert main([*args, "--resume"]) == 0
-    assert main([*args, "--resume", "--disc-input", "frames"]) == 2, "a non-default value is still a change"
+    assert main([*args, "--resume", "--disc-policy-window", "64"]) == 2, "a non-default value is still a change"
 
 
 def test_disc_logit_floor_and_window_reach_every_part_of_the_run(state_ranker, tmp_path):

@@ -47,7 +47,7 @@ def test_split_ranker_scores_what_the_image_ranker_scores(tmp_path):
     np.testing.assert_array_equal(loaded.score(features16).numpy(), half.score(features16).numpy())
 
 
-def test_a_goal_conditioned_ranker_splits_into_a_head_on_both_feature_vectors():
+def test_a_goal_conditioned_ranker_splits_into_a_head_on_both_feature_vectors(tmp_path):
     frames = ramp_images(n=4, length=12, size=20)
     goals = [np.full_like(t[-1], 40 * i) for i, t in enumerate(frames)]  # a goal image per video, not its end
     ranker, _ = fit_ranker(frames, goal="last-frame", n_steps=150, hidden_sizes=(16, 16), progress_bar=False)
@@ -62,7 +62,16 @@ def test_a_goal_conditioned_ranker_splits_into_a_head_on_both_feature_vectors():
     swapped = features[:, ::-1].copy()
     assert not np.allclose(split.score(swapped).numpy(), split.score(features).numpy(), atol=1e-3), \
         "frame and goal are told apart"
+    half = split_ranker(ranker)  # float16 features, saved and loaded with its trunk
+    half.save(tmp_path / "split")
+    loaded = Ranker.load(tmp_path / "split")
+    features16 = features.astype(np.float16)
+    assert loaded.spec == half.spec and loaded.net.config.feature_clip is None
+    np.testing.assert_array_equal(loaded.score(features16).numpy(), half.score(features16).numpy())
+    np.testing.assert_allclose(half.score(features16).numpy(), ranker.score(pairs).numpy(), atol=2e-2)
     # a discriminator beside it reads the two feature vectors, and its expert states are features too
+    assert Discriminator.like(split).config.hidden_sizes == (16, 16), "by default as wide as the ranker's own head"
+    assert Discriminator.like(loaded).config.hidden_sizes == (16, 16), "also for a split ranker saved and loaded"
     disc = Discriminator.like(split, hidden_sizes=(16,))
     assert disc.spec.goal and disc.input_encoder is trunk and disc.net.head[0].in_features == 2 * features.shape[2]
     assert disc.probability(features).shape == (len(pairs),)
@@ -162,8 +171,9 @@ def test_frames_option_keeps_a_cnn_discriminator(camera_ranker, tmp_path):
         TrainConfig(env="Pendulum-v1", ranker=str(camera_ranker), out=str(tmp_path / "r2"), disc_input="pixels")
 
 
-def test_a_checkpoint_whose_discriminator_takes_other_inputs_is_refused_on_resume(camera_ranker, tmp_path):
-    """A run directory written by a version whose D read frames where this one's reads trunk features."""
+def test_resuming_with_other_discriminator_inputs_is_refused_unless_they_are_the_checkpoint_s(camera_ranker, tmp_path):
+    """Also a run directory written by a version whose D read frames where this one's reads trunk features (it
+    recorded disc_input "trunk"): resumed with --disc-input frames, it goes on with its own D."""
     out = tmp_path / "run"
     base = dict(env="Pendulum-v1", ranker=str(camera_ranker), out=str(out), learning_starts=20, eval_freq=1000,
                 eval_episodes=1, max_episode_steps=30, disc_train_freq=20, disc_gradient_steps=1, checkpoint_freq=40,
@@ -175,8 +185,18 @@ def test_a_checkpoint_whose_discriminator_takes_other_inputs_is_refused_on_resum
         run.close()
     config_file = out / "config.json"
     config_file.write_text(config_file.read_text().replace('"disc_input": "frames"', '"disc_input": "trunk"'))
-    with pytest.raises(ValueError, match=r"checkpoint's discriminator takes .*kind='image'.* start it again"):
+    with pytest.raises(ValueError, match=r"checkpoint's discriminator takes .*kind='image'.*--disc-input frames"):
         TrainingRun(TrainConfig(**{**base, "steps": 80}), resume=True)
+    saved = Discriminator.load(out / "checkpoint" / "disc")
+    run = TrainingRun(TrainConfig(**{**base, "steps": 80, "disc_input": "frames"}), resume=True)
+    try:
+        assert run.resuming and run.reward.disc.spec == saved.spec
+        for name, weight in saved.state_dict().items():
+            np.testing.assert_array_equal(run.reward.disc.state_dict()[name].numpy(), weight.numpy())
+        run.train()
+    finally:
+        run.close()
+    assert '"disc_input": "frames"' in config_file.read_text(), "the config says what the run reads now"
 
 
 def test_metaworld_renders_without_reflections():

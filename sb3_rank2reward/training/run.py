@@ -49,7 +49,8 @@ CHECKPOINT_DIR = "checkpoint"
 FINAL_DIR = "final"
 EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never overlap with training ones
 # settings that may change between an interrupted run and its resumption
-RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out"}  # out: the folder may move
+# out: the folder may move; disc_input: a checkpoint's D of other inputs is refused on loading (_load_model)
+RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "disc_input"}
 
 
 def _learner_class(algo: str, overlap: bool = False) -> type[BaseAlgorithm]:
@@ -137,8 +138,6 @@ class TrainingRun:
         new_run = self._check_run_dir(resume)
         torch.manual_seed(config.seed)
         self.ranker = Ranker.load(config.ranker) if config.ranker else None
-        # D's head: as wide as the ranker's (before a split adds the projection to the ranker's head)
-        self.disc_hidden = None if self.ranker is None else self.ranker.config.hidden_sizes
         if self.ranker is not None and config.disc_input == "trunk" and can_split(self.ranker):
             self.ranker = split_ranker(self.ranker)
         self.recording = _recording(config)
@@ -248,7 +247,7 @@ class TrainingRun:
         if config.method == "env":
             return LearnedReward(None, None, method="env")
         assert self.ranker is not None  # TrainConfig requires --ranker for every method but env
-        disc = (Discriminator.like(self.ranker, hidden_sizes=self.disc_hidden, seed=config.seed)
+        disc = (Discriminator.like(self.ranker, seed=config.seed)
                 if config.method != "ranking_only" else None)
         return LearnedReward(self.ranker, disc, method=config.method, alpha=config.alpha,
                              disc_logit_floor=config.disc_logit_floor)
@@ -277,6 +276,14 @@ class TrainingRun:
         return _learner_class(self.config.algo, self.config.overlap)("MlpPolicy", self.env, **self._algo_kwargs())
 
     def _load_model(self) -> BaseAlgorithm:
+        saved_disc = None
+        if self.reward.disc is not None:  # checked before the (large) replay buffer is read
+            saved_disc = Discriminator.load(self.checkpoint / DISC_DIR)
+            if saved_disc.spec != self.reward.disc.spec:
+                was = "frames" if saved_disc.spec.kind == "image" else "trunk"
+                raise ValueError(f"{self.checkpoint / DISC_DIR}: the checkpoint's discriminator takes "
+                                 f"{saved_disc.spec}, this run's would take {self.reward.disc.spec}: resume with the "
+                                 f"inputs it was trained on (--disc-input {was}), or start again in a new --out")
         cls = _learner_class(self.config.algo, self.config.overlap)
         kwargs: dict[str, Any] = {"tensorboard_log": str(self.out / "tb")}
         with reading_checkpoint_file(self.checkpoint / MODEL_FILE):
@@ -286,13 +293,8 @@ class TrainingRun:
                 raise FileNotFoundError(f"{self.checkpoint / BUFFER_FILE} is missing: the checkpoint is incomplete")
             with reading_checkpoint_file(self.checkpoint / BUFFER_FILE):
                 model.load_replay_buffer(self.checkpoint / BUFFER_FILE)
-        if self.reward.disc is not None:
-            saved = Discriminator.load(self.checkpoint / DISC_DIR)
-            if saved.spec != self.reward.disc.spec:  # e.g. a run whose D had a CNN of its own, now split
-                raise ValueError(f"{self.checkpoint / DISC_DIR}: the checkpoint's discriminator takes {saved.spec}, "
-                                 f"this run's takes {self.reward.disc.spec}: the run was made by another version "
-                                 "of sb3-rank2reward; start it again in a new --out")
-            self.reward.disc.load_state_dict(saved.state_dict())
+        if self.reward.disc is not None and saved_disc is not None:
+            self.reward.disc.load_state_dict(saved_disc.state_dict())
         return model
 
     def _read_disc_expert(self) -> tuple[list[np.ndarray] | None, Path | None]:
