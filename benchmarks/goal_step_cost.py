@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 from docs_block import write_docs_block
-from step_cost import _train_disc_only, config, relabel_seconds, throughput, timed
+from step_cost import _train_disc_only, add_run_options, config, relabel_seconds, throughput, timed
 
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.training.run import TrainingRun
@@ -76,10 +76,8 @@ def markdown(result: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument("--ranker", type=Path, required=True, help="a goal-conditioned reach-v3 ranker (84x84 corner2)")
-    parser.add_argument("--expert", type=Path, required=True, help="D's expert videos (e.g. recorded to the horizon)")
-    parser.add_argument("--steps", type=int, default=3000)
-    parser.add_argument("--learning-starts", type=int, default=500)
+    add_run_options(parser, "a goal-conditioned reach-v3 ranker (84x84 corner2)",
+                    "D's expert videos (e.g. recorded to the horizon)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/goal_step_cost.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)

@@ -60,6 +60,14 @@ STEP_COST_HEADING = "## Cost of a camera-reward step"
 MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"
 
 
+def add_run_options(parser: argparse.ArgumentParser, ranker_help: str, expert_help: str) -> None:
+    """The options of the runs measured (:func:`config`): ranker, D's expert videos, steps, random steps."""
+    parser.add_argument("--ranker", type=Path, required=True, help=ranker_help)
+    parser.add_argument("--expert", type=Path, required=True, help=expert_help)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--learning-starts", type=int, default=500)
+
+
 def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "trunk", overlap: bool = False
            ) -> TrainConfig:
     return TrainConfig(env=TASK, out=out, ranker=None if method == "env" else str(args.ranker),
@@ -267,10 +275,7 @@ def markdown(result: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument("--ranker", type=Path, required=True, help="a reach-v3 ranker fitted on 84x84 corner2 videos")
-    parser.add_argument("--expert", type=Path, required=True, help="its training videos")
-    parser.add_argument("--steps", type=int, default=3000)
-    parser.add_argument("--learning-starts", type=int, default=500)
+    add_run_options(parser, "a reach-v3 ranker fitted on 84x84 corner2 videos", "its training videos")
     parser.add_argument("--relabel-sizes", type=int, nargs="+", default=[10_000, 100_000, 300_000, 1_000_000])
     parser.add_argument("--frames-relabel-sizes", type=int, nargs="+", default=[10_000, 100_000])
     parser.add_argument("--concurrent", type=int, default=0, help="also run this many trunk runs at once")
