@@ -39,13 +39,13 @@ def frozen_config(run: Path, out: Path, steps: int) -> TrainConfig:
     return replace(TrainConfig(**saved), out=str(out), steps=steps, disc_learning_starts=NEVER, disc_input=disc_input)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("run", type=Path, help="a finished run of `sb3-r2r train` (its config.json and final/disc)")
     parser.add_argument("--steps", type=int, default=30_000)
     parser.add_argument("--out", type=Path, required=True, help="the new run's folder (resumed if it exists)")
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld_frozen_reward"))
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     config = frozen_config(args.run, args.out, args.steps)
     run = TrainingRun(config, resume=True)

@@ -405,3 +405,29 @@ def test_reward_inputs_that_would_not_fit_in_memory_are_refused_before_the_run_s
     # the same budget holds the buffer of a shorter run: it starts
     assert main([*argv[:5], "--steps", "200", *argv[7:], "--learning-starts", "50", "--eval-freq", "100",
                  "--eval-episodes", "1", "--max-episode-steps", "50", "--verbose", "0"]) == 0
+
+
+def test_frozen_reward_script_trains_anew_on_the_run_s_final_disc_never_updated(state_ranker, tmp_path):
+    """benchmarks/metaworld_frozen_reward.py: a new agent on a finished run's final D, which stays as it was."""
+    import importlib
+    import sys
+    from pathlib import Path
+
+    source, frozen, results = tmp_path / "run", tmp_path / "frozen", tmp_path / "results"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", "rank2reward",
+                 "--out", str(source), *TINY]) == 0
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        script = importlib.import_module("metaworld_frozen_reward")
+    finally:
+        sys.path.pop(0)
+    script.main([str(source), "--steps", "240", "--out", str(frozen), "--results", str(results)])
+    final = Discriminator.load(source / "final" / "disc").state_dict()
+    kept = Discriminator.load(frozen / "final" / "disc").state_dict()
+    assert final.keys() == kept.keys() and all(torch.equal(final[k], kept[k]) for k in final)
+    callback = json.loads((frozen / "checkpoint" / "callback" / "callback.json").read_text())
+    assert callback["n_updates"] == 0, "D is never retrained"
+    assert [int(float(r["timesteps"])) for r in read_rows(frozen)] == [120, 240]
+    result = json.loads((results / "frozen" / "result.json").read_text())
+    assert result["frozen_from"] == str(source) and result["config"]["disc_learning_starts"] == script.NEVER
+    assert (results / "frozen" / "eval.csv").read_text() == (frozen / "eval.csv").read_text()
