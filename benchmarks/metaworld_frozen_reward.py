@@ -30,10 +30,9 @@ from sb3_rank2reward.training.run import TrainingRun
 NEVER = 10**9  # D's learning_starts: no update within any run
 
 
-def frozen_config(run: Path, out: Path, steps: int) -> TrainConfig:
-    """The run's settings, with D never updated, for ``steps`` steps into ``out``."""
+def frozen_config(run: Path, disc: Discriminator, out: Path, steps: int) -> TrainConfig:
+    """The run's settings, with its final ``disc`` never updated, for ``steps`` steps into ``out``."""
     saved = json.loads((run / "config.json").read_text())
-    disc = Discriminator.load(run / "final" / "disc")
     # a run of an earlier version may have recorded disc_input "trunk" for a D of its own CNN: take the D's own
     disc_input = "frames" if disc.spec.kind == "image" else "trunk"
     return replace(TrainConfig(**saved), out=str(out), steps=steps, disc_learning_starts=NEVER, disc_input=disc_input)
@@ -47,20 +46,23 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld_frozen_reward"))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    config = frozen_config(args.run, args.out, args.steps)
+    final_disc = Discriminator.load(args.run / "final" / "disc")
+    config = frozen_config(args.run, final_disc, args.out, args.steps)
     run = TrainingRun(config, resume=True)
     try:
         if not run.resuming:  # the run's final D; a resumed run has it from its own checkpoint already
             assert run.reward.disc is not None  # a method with D
-            run.reward.disc.load_state_dict(Discriminator.load(args.run / "final" / "disc").state_dict())
+            run.reward.disc.load_state_dict(final_disc.state_dict())
         result = run.train()
     finally:
         run.close()
     kept = args.results / args.out.name
     kept.mkdir(parents=True, exist_ok=True)
     shutil.copy(args.out / "eval.csv", kept / "eval.csv")
-    (kept / "result.json").write_text(json.dumps({"frozen_from": str(args.run), "config": asdict(config),
-                                                  **{k: v for k, v in result.items() if k != "config"}}, indent=1))
+    tmp = kept / "result.json.tmp"  # a stopped script leaves no half-written result
+    tmp.write_text(json.dumps({"frozen_from": str(args.run), "config": asdict(config),
+                               **{k: v for k, v in result.items() if k != "config"}}, indent=1))
+    tmp.replace(kept / "result.json")
     print(json.dumps({k: v for k, v in result.items() if not isinstance(v, dict)}))
 
 

@@ -1,8 +1,11 @@
 """``sb3-r2r train``: every method and learner, evaluation, checkpoints and resumption (Pendulum, tiny budgets)."""
 
 import csv
+import importlib
 import json
+import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -409,10 +412,6 @@ def test_reward_inputs_that_would_not_fit_in_memory_are_refused_before_the_run_s
 
 def test_frozen_reward_script_trains_anew_on_the_run_s_final_disc_never_updated(state_ranker, tmp_path):
     """benchmarks/metaworld_frozen_reward.py: a new agent on a finished run's final D, which stays as it was."""
-    import importlib
-    import sys
-    from pathlib import Path
-
     source, frozen, results = tmp_path / "run", tmp_path / "frozen", tmp_path / "results"
     assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", "rank2reward",
                  "--out", str(source), *TINY]) == 0
