@@ -27,6 +27,11 @@ grid() {  # metaworld_grid.py from the lanes' copy, on this repository's results
     --root "$ROOT" --results "$RESULTS" --steps "$STEPS" "$@"
 }
 
+grid_here() {  # metaworld_grid.py of this work tree: the report is made by the code being worked on
+  PYTHONPATH="$REPO:$REPO/benchmarks" "$PYTHON" "$REPO/benchmarks/metaworld_grid.py" \
+    --root "$ROOT" --results "$RESULTS" --steps "$STEPS" "$@"
+}
+
 commit_finished() {  # every finished cell (its result.json landed) in a commit of its own
   git -C "$REPO" ls-files --others --exclude-standard -- "$RESULTS/steps$STEPS" | { grep '/result.json$' || true; } |
     while read -r result; do
@@ -77,7 +82,7 @@ case "${1:-}" in
   commit) commit_finished ;;
   report)  # the 65k table, figures and docs block from the committed cells: the grid's methods and variants
     cd "$REPO"
-    grid --report --tasks button-press-v3 drawer-open-v3 reach-v3 push-v3 door-open-v3 door-close-v3 hammer-v3 --methods \
+    grid_here --report --tasks button-press-v3 drawer-open-v3 reach-v3 push-v3 door-open-v3 door-close-v3 hammer-v3 --methods \
       rank2reward rank2reward+alpha0.1 rank2reward+alpha0.3 rank2reward+mixup rank2reward+floor-2 \
       rank2reward+horizon rank2reward+horizon+window5000 rank2reward+horizon+dfreq5000 rank2reward+demos100+horizon \
       rank2reward+fixed+noise+horizon rank2reward+fixed+noise+horizon+window5000 \

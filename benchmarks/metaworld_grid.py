@@ -194,6 +194,19 @@ def cell_name(steps: int, task: str, method: str, seed: int) -> Path:
     return Path(f"steps{steps}") / task / method / f"seed{seed}"
 
 
+def kept_cell(results: Path, steps: int, task: str, method: str, seed: int) -> Path:
+    """
+    Where a cell's kept files are: its own folder, or for the env oracle on the calibration task its calibration
+    run where that has reached ``steps`` (the same command with a larger ``--steps``, which changes nothing up to
+    ``steps``: SAC's learning rate is constant and no run fills its buffer), so that it is not run twice.
+    """
+    kept = results / cell_name(steps, task, method, seed)
+    calibration = results / "calibration" / task / method / f"seed{seed}"
+    if (task, method) == (CALIBRATION_TASK, "env") and not finished(kept, steps) and finished(calibration, steps):
+        return calibration
+    return kept
+
+
 def finished(run: Path, steps: int) -> bool:
     result = run / "result.json"
     return result.is_file() and json.loads(result.read_text())["final"]["timesteps"] >= steps
@@ -272,7 +285,7 @@ def extend_run(shorter: Path, run: Path) -> None:
 def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> None:
     name = cell_name(args.steps, task, method, seed)
     run, kept = args.root / "metaworld" / name, args.results / name
-    if finished(kept, args.steps):
+    if finished(kept_cell(args.results, args.steps, task, method, seed), args.steps):
         return
     if args.extend_from:
         extend_run(args.root / "metaworld" / cell_name(args.extend_from, task, method, seed), run)
@@ -315,7 +328,7 @@ def read_cells(results: Path, steps: int, tasks: list[str], methods: list[str], 
     cells = {}
     for task in tasks:
         for method in methods:
-            runs = [results / cell_name(steps, task, method, s) for s in seeds]
+            runs = [kept_cell(results, steps, task, method, s) for s in seeds]
             cells[(task, method)] = [read_eval_csv(run / "eval.csv") for run in runs if finished(run, steps)]
     return cells
 
@@ -567,7 +580,7 @@ def next_queued(path: Path, tried: set, args: argparse.Namespace) -> tuple[str, 
     """
     index, count = args.shard
     for cell in read_queue(path)[index::count]:
-        if cell not in tried and not finished(args.results / cell_name(args.steps, *cell), args.steps):
+        if cell not in tried and not finished(kept_cell(args.results, args.steps, *cell), args.steps):
             return cell
     return None
 

@@ -164,3 +164,29 @@ def test_a_method_s_variants_are_sorted_into_what_they_change(grid):
         "rank2reward", ["--disc-policy-window", "5000", "--disc-input", "frames"], (), ("horizon",), ("goal",))
     assert grid.split_method("rank2reward+goal+horizon+trunk")[1] == ["--disc-input", "trunk"]
     assert grid.split_method("gail+fixed+noise") == ("gail", ["--fixed-variation", "0"], ("fixed", "noise"), (), ())
+
+
+def _kept_run(folder: Path, steps: int) -> None:
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text(f'{{"final": {{"timesteps": {steps}}}}}')
+    rows = [f"{t},0.0,{t / steps:.2f},{t}" for t in range(5000, steps + 1, 5000)]
+    (folder / "eval.csv").write_text("timesteps,success_final,success_any,true_return\n" + "\n".join(rows) + "\n")
+
+
+def test_the_env_oracle_on_the_calibration_task_is_its_calibration_run_up_to_the_budget(grid, tmp_path):
+    results = tmp_path / "results"
+    _kept_run(results / "calibration" / "reach-v3" / "env" / "seed0", 20000)
+    assert grid.kept_cell(results, 15000, "reach-v3", "env", 0) == results / "calibration/reach-v3/env/seed0"
+    # a calibration shorter than the budget, another seed, method or task: the grid's own cell
+    assert grid.kept_cell(results, 25000, "reach-v3", "env", 0) == results / "steps25000/reach-v3/env/seed0"
+    assert grid.kept_cell(results, 15000, "reach-v3", "env", 1) == results / "steps15000/reach-v3/env/seed1"
+    assert grid.kept_cell(results, 15000, "reach-v3", "gail", 0) == results / "steps15000/reach-v3/gail/seed0"
+    args = grid.argparse.Namespace(results=results, steps=15000, shard=(0, 1))
+    queue = tmp_path / "queue.txt"
+    queue.write_text("reach-v3 env 0\nreach-v3 env 1\n")
+    assert grid.next_queued(queue, set(), args) == ("reach-v3", "env", 1)  # seed 0 is not run again
+    (curve,) = grid.read_cells(results, 15000, ["reach-v3"], ["env"], [0, 1])[("reach-v3", "env")]
+    assert [row["timesteps"] for row in grid.at_budget(curve, 15000)] == [5000, 10000, 15000]
+    # a grid cell of its own, once finished, is the one reported
+    _kept_run(results / "steps15000" / "reach-v3" / "env" / "seed0", 15000)
+    assert grid.kept_cell(results, 15000, "reach-v3", "env", 0) == results / "steps15000/reach-v3/env/seed0"
