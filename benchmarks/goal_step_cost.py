@@ -43,7 +43,7 @@ def update_cost(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
             assert callback is not None  # rank2reward trains D
             run.model.learn(2100, callback=callback)  # past learning_starts and D's first update
             assert callback.reward_inputs is not None
-            per_transition = callback.reward_inputs.states[0, 0].nbytes
+            per_transition = callback.reward_inputs.transition_bytes
             update_s = timed(lambda: _train_disc_only(callback), 3)
         finally:
             run.close()

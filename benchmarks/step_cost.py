@@ -52,6 +52,7 @@ from sb3_rank2reward import DiscriminatorCallback, Rank2RewardWrapper
 from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, relabel
 from sb3_rank2reward.envs.metaworld import UprightRender
 from sb3_rank2reward.reward_input import CameraFrames
+from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.run import TrainingRun
 
@@ -184,6 +185,23 @@ def _train_disc_only(callback: DiscriminatorCallback) -> None:
                               callback._sample_policy_states())
 
 
+def synthetic_inputs(buffer: ReplayBuffer, spec: InputSpec, dtype: np.dtype, rng: np.random.Generator,
+                     episode_steps: int = 150) -> RewardInputBuffer:
+    """Random reward inputs of the real shape in every slot of ``buffer`` (one env); a goal per episode."""
+    side = RewardInputBuffer(buffer, spec, dtype=dtype)
+    n = buffer.buffer_size
+    rows = max(1, min(n, 10_000, 2**30 // (8 * int(np.prod(spec.shape)))))  # at most 1 GiB of float64
+    chunk = rng.random((rows, *spec.shape)) * (255 if spec.kind == "image" else 1)
+    for i in range(0, n, len(chunk)):
+        side.states[i : i + len(chunk), 0] = chunk[: n - i].astype(dtype)
+    if spec.goal:
+        goals = (rng.random((-(-n // episode_steps), *spec.shape)) * (255 if spec.kind == "image" else 1))
+        ids = (np.arange(n) // episode_steps)[:, None]
+        side.load_arrays({"reward_inputs": side.states, "reward_goal_ids": ids, "reward_goals": goals.astype(dtype)},
+                         where="synthetic inputs")
+    return side
+
+
 def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int]) -> dict[str, float]:
     """Seconds of one full relabel of buffers of ``sizes`` transitions (synthetic inputs of the real shape)."""
     with tempfile.TemporaryDirectory() as out:
@@ -200,11 +218,7 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int])
     for n in sizes:
         buffer = ReplayBuffer(n, obs_space, action_space, n_envs=1)
         buffer.pos, buffer.full = 0, True
-        side = RewardInputBuffer(buffer, spec, dtype=dtype)
-        rows = max(1, min(n, 10_000, 2**30 // (8 * int(np.prod(spec.input_shape)))))  # at most 1 GiB of float64
-        chunk = rng.random((rows, *spec.input_shape)) * (255 if spec.kind == "image" else 1)
-        for i in range(0, n, len(chunk)):
-            side.states[i : i + len(chunk), 0] = chunk[: n - i].astype(dtype)
+        side = synthetic_inputs(buffer, spec, dtype, rng)
         ranking = RankingCache(buffer)
         ranking.known[:] = True  # as in RL: the ranker's terms are recorded when each transition is collected
         start = time.perf_counter()

@@ -330,7 +330,7 @@ class DiscriminatorCallback(BaseCallback):
         torch.save(self.trainer.optimizer.state_dict(), folder / "disc_optimizer.pt")
         arrays: dict[str, Any] = {}  # Any: np.savez's stubs type **kwds so that no array may be named allow_pickle
         if self.reward_inputs is not None:
-            arrays["reward_inputs"] = self.reward_inputs.states
+            arrays.update(self.reward_inputs.arrays())
         if self.ranking is not None:
             arrays["ranking_terms"], arrays["ranking_known"] = self.ranking.terms, self.ranking.known
         if self.recent:
@@ -355,16 +355,19 @@ class DiscriminatorCallback(BaseCallback):
         if kept and self.off_policy and self.reward_inputs is None:  # kept by _check_stored_observations
             self.reward_inputs = self._reward_input_buffer(self.reward_fn)
         targets: tuple[tuple[str, np.ndarray | None], ...] = (
-            ("reward_inputs", None if self.reward_inputs is None else self.reward_inputs.states),
             ("ranking_terms", None if self.ranking is None else self.ranking.terms),
             ("ranking_known", None if self.ranking is None else self.ranking.known))
         with reading_checkpoint_file(folder / "callback_arrays.npz"), \
                 np.load(folder / "callback_arrays.npz", allow_pickle=False) as file:
-            # checkpoints of version 0.1.0 name the reward inputs side_states
-            names = {"reward_inputs": "side_states" if "reward_inputs" not in file and "side_states" in file
-                     else "reward_inputs", "ranking_terms": "ranking_terms", "ranking_known": "ranking_known"}
-            arrays = {name: file[names[name]] for name, target in targets if target is not None}
+            arrays = {name: file[name] for name, target in targets if target is not None}
+            inputs = {}
+            if self.reward_inputs is not None:
+                # checkpoints of version 0.1.0 name the reward inputs side_states
+                inputs = {"reward_inputs": file["reward_inputs" if "reward_inputs" in file else "side_states"],
+                          **{name: file[name] for name in ("reward_goal_ids", "reward_goals") if name in file}}
             recent = file.get("recent")
+        if self.reward_inputs is not None:
+            self.reward_inputs.load_arrays(inputs, where=str(folder))
         for name, target in targets:
             if target is not None:
                 if arrays[name].shape != target.shape:

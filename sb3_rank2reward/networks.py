@@ -203,6 +203,35 @@ class ScoreNetwork(nn.Module):
             raise ValueError("only networks of vector states standardise their inputs")
         self.encoder.set_statistics(states)
 
+    def goal_part(self, goals: torch.Tensor) -> torch.Tensor:
+        """
+        Goal-conditioned: the goals' share of the head's first layer, its bias included, shape ``(k, hidden)``.
+        The first layer is linear in the concatenated features, so a goal shared by many states is encoded and
+        projected once (:meth:`forward_with_goal_part`).
+
+        :param goals: a batch of goals, shape ``(k, *spec.shape)``
+        """
+        first, d = self._first_layer()
+        return torch.addmm(first.bias, self.encoder(goals), first.weight[:, d:].T)
+
+    def forward_with_goal_part(self, states: torch.Tensor, goal_part: torch.Tensor) -> torch.Tensor:
+        """
+        Logits of states with the goals whose :meth:`goal_part` is given, row for row: what :meth:`forward` gives
+        the states and goals stacked, to float rounding.
+
+        :param states: a batch of states, shape ``(n, *spec.shape)``
+        :param goal_part: each state's goal part, shape ``(n, hidden)``
+        :return: logits of shape ``(n,)``
+        """
+        first, d = self._first_layer()
+        return self.head[1:](torch.addmm(goal_part, self.encoder(states), first.weight[:, :d].T)).squeeze(-1)
+
+    def _first_layer(self) -> tuple[nn.Linear, int]:
+        first = self.head[0]
+        if not (self.goal and isinstance(first, nn.Linear)):
+            raise ValueError("only goal-conditioned networks have a goal part")
+        return first, first.in_features // 2
+
     def head_input(self, states: torch.Tensor) -> torch.Tensor:
         """The features the head sees, e.g. for mixup in feature space."""
         if not self.goal:

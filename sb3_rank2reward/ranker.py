@@ -51,7 +51,12 @@ class Ranker(RewardModel):
         self.register_buffer("offset", torch.zeros(()))
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
-        return self.net(states) - self.offset
+        return self.net(states) - self.logit_offset
+
+    @property
+    def logit_offset(self) -> torch.Tensor:
+        """The Bradley-Terry anchor taken off the network's output."""
+        return self.offset
 
     @torch.inference_mode()
     def progress(self, states: np.ndarray | torch.Tensor) -> np.ndarray:

@@ -189,10 +189,44 @@ class LearnedReward:
         states = model.to_tensor(next_states, what=what, check=check)
         if ranking is None:
             ranking = self.ranking_term(states, check=False)  # checked (or not, as asked) just above
-        disc = self.disc_term(states, check=False)
+        return self._terms(ranking, self.disc_term(states, check=False))
+
+    def terms_with_goals(self, states: np.ndarray, goals: np.ndarray, goal_index: np.ndarray,
+                         ranking: np.ndarray | None = None) -> RewardTerms:
+        """
+        Reward of goal-conditioned next states whose goals are shared: what :meth:`__call__` gives the states
+        stacked with ``goals[goal_index]``, to float rounding, each goal encoded once. For inputs validated
+        before (a replay buffer's).
+
+        :param states: the states, shape ``(n, *spec.shape)``
+        :param goals: the goals, shape ``(k, *spec.shape)``
+        :param goal_index: each state's goal, shape ``(n,)``
+        :param ranking: the ranking terms of these states if known already
+        """
+        if ranking is None:
+            ranking = (np.zeros(len(states), dtype=np.float32) if self.ranker is None else
+                       self._ranking(self.ranker.score_with_goals(states, goals, goal_index)))
+        disc = (np.zeros(len(states), dtype=np.float32) if self.disc is None else
+                self._disc(self.disc.score_with_goals(states, goals, goal_index)))
+        return self._terms(ranking, disc)
+
+    def _terms(self, ranking: np.ndarray, disc: np.ndarray) -> RewardTerms:
         # for the baselines exactly one of the two terms is non-zero
         weight = np.float32(self.alpha) if self.method == "rank2reward" else np.float32(1.0)
         return RewardTerms(reward=(ranking + weight * disc).astype(np.float32), ranking_term=ranking, disc_term=disc)
+
+    @staticmethod
+    def _ranking(logit: torch.Tensor) -> np.ndarray:
+        return F.logsigmoid(logit.clamp(-LOGIT_CLIP, LOGIT_CLIP)).numpy()
+
+    def _disc(self, logit: torch.Tensor) -> np.ndarray:
+        low = -LOGIT_CLIP if self.disc_logit_floor is None else self.disc_logit_floor
+        logit = logit.clamp(low, LOGIT_CLIP)
+        if self.method == "gail":
+            return torch.sigmoid(logit).numpy()
+        if self.method == "vice":
+            return F.logsigmoid(logit).numpy()
+        return logit.numpy()
 
     def ranking_term(self, states: np.ndarray | torch.Tensor, check: bool = True) -> np.ndarray:
         """
@@ -203,7 +237,7 @@ class LearnedReward:
         """
         if self.ranker is None:
             return np.zeros(len(states), dtype=np.float32)
-        return F.logsigmoid(self.ranker.score(states, check=check).clamp(-LOGIT_CLIP, LOGIT_CLIP)).numpy()
+        return self._ranking(self.ranker.score(states, check=check))
 
     def disc_term(self, states: np.ndarray | torch.Tensor, check: bool = True) -> np.ndarray:
         """
@@ -214,10 +248,4 @@ class LearnedReward:
         """
         if self.disc is None:
             return np.zeros(len(states), dtype=np.float32)
-        low = -LOGIT_CLIP if self.disc_logit_floor is None else self.disc_logit_floor
-        logit = self.disc.score(states, check=check).clamp(low, LOGIT_CLIP)
-        if self.method == "gail":
-            return torch.sigmoid(logit).numpy()
-        if self.method == "vice":
-            return F.logsigmoid(logit).numpy()
-        return logit.numpy()
+        return self._disc(self.disc.score(states, check=check))

@@ -116,6 +116,38 @@ class RewardModel(nn.Module):
         finally:
             self.train(was_training)
 
+    @torch.inference_mode()
+    def score_with_goals(self, states: np.ndarray, goals: np.ndarray, goal_index: np.ndarray) -> torch.Tensor:
+        """
+        Logits of states each with one of a few goals: what :meth:`score` gives ``(states[i], goals[goal_index[i]])``
+        stacked, to float rounding, with each goal encoded once. For inputs validated before (a replay buffer's).
+
+        :param states: array of shape ``(n, *spec.shape)``
+        :param goals: array of shape ``(k, *spec.shape)``
+        :param goal_index: each state's goal, integers in ``[0, k)``, shape ``(n,)``
+        :return: float32 tensor of shape ``(n,)``
+        """
+        states_t, goals_t = self.to_tensor(states, check=False), self.to_tensor(goals, check=False)
+        if len(states_t) == 0:
+            return torch.zeros(0)
+        was_training = self.training
+        self.eval()
+        chunk = SCORE_CHUNK[self.spec.kind]
+        if self.spec.kind == "vector":
+            chunk = max(256, min(chunk, VALUES_PER_CHUNK // max(1, int(np.prod(self.spec.shape)))))
+        try:
+            parts = torch.cat([self.net.goal_part(goals_t[i : i + chunk]) for i in range(0, len(goals_t), chunk)])
+            index = torch.from_numpy(np.asarray(goal_index, dtype=np.int64))
+            return torch.cat([self.net.forward_with_goal_part(states_t[i : i + chunk], parts[index[i : i + chunk]])
+                              for i in range(0, len(states_t), chunk)]) - self.logit_offset
+        finally:
+            self.train(was_training)
+
+    @property
+    def logit_offset(self) -> torch.Tensor | float:
+        """What :meth:`forward` takes off the network's output (0; a ranker's Bradley-Terry anchor)."""
+        return 0.0
+
     def extra_config(self) -> dict[str, Any]:
         """Settings beyond the architecture that are saved (JSON-serialisable)."""
         encoder = None if self.input_encoder is None else self.input_encoder.config.to_json()

@@ -81,7 +81,9 @@ def test_goal_conditioned_rank2reward_stays_fresh(pendulum_demos):
         Rank2RewardVecWrapper(make_vec_env("Pendulum-v1"), ranker, disc)
     model, callback = learn_with_goals(trajs, ranker, disc, 300, buffer_size=100, goal=upright)
     assert callback.reward_inputs is not None and callback.n_updates >= 3
-    np.testing.assert_array_equal(callback.reward_inputs.states[5, 0, 1], upright), "the goal is stored with each state"
+    stored = callback.reward_inputs.slots(slice(0, 100))
+    assert (stored[:, :, 1] == upright).all(), "the goal is read back with each state"
+    assert callback.reward_inputs.n_goals == 1, "and kept once"
     assert_fresh(model, callback)
 
 
@@ -123,7 +125,7 @@ def test_a_goal_per_episode_is_set_at_reset_stored_with_each_state_and_kept_fres
     env = model.get_env()
     assert model.replay_buffer.full, "the buffer has wrapped"
     assert callback.n_updates >= 5 and len(goals.given) >= 4
-    stored_goals = callback.reward_inputs.states[:, :, 1]  # (steps, envs, 3): each state's goal
+    stored_goals = callback.reward_inputs.slots(slice(None))[:, :, 1]  # (steps, envs, 3): each state's goal
     given = {tuple(g) for g in goals.given}
     assert {tuple(g) for g in stored_goals.reshape(-1, 3)} <= given, "every stored goal is one that was given"
     for i in range(2):  # one goal per episode: within an env, the goal changes only where an episode starts
@@ -153,3 +155,121 @@ def test_goal_fn_is_refused_where_it_cannot_apply(pendulum_demos, pendulum_ranke
     wrong = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, disc, goal_fn=lambda env: np.zeros(5, np.float32))
     with pytest.raises(ValueError, match="goal"):
         wrong.reset(seed=0)
+
+
+def _goal_inputs(buffer_size: int, n_envs: int, dtype: type = np.float32):
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from sb3_rank2reward.buffers import RewardInputBuffer
+    from sb3_rank2reward.spaces import InputSpec
+
+    box = gym.spaces.Box(-1, 1, (2,))
+    buffer = ReplayBuffer(buffer_size, box, box, n_envs=n_envs)
+    return buffer, RewardInputBuffer(buffer, InputSpec((3,), "vector", goal=True), dtype=dtype)
+
+
+def _fill(buffer, inputs, steps: int, rng: np.random.Generator, longest: int = 9) -> np.ndarray:
+    """Episodes of random lengths (1 to ``longest`` steps) per env, each its own goal; returns the inputs stacked."""
+    n_envs = buffer.n_envs
+    reference = np.zeros((buffer.buffer_size, n_envs, 2, 3), np.float32)
+    goals = rng.normal(size=(n_envs, 3)).astype(np.float32)
+    left = rng.integers(1, longest + 1, size=n_envs)
+    for _ in range(steps):
+        step = [np.stack([rng.normal(size=3).astype(np.float32), goals[e]]) for e in range(n_envs)]
+        reference[buffer.pos] = np.stack(step)
+        inputs.add(buffer.pos, step)
+        buffer.pos = (buffer.pos + 1) % buffer.buffer_size
+        buffer.full = buffer.full or buffer.pos == 0
+        left -= 1
+        for e in np.flatnonzero(left == 0):  # a new episode, a new goal
+            goals[e], left[e] = rng.normal(size=3), rng.integers(1, longest + 1)
+    return reference
+
+
+@pytest.mark.parametrize(("n_envs", "longest"), [(1, 9), (2, 9), (2, 2)])
+def test_goal_inputs_keep_each_goal_once_and_read_back_as_stored(n_envs, longest):
+    """Goals are kept once per episode in a table that drops unused goals: what is read back is what was added,
+    through many wraps of the buffer, and the table stays within twice the goals the buffer still refers to."""
+    buffer, inputs = _goal_inputs(50 * n_envs, n_envs)  # SB3 divides the size among the envs: 50 slots
+    rng = np.random.default_rng(n_envs)
+    reference = _fill(buffer, inputs, 1000, rng, longest)  # 20 wraps, 200 to 670 episodes per env
+    np.testing.assert_array_equal(inputs.slots(slice(None)), reference)
+    slots, envs = rng.integers(0, buffer.buffer_size, 300), rng.integers(0, n_envs, 300)
+    np.testing.assert_array_equal(inputs.at(slots, envs), reference[slots, envs])
+    live = len(np.unique(reference[:, :, 1].reshape(-1, 3), axis=0))
+    # unused goals are dropped when the table is full, and it grows only while more than half is in use
+    assert inputs.n_goals <= len(inputs.goals) <= max(4 * live, inputs.FIRST_GOAL_ROWS)
+    assert inputs.n_goals < 1000 * n_envs / (longest + 1) / 2, "far fewer goals kept than there were episodes"
+    assert (len(inputs.goals) > inputs.FIRST_GOAL_ROWS) == (longest == 2), "grown where episodes are short"
+    assert inputs.transition_bytes == 3 * 4 + 8, "a state and a goal index per transition"
+
+
+def test_goal_inputs_survive_a_checkpoint_and_load_from_stacked_checkpoints():
+    buffer, inputs = _goal_inputs(40, 2)
+    reference = _fill(buffer, inputs, 130, np.random.default_rng(0))
+    for arrays in (inputs.arrays(), {"reward_inputs": reference}):  # this version's files, and stacked ones
+        restored = _goal_inputs(40, 2)[1]
+        restored.buffer = buffer
+        restored.load_arrays(arrays, where="ckpt")
+        np.testing.assert_array_equal(restored.slots(slice(None)), reference)
+        # the run goes on: the next steps of the same episodes share the goals already kept
+        before = restored.n_goals
+        restored.add(buffer.pos, list(reference[(buffer.pos - 1) % buffer.buffer_size]))
+        assert restored.n_goals == before
+    with pytest.raises(ValueError, match=r"ckpt: saved reward_inputs have shape \(20, 2, 3\), this run's buffer "
+                                         r"needs \(20, 2, 2, 3\)"):
+        _goal_inputs(40, 2)[1].load_arrays({"reward_inputs": reference[:, :, 0]}, where="ckpt")
+
+
+def test_a_resumed_goal_run_reads_back_the_same_states_and_goals_and_stays_fresh(tmp_path, pendulum_demos):
+    trajs = pendulum_demos["states"]
+    ranker, _ = fit_ranker(trajs, goal="last-frame", n_steps=50, hidden_sizes=(16,), progress_bar=False)
+    disc = Discriminator.like(ranker)
+    model, first = learn_with_goals(trajs, ranker, disc, 500, buffer_size=400, goal_fn=EpisodeGoals())
+    assert model.replay_buffer.full and first.reward_inputs is not None and first.reward_inputs.n_goals >= 3
+    kept = first.reward_inputs.slots(slice(None))
+    first.save_state(tmp_path)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    resumed_disc = Discriminator.like(ranker)
+    resumed_disc.load_state_dict(disc.state_dict())
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=1, wrapper_class=Rank2RewardWrapper,
+                       wrapper_kwargs=dict(ranker=ranker, disc=resumed_disc, goal_fn=EpisodeGoals()))
+    model = SAC("MlpPolicy", env, buffer_size=400, **tiny())
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    model.num_timesteps = 500
+    second = DiscriminatorCallback(trajs, train_freq=40, gradient_steps=2, batch_size=32, resume_from=tmp_path)
+    check_before_every_gradient_step(model, second)
+    model.learn(1, callback=second, reset_num_timesteps=False)  # restores the inputs; one step overwrites one slot
+    restored = second.reward_inputs.slots(slice(None))
+    slot = (model.replay_buffer.pos - 1) % model.replay_buffer.buffer_size
+    np.testing.assert_array_equal(np.delete(restored, slot, axis=0), np.delete(kept, slot, axis=0))
+    model.learn(200, callback=second, reset_num_timesteps=False)
+    assert second.n_updates > first.n_updates
+    assert_fresh(model, second)
+
+
+@pytest.mark.parametrize("kind", ["vector", "image"])
+def test_scores_with_shared_goals_equal_those_of_the_stacked_inputs(kind):
+    """The relabel encodes each goal once and projects it with its half of the head's first layer: the logits
+    (of a discriminator, and of a ranker with its offset) are those of the states and goals stacked."""
+    from sb3_rank2reward import Ranker
+    from sb3_rank2reward.networks import NetworkConfig
+    from sb3_rank2reward.spaces import InputSpec
+
+    rng = np.random.default_rng(0)
+    if kind == "vector":
+        spec = InputSpec((40,), "vector", goal=True)
+        states, goals = rng.normal(size=(700, 40)).astype(np.float32), rng.normal(size=(5, 40)).astype(np.float32)
+    else:
+        spec = InputSpec((16, 16, 3), "image", layout="hwc", goal=True)
+        states = rng.integers(0, 256, (300, 16, 16, 3), dtype=np.uint8)
+        goals = rng.integers(0, 256, (5, 16, 16, 3), dtype=np.uint8)
+    config = NetworkConfig(spec, hidden_sizes=(32, 32))
+    ranker = Ranker(config)
+    ranker.offset.fill_(0.7)
+    index = rng.integers(0, 5, len(states))
+    for model in (Discriminator(config), ranker):
+        stacked = model.score(np.stack([states, goals[index]], axis=1))
+        shared = model.score_with_goals(states, goals, index)
+        np.testing.assert_allclose(shared.numpy(), stacked.numpy(), rtol=0, atol=1e-5)
+        assert stacked.abs().max() > 0.01, "logits that could differ"

@@ -348,7 +348,7 @@ def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_pat
         assert said in capsys.readouterr().out
         callback, model = run.disc_callback, run.model
         assert callback is not None and callback.n_updates >= 2
-        stored = callback.reward_inputs.states[:320, 0]  # each frame (or its features) and its goal's
+        stored = callback.reward_inputs.slots(slice(0, 320))[:, 0]  # each frame (or its features) and its goal's
         assert stored.shape[1:] == ((2, 32, 32, 3) if trunk is None else (2, *run.ranker.spec.shape))
         episode_goals = [stored[0, 1], stored[150, 1], stored[300, 1]]
         for start, goal in zip((0, 150, 300), episode_goals, strict=True):

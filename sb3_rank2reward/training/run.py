@@ -354,14 +354,16 @@ class TrainingRun:
         if self.disc_callback is None or buffer is None or model is None or not self.reward.reads_camera:
             return  # no D to retrain, an on-policy learner, or a reward read from the observation (SB3 keeps it)
         slots = buffer.buffer_size * buffer.n_envs
-        per_slot = int(np.prod(model.spec.input_shape)) * model.input_dtype.itemsize
+        per_slot = int(np.prod(model.spec.shape)) * model.input_dtype.itemsize
+        if model.spec.goal:  # a goal is kept once per episode, with an index per transition
+            per_slot += 8 + per_slot // (self.episode_steps or 1)
         available = available_memory()
         limit = int(USABLE_SHARE * available)
         if slots * per_slot <= limit:
             return
         what = ("a frame" if model.spec.kind == "image" else "a feature vector") + (
-            " and its goal image's" if model.spec.goal and model.spec.kind != "image" else
-            " and its goal image" if model.spec.goal else "")
+            " and its share of its episode's goal image" + ("'s" if model.spec.kind != "image" else "")
+            if model.spec.goal else "")
         have = f"{gib(limit)} that may be used ({USABLE_SHARE:.0%} of the {gib(available)} available)"
         fix = f"lower --buffer-size to at most {limit // per_slot} transitions"
         if self.config.disc_input == "frames" and self.ranker is not None and can_split(self.ranker):
