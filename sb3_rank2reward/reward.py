@@ -194,7 +194,7 @@ class LearnedReward:
     def terms_with_goals(self, states: np.ndarray, goals: np.ndarray, goal_index: np.ndarray,
                          ranking: np.ndarray | None = None) -> RewardTerms:
         """
-        Reward of goal-conditioned next states whose goals are shared: what :meth:`__call__` gives the states
+        Reward of goal-conditioned next states whose goals are shared: what calling the reward gives the states
         stacked with ``goals[goal_index]``, to float rounding, each goal encoded once. For inputs validated
         before (a replay buffer's).
 
