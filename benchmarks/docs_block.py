@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 BENCHMARKS_PAGE = Path("docs/benchmarks.md")
 
@@ -25,3 +27,20 @@ def write_docs_block(start: str, end: str, block: str, heading: str, page: Path 
     else:
         text += f"\n{heading}\n\n{marked}\n"
     page.write_text(text)
+
+
+def write_result(out: Path, result: dict[str, Any], table: str, start: str, end: str, heading: str) -> None:
+    """
+    Write a benchmark's result file and print its table, then put the table into the docs page.
+
+    :param out: the result file (JSON; its folder is made)
+    :param result: what was measured
+    :param table: the Markdown table made from it
+    :param start: the docs block's opening marker
+    :param end: its closing marker
+    :param heading: a heading for the block where the page lacks the markers
+    """
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(table)
+    write_docs_block(start, end, table, heading)

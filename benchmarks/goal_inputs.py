@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import tempfile
 import time
@@ -32,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from docs_block import write_docs_block
+from docs_block import write_result
 from stable_baselines3.common.buffers import ReplayBuffer
 from step_cost import add_run_options, config, synthetic_inputs
 
@@ -120,11 +119,7 @@ def main() -> None:
     if args.frames_sizes:
         result["disc_input"]["frames"] = measure(args, "frames", args.frames_sizes)
     result.update(load_average_before=before, load_average_after=os.getloadavg(), torch_threads=1)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
-    table = markdown(result)
-    print(table)
-    write_docs_block(MARK_START, MARK_END, table, "### The cost of a goal-conditioned step")
+    write_result(args.out, result, markdown(result), MARK_START, MARK_END, "### The cost of a goal-conditioned step")
 
 
 if __name__ == "__main__":

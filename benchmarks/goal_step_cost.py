@@ -19,13 +19,12 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import tempfile
 from pathlib import Path
 
 import torch
-from docs_block import write_docs_block
+from docs_block import write_result
 from step_cost import _train_disc_only, add_run_options, config, relabel_seconds, throughput, timed
 
 from sb3_rank2reward import Ranker
@@ -93,11 +92,7 @@ def main() -> None:
     result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", [10_000, 65_000, 300_000]),
                                  "frames": relabel_seconds(args, "frames", [10_000, 65_000])}
     result["load_average_after"] = os.getloadavg()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
-    table = markdown(result)
-    print(table)
-    write_docs_block(MARK_START, MARK_END, table, "### The cost of a goal-conditioned step")
+    write_result(args.out, result, markdown(result), MARK_START, MARK_END, "### The cost of a goal-conditioned step")
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ os.environ.setdefault("LP_NUM_THREADS", "1")
 import mujoco
 import numpy as np
 import torch
-from docs_block import write_docs_block
+from docs_block import write_docs_block, write_result
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
@@ -328,11 +328,7 @@ def main() -> None:
     if args.concurrent:
         result["concurrent"] = concurrent(args, args.concurrent)
     result["load_average_after"] = os.getloadavg()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
-    table = markdown(result)
-    print(table)
-    write_docs_block(MARK_START, MARK_END, table, STEP_COST_HEADING)
+    write_result(args.out, result, markdown(result), MARK_START, MARK_END, STEP_COST_HEADING)
 
 
 

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Collection
+from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
@@ -104,15 +105,26 @@ class RewardModel(nn.Module):
         tensor = self.to_tensor(states, what=what, check=check)
         if len(tensor) == 0:  # nothing to score (the encoders cannot reshape an empty batch)
             return torch.zeros(0)
-        was_training = self.training
-        self.eval()
-        chunk = SCORE_CHUNK[self.spec.kind]
-        if self.spec.kind == "vector":
-            chunk = max(256, min(chunk, VALUES_PER_CHUNK // max(1, int(np.prod(self.spec.input_shape)))))
-        try:
+        chunk = self._score_chunk(self.spec.input_shape)
+        with self._evaluating():
             if len(tensor) <= chunk:
                 return self(tensor)
             return torch.cat([self(tensor[i : i + chunk]) for i in range(0, len(tensor), chunk)])
+
+    def _score_chunk(self, shape: tuple[int, ...]) -> int:
+        """States scored per pass: a bounded number of values for vectors, of frames for images."""
+        chunk = SCORE_CHUNK[self.spec.kind]
+        if self.spec.kind == "vector":
+            chunk = max(256, min(chunk, VALUES_PER_CHUNK // max(1, int(np.prod(shape)))))
+        return chunk
+
+    @contextlib.contextmanager
+    def _evaluating(self) -> Iterator[None]:
+        """Eval mode (no augmentation) while scoring, the mode it was in afterwards."""
+        was_training = self.training
+        self.eval()
+        try:
+            yield
         finally:
             self.train(was_training)
 
@@ -130,18 +142,12 @@ class RewardModel(nn.Module):
         states_t, goals_t = self.to_tensor(states, check=False), self.to_tensor(goals, check=False)
         if len(states_t) == 0:
             return torch.zeros(0)
-        was_training = self.training
-        self.eval()
-        chunk = SCORE_CHUNK[self.spec.kind]
-        if self.spec.kind == "vector":
-            chunk = max(256, min(chunk, VALUES_PER_CHUNK // max(1, int(np.prod(self.spec.shape)))))
-        try:
+        chunk = self._score_chunk(self.spec.shape)
+        with self._evaluating():
             parts = torch.cat([self.net.goal_part(goals_t[i : i + chunk]) for i in range(0, len(goals_t), chunk)])
             index = torch.from_numpy(np.asarray(goal_index, dtype=np.int64))
             return torch.cat([self.net.forward_with_goal_part(states_t[i : i + chunk], parts[index[i : i + chunk]])
                               for i in range(0, len(states_t), chunk)]) - self.logit_offset
-        finally:
-            self.train(was_training)
 
     @property
     def logit_offset(self) -> torch.Tensor | float:
