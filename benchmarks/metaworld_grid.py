@@ -18,6 +18,8 @@ CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ra
 `rank2reward+fixed+alpha0.1` starts every episode, recorded or in RL, from one task variation (one goal and
 object position; its own videos and ranker) and weights D by 0.1; `+topview` records with the topview camera;
 `+noise` records the expert with action noise (std 0.5), so that one-variation videos are not one episode repeated;
+`+fingertips` records reach's expert aiming its fingertips at the goal (Meta-World's aims its wrist, and its
+fingertips stop 4.5 cm from the goal, where success needs < 5);
 `+horizon` gives D expert videos recorded to the RL episodes' 150 steps (the ranker's end 10 steps after success);
 `+goal` fits a goal-conditioned ranker and gives each episode its goal image, with a D of its own CNN on frame
 and goal (`+goal+trunk`: D on the ranker's trunk features of both).
@@ -81,6 +83,8 @@ RECORDING_VARIANTS = {
 # variants of the expert videos only (record-demos options): own videos and ranker, the RL env unchanged
 DEMO_VARIANTS = {
     "noise": ["--action-noise", "0.5"],  # the scripted expert is deterministic: vary the episodes of one variation
+    # reach: the expert's fingertips, which success measures, to the goal (Meta-World's expert aims its wrist)
+    "fingertips": ["--expert-aim", "fingertips"],
     "demos10": ["--episodes", "12"],  # fewer demos: 12 episodes, 10 of them to train on (default: 40, 32)
     "demos100": ["--episodes", "125"],  # the paper's 100 demos: 125 episodes, 100 of them to train on
 }

@@ -125,6 +125,44 @@ def test_action_noise_varies_the_episodes_of_one_variation_and_is_recorded(tmp_p
     assert main(["record-demos", "--env", "reach-v3", "--action-noise", "nan", "--out", str(tmp_path / "q")]) == 2
 
 
+def test_fingertip_expert_brings_the_fingertips_to_the_goal_where_the_stock_expert_stops_short(tmp_path):
+    import gc
+
+    from sb3_rank2reward.envs.metaworld import make_metaworld_env
+    from sb3_rank2reward.experts.metaworld import aimed_expert
+    from sb3_rank2reward.video import Recording
+
+    def final_distances(aim: str) -> list[float]:
+        env = make_metaworld_env("reach-v3", seed=0, size=32, max_episode_steps=101)
+        expert, ends = aimed_expert("reach-v3", env, aim), []
+        for _ in range(2):
+            obs, _ = env.reset()
+            for _ in range(100):
+                obs, _, _, _, info = env.step(expert.get_action(obs))
+            ends.append(info["obj_to_target"])  # what success measures: fingertips (tcp_center) to goal
+        env.close()
+        return ends
+
+    # Meta-World's own expert puts its wrist on the goal: the fingertips stop up to 4.5 cm away (less where the
+    # workspace's bounds stop the wrist short of a high goal), success needing < 5
+    wrist, fingertips = final_distances("wrist"), final_distances("fingertips")
+    assert max(wrist) > 0.04 and all(end < 0.05 for end in wrist)
+    assert all(end < min(0.01, other) for end, other in zip(fingertips, wrist, strict=True))
+    gc.collect()
+    with pytest.raises(ValueError, match="reach tasks only"):
+        aimed_expert("button-press-v3", None, "fingertips")  # type: ignore[arg-type]  # refused before the env
+    with pytest.raises(ValueError, match="unknown expert aim"):
+        aimed_expert("reach-v3", None, "elbow")  # type: ignore[arg-type]
+    videos = tmp_path / "videos"
+    assert main(["record-demos", "--env", "reach-v3", "--episodes", "1", "--size", "32", "--test-fraction", "0",
+                 "--expert-aim", "fingertips", "--horizon", "0", "--out", str(videos)]) == 0
+    recording = Recording.load(videos)
+    assert recording == Recording(env="reach-v3", camera="corner2", frame_size=32, expert_aim="fingertips")
+    assert main(["record-demos", "--env", "button-press-v3", "--expert-aim", "fingertips",
+                 "--out", str(tmp_path / "b")]) == 2
+    assert not (tmp_path / "b").exists(), "refused before anything is written"
+
+
 def test_train_starts_from_the_fixed_variation_the_videos_were_recorded_with(tmp_path):
     import gc
 
@@ -282,10 +320,13 @@ def test_expert_goal_frames_are_the_last_frames_of_the_expert_s_videos():
     from sb3_rank2reward.envs.metaworld import make_metaworld_env
     from sb3_rank2reward.experts.metaworld import ExpertGoalFrames
 
-    for horizon in (0, 120):  # the ranker's videos (10 steps after success), D's videos to the horizon
-        (episode,) = record_metaworld_demos("reach-v3", 1, seed=4, size=32, max_steps=150, horizon=horizon)
+    last_frames = {}
+    # the ranker's videos (10 steps after success), D's videos to the horizon, videos of the fingertip expert
+    for horizon, aim in ((0, "wrist"), (120, "wrist"), (120, "fingertips")):
+        (episode,) = record_metaworld_demos("reach-v3", 1, seed=4, size=32, max_steps=150, horizon=horizon, aim=aim)
+        last_frames[horizon, aim] = episode["frames"][-1]
         env = make_metaworld_env("reach-v3", seed=4, size=32, max_episode_steps=150)
-        goals = ExpertGoalFrames("reach-v3", size=32, max_steps=150, horizon=horizon)
+        goals = ExpertGoalFrames("reach-v3", size=32, max_steps=150, horizon=horizon, aim=aim)
         obs, _ = env.reset()
         np.testing.assert_allclose(obs, episode["states"][0], atol=1e-6)
         goal = goals(env)
@@ -297,6 +338,7 @@ def test_expert_goal_frames_are_the_last_frames_of_the_expert_s_videos():
         env.close()
         del env, goals
         gc.collect()
+    assert not np.array_equal(last_frames[120, "wrist"], last_frames[120, "fingertips"]), "the arm ends lower"
     # an expert that fails from a variation: its frame at max_steps is the goal, warned about once and counted
     env = make_metaworld_env("reach-v3", seed=4, size=16, max_episode_steps=150)
     goals = ExpertGoalFrames("reach-v3", size=16, max_steps=20)
@@ -330,8 +372,9 @@ def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_pat
 
     gc.collect()  # the rendering envs a test before this one left behind, before this one renders
     videos, ranker = tmp_path / "videos", tmp_path / "ranker"
+    aim = "fingertips" if disc_input == "frames" else "wrist"  # train's goal images come from the videos' expert
     assert main(["record-demos", "--env", "reach-v3", "--episodes", "3", "--size", "32", "--test-fraction", "0",
-                 "--horizon", "150", "--out", str(videos)]) == 0
+                 "--horizon", "150", "--expert-aim", aim, "--out", str(videos)]) == 0
     assert main(["fit-ranker", str(videos / "train"), "--out", str(ranker), "--steps", "2", "--batch-size", "4",
                  "--val-fraction", "0", "--goal", "last-frame"]) == 0
     config = TrainConfig(env="reach-v3", ranker=str(ranker), out=str(tmp_path / "run"), steps=320, learning_starts=50,
@@ -358,7 +401,7 @@ def test_train_gives_a_goal_conditioned_reward_each_episode_s_goal_image(tmp_pat
         eval_env = run.eval_env
         assert eval_env.goal_fn is not None and eval_env.goal_fn.frames.horizon == 150
         eval_env.reset(seed=3)
-        expected = ExpertGoalFrames("reach-v3", size=32, max_steps=200, horizon=150)
+        expected = ExpertGoalFrames("reach-v3", size=32, max_steps=200, horizon=150, aim=aim)
         goal_frame = expected(eval_env)
         np.testing.assert_array_equal(eval_env.goal, goal_frame if trunk is None else trunk(goal_frame[None])[0])
         expected.close()

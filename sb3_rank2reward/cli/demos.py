@@ -16,6 +16,7 @@ from sb3_rank2reward.cli.options import check_option
 from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, DEFAULT_FRAME_SIZE
 from sb3_rank2reward.experts import collect_pendulum_demos
+from sb3_rank2reward.experts.metaworld import EXPERT_AIMS, FINGERTIP_TASKS
 from sb3_rank2reward.reward import METHODS
 from sb3_rank2reward.serialization import check_writable_folder
 from sb3_rank2reward.video import FramePreprocessing, Recording, write_video
@@ -74,10 +75,11 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
                                         steps_after_success=(10 if args.steps_after_success is None
                                                              else args.steps_after_success),
                                         fixed_variation=args.fixed_variation, action_noise=args.action_noise,
-                                        horizon=horizon)
+                                        horizon=horizon, aim=args.expert_aim)
         recording = Recording(env=args.env, camera=args.camera, frame_size=args.size,
                               fixed_variation=args.fixed_variation,
-                              expert_action_noise=args.action_noise or None, horizon=horizon or None)
+                              expert_action_noise=args.action_noise or None, horizon=horizon or None,
+                              expert_aim=None if args.expert_aim == "wrist" else args.expert_aim)
     n_test = round(args.test_fraction * args.episodes)
     _write_episodes(episodes, out, recording, args.env, n_train=args.episodes - n_test, fps=args.video_fps,
                     save_states=args.save_states)
@@ -108,6 +110,9 @@ def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
         for flag, value in (("--steps-after-success", args.steps_after_success), ("--horizon", args.horizon)):
             if value is not None:
                 check_option(flag, value, value >= 0, "at least 0")
+    if args.expert_aim != "wrist" and args.env not in FINGERTIP_TASKS:
+        raise ValueError(f"--expert-aim {args.expert_aim}: reach tasks only ({', '.join(FINGERTIP_TASKS)}), whose "
+                         f"success is the fingertips at the goal, not {args.env}")
     check_writable_folder(out, "recording", beside=True)  # written beside --out, then moved in
     if (out / RECORDING_FILE).exists():
         # new episodes would replace some of the old ones' files and leave the rest, mixing two recordings
@@ -232,6 +237,11 @@ def add_record_demos_command(commands: argparse._SubParsersAction) -> None:
     record.add_argument("--action-noise", type=float, default=0.0, metavar="STD",
                         help="Meta-World: Gaussian noise of this standard deviation on each expert action (actions "
                         "range over [-1, 1]), so that episodes from one --fixed-variation differ (default: 0)")
+    record.add_argument("--expert-aim", choices=EXPERT_AIMS, default="wrist",
+                        help="Meta-World reach tasks: what the scripted expert moves onto the goal. Meta-World's own "
+                        "expert moves its wrist there, and its fingertips, which success measures, stop 4.5 cm from "
+                        "the goal, just inside the 5 cm success needs; `fingertips` brings them to the goal "
+                        "(default: wrist)")
     record.add_argument("--video-fps", type=float, default=20.0)
     record.add_argument("--save-states", action="store_true", help="also save each episode's states (.npy)")
     record.set_defaults(run=cmd_record_demos)

@@ -12,6 +12,11 @@ import numpy as np
 
 from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, DEFAULT_FRAME_SIZE, make_metaworld_env
 
+EXPERT_AIMS = ("wrist", "fingertips")  # where the scripted expert of a reach task puts the goal
+# tasks whose success is the fingertips (Meta-World's tcp_center) within 5 cm of the goal, whose scripted expert
+# moves the wrist (the observation's hand position, 4.5 cm above the fingertips) onto the goal
+FINGERTIP_TASKS = ("reach-v3", "reach-wall-v3")
+
 
 def expert_policy(task: str) -> Any:
     """The scripted expert of a Meta-World task."""
@@ -20,6 +25,48 @@ def expert_policy(task: str) -> Any:
     if task not in ENV_POLICY_MAP:
         raise ValueError(f"no scripted expert for {task!r}; tasks with one: {sorted(ENV_POLICY_MAP)}")
     return ENV_POLICY_MAP[task]()  # type: ignore[abstract]  # the map holds concrete subclasses of Policy
+
+
+class FingertipExpert:
+    """
+    The scripted expert of a reach task aimed so that its fingertips, not its wrist, end at the goal.
+
+    Meta-World's reach experts move the hand position of the observation (the wrist) onto the goal, while
+    success measures the fingertips, 4.5 cm below it: the stock expert ends 4.5-4.7 cm from the goal, just inside
+    the 5 cm success needs, so a policy that imitates its videos to within a centimetre may fail. This one shows
+    the same expert the goal shifted by the wrist's offset from the fingertips, read from the env at each step.
+
+    :param task: a task of :data:`FINGERTIP_TASKS`
+    :param env: the env the expert acts in (any wrappers around a Meta-World task)
+    :raises ValueError: another task, whose expert's goal is not where the fingertips go
+    """
+
+    def __init__(self, task: str, env: gym.Env) -> None:
+        if task not in FINGERTIP_TASKS:
+            raise ValueError(f"{task}: the expert aims its fingertips on reach tasks only ({', '.join(FINGERTIP_TASKS)}"
+                             "), whose success is the fingertips at the goal")
+        self.policy = expert_policy(task)
+        self.base: Any = env.unwrapped  # a SawyerXYZEnv: tcp_center is not on gym.Env
+
+    def get_action(self, obs: np.ndarray) -> np.ndarray:
+        """The expert's action, with the goal (the observation's last 3 values) moved by wrist minus fingertips."""
+        shifted = np.array(obs, dtype=np.float64)
+        shifted[-3:] += shifted[:3] - np.asarray(self.base.tcp_center)
+        return self.policy.get_action(shifted)
+
+
+def aimed_expert(task: str, env: gym.Env, aim: str = "wrist") -> Any:
+    """
+    The scripted expert of ``task`` acting in ``env``: Meta-World's own (``aim="wrist"``) or, on reach tasks,
+    :class:`FingertipExpert` (``aim="fingertips"``).
+
+    :param task: the Meta-World task
+    :param env: the env the expert acts in
+    :param aim: one of :data:`EXPERT_AIMS`
+    """
+    if aim not in EXPERT_AIMS:
+        raise ValueError(f"unknown expert aim {aim!r} (known: {', '.join(EXPERT_AIMS)})")
+    return FingertipExpert(task, env) if aim == "fingertips" else expert_policy(task)
 
 
 def iter_metaworld_demos(
@@ -34,6 +81,7 @@ def iter_metaworld_demos(
     fixed_variation: int | None = None,
     action_noise: float = 0.0,
     horizon: int = 0,
+    aim: str = "wrist",
 ) -> Iterator[dict]:
     """
     Record successful scripted-expert episodes one at a time, as they are made: frames (correctly oriented) and
@@ -60,6 +108,7 @@ def iter_metaworld_demos(
     :param action_noise: standard deviation of Gaussian noise added to each expert action (actions range over
         [-1, 1]; the sum is clipped to that range), seeded by ``seed``; 0: the expert as scripted
     :param horizon: run each successful episode on to at least this many steps (0: end it with the ranker's video)
+    :param aim: ``"wrist"``: Meta-World's expert; ``"fingertips"``: on reach tasks, :class:`FingertipExpert`
     :return: yields one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)``,
         ``success_step`` and ``ranker_frames``, the length of the ranker's video (``frames[:ranker_frames]``;
         ``T`` itself without a ``horizon``)
@@ -72,10 +121,14 @@ def iter_metaworld_demos(
         raise ValueError(f"steps_after_success must be >= 0, got {steps_after_success}")
     if horizon < 0:
         raise ValueError(f"horizon must be >= 0 steps, got {horizon}")
-    policy = expert_policy(task)
     rng, rng_past_end = np.random.default_rng(seed), np.random.default_rng([seed, 1])
     env = make_metaworld_env(task, seed=seed, camera=camera, size=size,
                              max_episode_steps=max(max_steps, horizon) + 1, fixed_variation=fixed_variation)
+    try:
+        policy = aimed_expert(task, env, aim)
+    except ValueError:
+        env.close()
+        raise
     assert isinstance(env.action_space, gym.spaces.Box)  # Meta-World's actions: a Box, [-1, 1] per dimension
     low, high = env.action_space.low, env.action_space.high
     recorded = 0
@@ -153,18 +206,24 @@ class ExpertGoalFrames:
     :param steps_after_success: the steps the video runs on after the first success
     :param horizon: run on to at least this many steps (0: end with the ranker's video); the discriminator's
         expert videos of ``record-demos --horizon`` end there
+    :param aim: the expert of the videos (see :func:`aimed_expert`): ``"fingertips"`` for videos of
+        ``record-demos --expert-aim fingertips``
     """
 
     def __init__(self, task: str, camera: str = DEFAULT_CAMERA, size: int = DEFAULT_FRAME_SIZE,
-                 max_steps: int = 200, steps_after_success: int = 10, horizon: int = 0) -> None:
+                 max_steps: int = 200, steps_after_success: int = 10, horizon: int = 0, aim: str = "wrist") -> None:
         if steps_after_success < 0 or horizon < 0 or max_steps < 1:
             raise ValueError(f"steps_after_success ({steps_after_success}) and horizon ({horizon}) must be >= 0 and "
                              f"max_steps ({max_steps}) >= 1")
         self.task, self.max_steps, self.horizon = task, max_steps, horizon
         self.steps_after_success = steps_after_success
-        self.policy = expert_policy(task)
         self.shadow = make_metaworld_env(task, camera=camera, size=size,
                                          max_episode_steps=max(max_steps, horizon) + 1)
+        try:
+            self.policy = aimed_expert(task, self.shadow, aim)
+        except ValueError:
+            self.shadow.close()
+            raise
         shadow_base: Any = self.shadow.unwrapped  # a SawyerXYZEnv: its attributes are not on gym.Env
         shadow_base._freeze_rand_vec = True  # reset() keeps the variation copied in
         self.shadow_base = shadow_base

@@ -121,7 +121,8 @@ def _recording(config: TrainConfig) -> Recording:
     variation = config.fixed_variation if config.fixed_variation is not None else (
         saved.fixed_variation if saved else None)
     return Recording(env=config.env, camera=config.camera or (saved.camera if saved else None),
-                     frame_size=config.frame_size or (saved.frame_size if saved else None), fixed_variation=variation)
+                     frame_size=config.frame_size or (saved.frame_size if saved else None), fixed_variation=variation,
+                     expert_aim=saved.expert_aim if saved else None)  # goal images come from the videos' expert
 
 
 class TrainingRun:

@@ -29,6 +29,9 @@ class Recording:
         (record-demos' ``--action-noise``), kept as a record; ``None``: none, or not recorded by record-demos
     :param horizon: the steps the episodes of ``horizon/`` beside the videos run (record-demos' ``--horizon``):
         the same episodes, run on after the videos' end, as the discriminator's expert; ``None``: none recorded
+    :param expert_aim: Meta-World reach tasks: ``"fingertips"`` where the scripted expert aimed its fingertips at
+        the goal (record-demos' ``--expert-aim``; ``train`` makes goal images with the same expert); ``None``:
+        Meta-World's own expert, which aims its wrist
     """
 
     env: str
@@ -37,6 +40,7 @@ class Recording:
     fixed_variation: int | None = None
     expert_action_noise: float | None = None
     horizon: int | None = None
+    expert_aim: str | None = None
 
     def to_json(self) -> dict:
         """The fields as a JSON-serialisable dict."""
