@@ -17,8 +17,8 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-
 from docs_block import write_result
+
 from sb3_rank2reward.envs.metaworld import make_metaworld_env
 from sb3_rank2reward.experts.metaworld import EXPERT_AIMS, FINGERTIP_TASKS, aimed_expert
 
