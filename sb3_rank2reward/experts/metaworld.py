@@ -32,8 +32,8 @@ class FingertipExpert:
     The scripted expert of a reach task aimed so that its fingertips, not its wrist, end at the goal.
 
     Meta-World's reach experts move the hand position of the observation (the wrist) onto the goal, while
-    success measures the fingertips, 4.5 cm below it: the stock expert ends 4.5-4.7 cm from the goal, just inside
-    the 5 cm success needs, so a policy that imitates its videos to within a centimetre may fail. This one shows
+    success measures the fingertips, 4.5 cm below it: the stock expert ends 4.1 cm from the goal on average (up to
+    4.8), just inside the 5 cm success needs, so a policy that imitates its videos to within a centimetre may fail. This one shows
     the same expert the goal shifted by the wrist's offset from the fingertips, read from the env at each step.
 
     :param task: a task of :data:`FINGERTIP_TASKS`
