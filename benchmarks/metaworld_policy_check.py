@@ -24,7 +24,7 @@ import torch
 from stable_baselines3 import SAC
 
 from sb3_rank2reward import Ranker
-from sb3_rank2reward.experts.metaworld import expert_policy
+from sb3_rank2reward.experts.metaworld import aimed_expert
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.training.envs import make_task_env, wrap_reward
 from sb3_rank2reward.video import Recording
@@ -43,7 +43,7 @@ def episodes(run: Path, n: int) -> dict[str, dict]:
                                     max_episode_steps=150),
                       LearnedReward(Ranker.load(ranker_dir), None, "ranking_only"))
     model = SAC.load(run / "final" / "model.zip", device="cpu")
-    expert = expert_policy(config["env"])
+    expert = aimed_expert(config["env"], env, recording.expert_aim or "wrist" if recording else "wrist")  # the videos'
     out = {}
     try:
         for who in ("policy", "expert"):
