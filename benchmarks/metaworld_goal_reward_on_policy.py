@@ -29,7 +29,7 @@ from stable_baselines3 import SAC
 
 from sb3_rank2reward import Discriminator, Ranker
 from sb3_rank2reward.data import read_ranker_expert
-from sb3_rank2reward.experts.metaworld import expert_policy
+from sb3_rank2reward.experts.metaworld import aimed_expert
 from sb3_rank2reward.metrics import spearman
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.training.config import TrainConfig
@@ -90,7 +90,9 @@ def expert_takes_over(run: Path, episodes: int, expert_after: int) -> dict:
     """The reward terms of the last 10 steps where the policy stays against where the expert ends (the goal)."""
     env, model = run_env(run)
     rng = np.random.default_rng(0)
-    scripted = expert_policy(json.loads((run / "config.json").read_text())["env"])
+    config = json.loads((run / "config.json").read_text())
+    recording = Recording.load(config["ranker"])
+    scripted = aimed_expert(config["env"], env, recording.expert_aim if recording else None)  # the videos' expert
     last = slice(-10, None)
     per_episode: dict[str, list[float]] = {k: [] for k in (
         "policy_distance_m", "expert_distance_m", "ranking_gain", "disc_gain", "reward_gain", "expert_leg_spearman")}

@@ -43,7 +43,7 @@ def episodes(run: Path, n: int) -> dict[str, dict]:
                                     max_episode_steps=150),
                       LearnedReward(Ranker.load(ranker_dir), None, "ranking_only"))
     model = SAC.load(run / "final" / "model.zip", device="cpu")
-    expert = aimed_expert(config["env"], env, recording.expert_aim or "wrist" if recording else "wrist")  # the videos'
+    expert = aimed_expert(config["env"], env, recording.expert_aim if recording else None)  # the videos' expert
     out = {}
     try:
         for who in ("policy", "expert"):

@@ -33,8 +33,9 @@ class FingertipExpert:
 
     Meta-World's reach experts move the hand position of the observation (the wrist) onto the goal, while
     success measures the fingertips, 4.5 cm below it: the stock expert ends 4.1 cm from the goal on average (up to
-    4.8), just inside the 5 cm success needs, so a policy that imitates its videos to within a centimetre may fail. This one shows
-    the same expert the goal shifted by the wrist's offset from the fingertips, read from the env at each step.
+    4.8), just inside the 5 cm success needs, so a policy that imitates its videos to within a centimetre may
+    fail. This one shows the same expert the goal shifted by the wrist's offset from the fingertips, read from the
+    env at each step.
 
     :param task: a task of :data:`FINGERTIP_TASKS`
     :param env: the env the expert acts in (any wrappers around a Meta-World task)
@@ -55,16 +56,16 @@ class FingertipExpert:
         return self.policy.get_action(shifted)
 
 
-def aimed_expert(task: str, env: gym.Env, aim: str = "wrist") -> Any:
+def aimed_expert(task: str, env: gym.Env, aim: str | None = None) -> Any:
     """
     The scripted expert of ``task`` acting in ``env``: Meta-World's own (``aim="wrist"``) or, on reach tasks,
     :class:`FingertipExpert` (``aim="fingertips"``).
 
     :param task: the Meta-World task
     :param env: the env the expert acts in
-    :param aim: one of :data:`EXPERT_AIMS`
+    :param aim: one of :data:`EXPERT_AIMS`; ``None`` (a recording's ``expert_aim`` before it existed): ``"wrist"``
     """
-    if aim not in EXPERT_AIMS:
+    if aim is not None and aim not in EXPERT_AIMS:
         raise ValueError(f"unknown expert aim {aim!r} (known: {', '.join(EXPERT_AIMS)})")
     return FingertipExpert(task, env) if aim == "fingertips" else expert_policy(task)
 
@@ -207,11 +208,12 @@ class ExpertGoalFrames:
     :param horizon: run on to at least this many steps (0: end with the ranker's video); the discriminator's
         expert videos of ``record-demos --horizon`` end there
     :param aim: the expert of the videos (see :func:`aimed_expert`): ``"fingertips"`` for videos of
-        ``record-demos --expert-aim fingertips``
+        ``record-demos --expert-aim fingertips`` (a recording's ``expert_aim``)
     """
 
     def __init__(self, task: str, camera: str = DEFAULT_CAMERA, size: int = DEFAULT_FRAME_SIZE,
-                 max_steps: int = 200, steps_after_success: int = 10, horizon: int = 0, aim: str = "wrist") -> None:
+                 max_steps: int = 200, steps_after_success: int = 10, horizon: int = 0,
+                 aim: str | None = None) -> None:
         if steps_after_success < 0 or horizon < 0 or max_steps < 1:
             raise ValueError(f"steps_after_success ({steps_after_success}) and horizon ({horizon}) must be >= 0 and "
                              f"max_steps ({max_steps}) >= 1")

@@ -186,7 +186,7 @@ def expert_goal_images(env_id: str, reward: LearnedReward, recording: Recording 
     camera = recording.camera if recording is not None and recording.camera else DEFAULT_CAMERA
     size = rendered_frame_size(env_id, recording)
     assert size is not None  # Meta-World tasks render at a size of ours
-    aim = recording.expert_aim if recording is not None and recording.expert_aim else "wrist"  # the videos' expert
+    aim = recording.expert_aim if recording is not None else None  # the videos' expert
     return ExpertGoalImages(ExpertGoalFrames(env_id, camera=camera, size=size, horizon=horizon, aim=aim),
                             CameraFrames.for_model(model))
 
