@@ -1,6 +1,7 @@
 """
 Does a goal-conditioned reward point the policy at its goal, on the states the policy visits? For finished
-reach-v3 runs of `sb3-r2r train` with a goal image per episode: the run's final policy acts (deterministic, and
+reach-v3 runs of `sb3-r2r train` with a goal image per episode (or with one goal, `--fixed-variation`, whose
+reward needs none): the run's final policy acts (deterministic, and
 with Gaussian action noise to visit more states) from new goals, and each step's reward terms, from the run's
 ranker and final D with the episode's goal image, are set against minus the hand's distance to the goal.
 Spearman's rank correlation over all steps ("pooled") and within each episode (mean): near 1, the reward
@@ -8,7 +9,7 @@ rises as the hand nears its goal; near 0, it does not tell the policy where the 
 
 ``--expert-after STEP`` asks whether the reward would pay the policy for going the rest of the way: each
 deterministic episode is run again from the same start, the policy acting up to ``STEP`` and the scripted expert
-(which drives the hand onto the goal) after it. The reward terms of the last 10 steps of both are compared: if
+(the videos' own, which drives the hand onto the goal) after it. The reward terms of the last 10 steps of both are compared: if
 they are higher where the expert ends (at the goal) than where the policy stays, the reward points at the goal
 and the policy has not found it; if not, the reward itself does not ask for the last centimetres.
 
@@ -144,7 +145,7 @@ def reward_on_policy(run: Path, episodes: int, noise: float) -> dict:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument("runs", type=Path, nargs="+", help="run folders of `sb3-r2r train` with a goal image")
+    parser.add_argument("runs", type=Path, nargs="+", help="run folders of `sb3-r2r train` on reach-v3")
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.5], help="action noise std per pass")
     parser.add_argument("--expert-after", type=int, metavar="STEP",
