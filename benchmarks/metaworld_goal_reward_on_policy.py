@@ -9,9 +9,10 @@ rises as the hand nears its goal; near 0, it does not tell the policy where the 
 
 ``--expert-after STEP`` asks whether the reward would pay the policy for going the rest of the way: each
 deterministic episode is run again from the same start, the policy acting up to ``STEP`` and the scripted expert
-(the videos' own, which drives the hand onto the goal) after it. The reward terms of the last 10 steps of both are compared: if
-they are higher where the expert ends (at the goal) than where the policy stays, the reward points at the goal
-and the policy has not found it; if not, the reward itself does not ask for the last centimetres.
+(the videos' own, which drives the hand onto the goal) after it. The reward terms of the last 10 steps of both
+are compared: if they are higher where the expert ends (at the goal) than where the policy stays, the reward
+points at the goal and the policy has not found it; if not, the reward itself does not ask for the last
+centimetres.
 
     python benchmarks/metaworld_goal_reward_on_policy.py RUN [RUN ...]   # writes benchmarks/results/...json
 """
