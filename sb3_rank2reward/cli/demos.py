@@ -16,7 +16,7 @@ from sb3_rank2reward.cli.options import check_option
 from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, DEFAULT_FRAME_SIZE
 from sb3_rank2reward.experts import collect_pendulum_demos
-from sb3_rank2reward.experts.metaworld import EXPERT_AIMS, FINGERTIP_TASKS
+from sb3_rank2reward.experts.metaworld import EXPERT_AIMS, check_expert_aim
 from sb3_rank2reward.reward import METHODS
 from sb3_rank2reward.serialization import check_writable_folder
 from sb3_rank2reward.video import FramePreprocessing, Recording, write_video
@@ -110,9 +110,7 @@ def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
         for flag, value in (("--steps-after-success", args.steps_after_success), ("--horizon", args.horizon)):
             if value is not None:
                 check_option(flag, value, value >= 0, "at least 0")
-    if args.expert_aim != "wrist" and args.env not in FINGERTIP_TASKS:
-        raise ValueError(f"--expert-aim {args.expert_aim}: reach tasks only ({', '.join(FINGERTIP_TASKS)}), whose "
-                         f"success is the fingertips at the goal, not {args.env}")
+    check_expert_aim(args.env, args.expert_aim)
     check_writable_folder(out, "recording", beside=True)  # written beside --out, then moved in
     if (out / RECORDING_FILE).exists():
         # new episodes would replace some of the old ones' files and leave the rest, mixing two recordings

@@ -43,9 +43,7 @@ class FingertipExpert:
     """
 
     def __init__(self, task: str, env: gym.Env) -> None:
-        if task not in FINGERTIP_TASKS:
-            raise ValueError(f"{task}: the expert aims its fingertips on reach tasks only ({', '.join(FINGERTIP_TASKS)}"
-                             "), whose success is the fingertips at the goal")
+        check_expert_aim(task, "fingertips")
         self.policy = expert_policy(task)
         self.base: Any = env.unwrapped  # a SawyerXYZEnv: tcp_center is not on gym.Env
 
@@ -54,6 +52,21 @@ class FingertipExpert:
         shifted = np.array(obs, dtype=np.float64)
         shifted[-3:] += shifted[:3] - np.asarray(self.base.tcp_center)
         return self.policy.get_action(shifted)
+
+
+def check_expert_aim(task: str, aim: str | None) -> None:
+    """
+    Refuse an aim :func:`aimed_expert` does not know, or ``"fingertips"`` on a task outside :data:`FINGERTIP_TASKS`.
+
+    :param task: the Meta-World task
+    :param aim: one of :data:`EXPERT_AIMS`, or ``None`` (``"wrist"``)
+    :raises ValueError: naming the aim and the reason
+    """
+    if aim is not None and aim not in EXPERT_AIMS:
+        raise ValueError(f"unknown expert aim {aim!r} (known: {', '.join(EXPERT_AIMS)})")
+    if aim == "fingertips" and task not in FINGERTIP_TASKS:
+        raise ValueError(f"expert aim 'fingertips': reach tasks only ({', '.join(FINGERTIP_TASKS)}), whose success is "
+                         f"the fingertips at the goal, not {task}")
 
 
 def aimed_expert(task: str, env: gym.Env, aim: str | None = None) -> Any:
@@ -65,8 +78,7 @@ def aimed_expert(task: str, env: gym.Env, aim: str | None = None) -> Any:
     :param env: the env the expert acts in
     :param aim: one of :data:`EXPERT_AIMS`; ``None`` (a recording's ``expert_aim`` before it existed): ``"wrist"``
     """
-    if aim is not None and aim not in EXPERT_AIMS:
-        raise ValueError(f"unknown expert aim {aim!r} (known: {', '.join(EXPERT_AIMS)})")
+    check_expert_aim(task, aim)
     return FingertipExpert(task, env) if aim == "fingertips" else expert_policy(task)
 
 
@@ -122,14 +134,11 @@ def iter_metaworld_demos(
         raise ValueError(f"steps_after_success must be >= 0, got {steps_after_success}")
     if horizon < 0:
         raise ValueError(f"horizon must be >= 0 steps, got {horizon}")
+    check_expert_aim(task, aim)  # before an env is made
     rng, rng_past_end = np.random.default_rng(seed), np.random.default_rng([seed, 1])
     env = make_metaworld_env(task, seed=seed, camera=camera, size=size,
                              max_episode_steps=max(max_steps, horizon) + 1, fixed_variation=fixed_variation)
-    try:
-        policy = aimed_expert(task, env, aim)
-    except ValueError:
-        env.close()
-        raise
+    policy = aimed_expert(task, env, aim)
     assert isinstance(env.action_space, gym.spaces.Box)  # Meta-World's actions: a Box, [-1, 1] per dimension
     low, high = env.action_space.low, env.action_space.high
     recorded = 0
@@ -219,13 +228,10 @@ class ExpertGoalFrames:
                              f"max_steps ({max_steps}) >= 1")
         self.task, self.max_steps, self.horizon = task, max_steps, horizon
         self.steps_after_success = steps_after_success
+        check_expert_aim(task, aim)  # before the shadow env is made
         self.shadow = make_metaworld_env(task, camera=camera, size=size,
                                          max_episode_steps=max(max_steps, horizon) + 1)
-        try:
-            self.policy = aimed_expert(task, self.shadow, aim)
-        except ValueError:
-            self.shadow.close()
-            raise
+        self.policy = aimed_expert(task, self.shadow, aim)
         shadow_base: Any = self.shadow.unwrapped  # a SawyerXYZEnv: its attributes are not on gym.Env
         shadow_base._freeze_rand_vec = True  # reset() keeps the variation copied in
         self.shadow_base = shadow_base
