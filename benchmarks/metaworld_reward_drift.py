@@ -22,15 +22,23 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 def scalars(run: Path) -> dict[str, np.ndarray]:
     """Each logged scalar of the run's TensorBoard log as an array of (step, value) rows."""
-    logs = sorted((run / "tb").glob("*/events.out.tfevents.*"))
+    logs = list((run / "tb").glob("*_*/events.out.tfevents.*"))
     if not logs:
         raise FileNotFoundError(f"{run}: no TensorBoard log under tb/")
     out: dict[str, list[tuple[int, float]]] = {}
-    for log in logs:  # a resumed run may have written more than one
+    # a resumed run writes a new log file (in SB3's run folder name_N, or a new one) and repeats the steps since its
+    # last checkpoint: a later file's rows replace the earlier ones from its first step on
+    def order(path: Path) -> tuple[int, int]:  # run folder number, then the file's start time
+        return int(path.parent.name.rsplit("_", 1)[-1]), int(path.name.split(".")[3])
+
+    for log in sorted(logs, key=order):
         events = EventAccumulator(str(log), size_guidance={"scalars": 0})
         events.Reload()
         for tag in events.Tags()["scalars"]:
-            out.setdefault(tag, []).extend((e.step, e.value) for e in events.Scalars(tag))
+            rows = [(e.step, e.value) for e in events.Scalars(tag)]
+            if rows:
+                first = min(step for step, _ in rows)
+                out[tag] = [row for row in out.get(tag, []) if row[0] < first] + rows
     return {tag: np.array(sorted(rows)) for tag, rows in out.items()}
 
 
@@ -38,15 +46,23 @@ def drift(run: Path) -> dict:
     """The reward's drift per D update against its spread, and the critic's loss against the spread squared."""
     config = json.loads((run / "config.json").read_text())
     logged = scalars(run)
+    if len(logged.get("r2r/reward", [])) < 2:
+        raise ValueError(f"{run}: fewer than two relabels in the log (a run with D, off-policy, long enough)")
     mean_reward = logged["r2r/reward"][:, 1]
+    # SB3's logger keeps the last value recorded before each dump: where D was updated more often than the log
+    # was written, one logged shift spans several updates, counted by r2r/disc_updates at the same steps
+    updates = logged["r2r/disc_updates"]
+    updates_at = dict(zip(updates[:, 0], updates[:, 1], strict=True))
+    count = np.array([updates_at[step] for step in logged["r2r/reward"][:, 0]])
     alpha = float(config.get("alpha", 1.0))
     # the spread of the reward over the buffer, the two terms taken as independent (their covariance is not logged)
     spread = np.hypot(logged["r2r/ranking_term_std"][:, 1], alpha * logged["r2r/disc_term_std"][:, 1])
-    shift = np.abs(np.diff(mean_reward))
+    shift = np.abs(np.diff(mean_reward)) / np.diff(count)
     critic = logged["train/critic_loss"]
     late = critic[critic[:, 0] > critic[-1, 0] / 2, 1]  # the second half of the run
     return {"run": str(run), "name": run.parent.name, "task": config["env"], "method": config["method"],
-            "alpha": alpha, "seed": config["seed"], "relabels": len(mean_reward),
+            "alpha": alpha, "seed": config["seed"], "updates_logged": int(count[-1]),
+            "relabels_logged": len(mean_reward),
             "mean_reward_range": [float(mean_reward.min()), float(mean_reward.max())],
             "shift_per_update_median": float(np.median(shift)), "spread_median": float(np.median(spread)),
             "shift_over_spread_median": float(np.median(shift / spread[1:])),
@@ -55,12 +71,13 @@ def drift(run: Path) -> dict:
 
 
 def table(results: list[dict]) -> str:
-    lines = ["| task | run | relabels | mean reward over the buffer, range | its shift per D update (median) "
-             "| reward spread over the buffer (median) | shift / spread | critic loss, second half (median) "
-             "| critic loss / spread² |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| task | run | D updates to the last log (relabels logged) | mean reward over the buffer, range "
+             "| its shift per D update (median) | reward spread over the buffer (median) | shift / spread "
+             "| critic loss, second half (median) | critic loss / spread² |", "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         low, high = r["mean_reward_range"]
-        lines.append(f"| {r['task']} | {r['name']} seed {r['seed']} | {r['relabels']} | {low:.2f} to {high:.2f} | "
+        lines.append(f"| {r['task']} | {r['name']} seed {r['seed']} | {r['updates_logged']} ({r['relabels_logged']}) "
+                     f"| {low:.2f} to {high:.2f} | "
                      f"{r['shift_per_update_median']:.3f} | {r['spread_median']:.2f} | "
                      f"{r['shift_over_spread_median']:.2f} | {r['critic_loss_late_median']:.2f} | "
                      f"{r['critic_loss_over_spread2']:.2f} |")

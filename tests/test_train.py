@@ -430,3 +430,31 @@ def test_frozen_reward_script_trains_anew_on_the_run_s_final_disc_never_updated(
     result = json.loads((results / "frozen" / "result.json").read_text())
     assert result["frozen_from"] == str(source) and result["config"]["disc_learning_starts"] == script.NEVER
     assert (results / "frozen" / "eval.csv").read_text() == (frozen / "eval.csv").read_text()
+
+
+def test_reward_drift_script_reads_every_relabel_of_a_run(state_ranker, tmp_path):
+    """benchmarks/metaworld_reward_drift.py: one row per D update, read back from the run's TensorBoard log."""
+    run = tmp_path / "run"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", "rank2reward",
+                 "--alpha", "0.5", "--out", str(run), *TINY, "--steps", "600"]) == 0
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        script = importlib.import_module("metaworld_reward_drift")
+    finally:
+        sys.path.pop(0)
+    result = script.drift(run)
+    updates = json.loads((run / "checkpoint" / "callback" / "callback.json").read_text())["n_updates"]
+    # D is updated every 60 steps and the log written every 4 episodes (160 steps): a logged shift spans updates,
+    # and those after the last log are not in it
+    assert updates >= 3 and 2 <= result["relabels_logged"] < result["updates_logged"] <= updates, result
+    low, high = result["mean_reward_range"]
+    assert low <= high <= 0.5 * 11.6, "log p_RF <= 0 and alpha * logit D <= 0.5 * 11.51"
+    assert result["alpha"] == 0.5 and result["spread_median"] > 0 and result["shift_per_update_median"] >= 0
+    rows = script.table([result]).splitlines()
+    counts = f"{result['updates_logged']} ({result['relabels_logged']})"
+    assert len(rows) == 3 and rows[2].startswith(f"| Pendulum-v1 | {tmp_path.name} seed 0 | {counts} |"), rows
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    (bare / "config.json").write_text((run / "config.json").read_text())
+    with pytest.raises(FileNotFoundError, match="bare: no TensorBoard log"):
+        script.drift(bare)
