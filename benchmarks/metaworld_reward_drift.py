@@ -57,7 +57,9 @@ def drift(run: Path) -> dict:
     alpha = float(config.get("alpha", 1.0))
     # the spread of the reward over the buffer, the two terms taken as independent (their covariance is not logged)
     spread = np.hypot(logged["r2r/ranking_term_std"][:, 1], alpha * logged["r2r/disc_term_std"][:, 1])
-    shift = np.abs(np.diff(mean_reward)) / np.diff(count)
+    spanned = np.diff(count)
+    moved = spanned > 0  # a resumed run relabels its buffer once more before its next D update: no shift to count
+    shift = np.abs(np.diff(mean_reward))[moved] / spanned[moved]
     critic = logged["train/critic_loss"]
     late = critic[critic[:, 0] > critic[-1, 0] / 2, 1]  # the second half of the run
     return {"run": str(run), "name": run.parent.name, "task": config["env"], "method": config["method"],
@@ -65,7 +67,7 @@ def drift(run: Path) -> dict:
             "relabels_logged": len(mean_reward),
             "mean_reward_range": [float(mean_reward.min()), float(mean_reward.max())],
             "shift_per_update_median": float(np.median(shift)), "spread_median": float(np.median(spread)),
-            "shift_over_spread_median": float(np.median(shift / spread[1:])),
+            "shift_over_spread_median": float(np.median(shift / spread[1:][moved])),
             "critic_loss_late_median": float(np.median(late)),
             "critic_loss_over_spread2": float(np.median(late) / np.median(spread) ** 2)}
 
