@@ -90,7 +90,7 @@ case "${1:-}" in
       gail+fixed+noise+horizon gail+fixed+noise+horizon+window5000 rank2reward+goal+horizon gail+goal+horizon \
       rank2reward+goal+horizon+trunk gail+goal+horizon+trunk rank2reward+goal+horizon+trunk+window5000 \
       gail+goal+horizon+trunk+window5000 rank2reward+fingertips+fixed+noise+horizon gail+fingertips+fixed+noise+horizon \
-      rank2reward+fingertips+fixed+noise+horizon+alpha0.1 \
+      rank2reward+fingertips+fixed+noise+horizon+alpha0.1 rank2reward+horizon+alpha0.1 \
       rank2reward+fingertips+goal+horizon+trunk gail+fingertips+goal+horizon+trunk \
       ranking_only env env+fixed ;;
   _lane) grid --queue "$QUEUE" --workers 1 ;;
