@@ -245,8 +245,14 @@ def snapshot(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
     run, kept = args.root / "metaworld" / name, args.results / name
     if finished(kept, args.steps) or finished(run, args.steps) or not (run / "eval.csv").is_file():
         return
+    evaluations = len((run / "eval.csv").read_text().splitlines()) - 1
+    committed = in_progress_dir(kept) / "eval.csv"
+    # a cell restarted from zero on a new machine must not replace a longer record of an earlier one
+    if committed.is_file() and len(committed.read_text().splitlines()) - 1 > evaluations:
+        print(f"{name}: kept the committed in_progress/ record (it has more evaluations than {evaluations})")
+        return
     copy_files(run, in_progress_dir(kept), ("config.json", "eval.csv"))
-    print(f"{name}: {len((run / 'eval.csv').read_text().splitlines()) - 1} evaluations copied to in_progress/")
+    print(f"{name}: {evaluations} evaluations copied to in_progress/")
 
 
 def take_lock(run: Path) -> bool:

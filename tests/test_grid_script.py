@@ -190,3 +190,22 @@ def test_the_env_oracle_on_the_calibration_task_is_its_calibration_run_up_to_the
     # a grid cell of its own, once finished, is the one reported
     _kept_run(results / "steps15000" / "reach-v3" / "env" / "seed0", 15000)
     assert grid.kept_cell(results, 15000, "reach-v3", "env", 0) == results / "steps15000/reach-v3/env/seed0"
+
+
+def test_a_snapshot_never_replaces_a_longer_record_of_an_earlier_machine(grid, tmp_path):
+    args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, root=tmp_path / "root")
+    name = grid.cell_name(1000, "reach-v3", "env", 0)
+    run, committed = args.root / "metaworld" / name, grid.in_progress_dir(args.results / name)
+
+    def evaluations(folder: Path, n: int) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "config.json").write_text("{}")
+        (folder / "eval.csv").write_text("timesteps\n" + "".join(f"{100 * (i + 1)}\n" for i in range(n)))
+
+    evaluations(committed, 3)  # an earlier machine's run, stopped at its third evaluation
+    evaluations(run, 2)  # the same cell restarted from zero here
+    grid.snapshot("reach-v3", "env", 0, args)
+    assert len((committed / "eval.csv").read_text().splitlines()) == 4
+    evaluations(run, 4)  # once it has gone further, its record replaces the earlier one
+    grid.snapshot("reach-v3", "env", 0, args)
+    assert len((committed / "eval.csv").read_text().splitlines()) == 5
