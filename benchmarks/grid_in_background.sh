@@ -78,7 +78,7 @@ case "${1:-}" in
     pkill -f "sb3_rank2reward.cli" || true
     echo "lanes stopped; \`$0 start\` resumes their cells from the last checkpoints"
     ;;
-  snapshot) grid --queue "$QUEUE" --snapshot ;;
+  snapshot) grid_here --queue "$QUEUE" --snapshot ;;  # bookkeeping: the code being worked on
   commit) commit_finished ;;
   report)  # the 65k table, figures and docs block from the committed cells: the grid's methods and variants
     cd "$REPO"
