@@ -239,19 +239,23 @@ def in_progress_dir(kept: Path) -> Path:
     return kept.parents[3] / "in_progress" / Path(*cell)
 
 
+def evaluation_count(csv: Path) -> int:
+    """The rows of an eval.csv below its header; 0 where there is none."""
+    return max(len(csv.read_text().splitlines()) - 1, 0) if csv.is_file() else 0
+
+
 def snapshot(task: str, method: str, seed: int, args: argparse.Namespace) -> None:
     """Copy an unfinished cell's evaluations so far (eval.csv, config.json) into RESULTS/in_progress/."""
     name = cell_name(args.steps, task, method, seed)
     run, kept = args.root / "metaworld" / name, args.results / name
     if finished(kept, args.steps) or finished(run, args.steps) or not (run / "eval.csv").is_file():
         return
-    evaluations = len((run / "eval.csv").read_text().splitlines()) - 1
-    committed = in_progress_dir(kept) / "eval.csv"
+    evaluations, in_progress = evaluation_count(run / "eval.csv"), in_progress_dir(kept)
     # a cell restarted from zero on a new machine must not replace a longer record of an earlier one
-    if committed.is_file() and len(committed.read_text().splitlines()) - 1 > evaluations:
+    if evaluation_count(in_progress / "eval.csv") > evaluations:
         print(f"{name}: kept the committed in_progress/ record (it has more evaluations than {evaluations})")
         return
-    copy_files(run, in_progress_dir(kept), ("config.json", "eval.csv"))
+    copy_files(run, in_progress, ("config.json", "eval.csv"))
     print(f"{name}: {evaluations} evaluations copied to in_progress/")
 
 
