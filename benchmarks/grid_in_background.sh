@@ -82,7 +82,8 @@ case "${1:-}" in
   commit) commit_finished ;;
   report)  # the 65k table, figures and docs block from the committed cells: the grid's methods and variants
     cd "$REPO"
-    grid_here --report --tasks button-press-v3 drawer-open-v3 reach-v3 push-v3 door-open-v3 door-close-v3 hammer-v3 --methods \
+    # seeds 3-4 where a comparison was given more seeds (door-close); a missing seed is simply not counted
+    grid_here --report --seeds 0 1 2 3 4 --tasks button-press-v3 drawer-open-v3 reach-v3 push-v3 door-open-v3 door-close-v3 hammer-v3 --methods \
       rank2reward rank2reward+alpha0.1 rank2reward+alpha0.3 rank2reward+mixup rank2reward+floor-2 \
       rank2reward+horizon rank2reward+horizon+window5000 rank2reward+horizon+dfreq5000 rank2reward+demos100+horizon \
       rank2reward+fixed+noise+horizon rank2reward+fixed+noise+horizon+window5000 \
