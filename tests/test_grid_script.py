@@ -26,7 +26,13 @@ def grid():
 def test_the_committed_queue_parses_and_lists_each_cell_once(grid):
     cells = grid.read_queue(ROOT / "benchmarks" / "metaworld_queue.txt")
     assert len(cells) == len(set(cells)) > 0
-    assert all(task.endswith("-v3") and seed in (0, 1, 2) for task, _, seed in cells)
+    # every queued cell is one the background script's report counts: its task, method and seed are listed there
+    report = (ROOT / "benchmarks" / "grid_in_background.sh").read_text().partition("grid_here --report")[2]
+    words = report.partition(";;")[0].replace("\\", " ").split()
+    seeds = {int(word) for word in words[words.index("--seeds") + 1:words.index("--tasks")]}
+    tasks = set(words[words.index("--tasks") + 1:words.index("--methods")])
+    methods = set(words[words.index("--methods") + 1:])
+    assert all(task in tasks and method in methods and seed in seeds for task, method, seed in cells)
 
 
 def test_a_queue_keeps_its_order_and_skips_comments(grid, tmp_path):
