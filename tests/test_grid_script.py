@@ -215,3 +215,22 @@ def test_a_snapshot_never_replaces_a_longer_record_of_an_earlier_machine(grid, t
     evaluations(run, 4)  # once it has gone further, its record replaces the earlier one
     grid.snapshot("reach-v3", "env", 0, args)
     assert len((committed / "eval.csv").read_text().splitlines()) == 5
+
+
+def test_keeping_a_finished_cell_drops_its_in_progress_record_and_the_folders_it_empties(grid, tmp_path):
+    results = tmp_path / "results"
+    cells = [results / grid.cell_name(1000, "reach-v3", "env", seed) for seed in (0, 1)]
+    for kept in cells:
+        record = grid.in_progress_dir(kept)
+        record.mkdir(parents=True)
+        (record / "eval.csv").write_text("timesteps\n100\n")
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in grid.KEPT_FILES:
+        (run / name).write_text("{}")
+    grid.keep_result(run, cells[0])
+    assert sorted(p.name for p in (cells[0] / "..").resolve().iterdir()) == ["seed0"]
+    assert not grid.in_progress_dir(cells[0]).exists()
+    assert grid.in_progress_dir(cells[1]).is_dir()  # the other seed's record, and so its folders, stay
+    grid.keep_result(run, cells[1])
+    assert sorted(p.name for p in (results / "in_progress").iterdir()) == []  # nothing empty left behind
