@@ -231,7 +231,7 @@ def keep_result(run: Path, kept: Path) -> None:
     in_progress = in_progress_dir(kept)
     if in_progress.is_dir():
         shutil.rmtree(in_progress)
-    # and the method's and task's folders it leaves empty (git ignores them, a reader of the folder does not)
+    # and the method's, task's and budget's folders it leaves empty (git ignores them, a reader does not)
     for folder in in_progress.parents[:3]:
         if folder.is_dir() and not any(folder.iterdir()):
             folder.rmdir()

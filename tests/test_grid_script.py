@@ -229,7 +229,7 @@ def test_keeping_a_finished_cell_drops_its_in_progress_record_and_the_folders_it
     for name in grid.KEPT_FILES:
         (run / name).write_text("{}")
     grid.keep_result(run, cells[0])
-    assert sorted(p.name for p in (cells[0] / "..").resolve().iterdir()) == ["seed0"]
+    assert sorted(p.name for p in cells[0].parent.iterdir()) == ["seed0"]
     assert not grid.in_progress_dir(cells[0]).exists()
     assert grid.in_progress_dir(cells[1]).is_dir()  # the other seed's record, and so its folders, stay
     grid.keep_result(run, cells[1])
