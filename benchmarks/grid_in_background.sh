@@ -4,6 +4,7 @@
 #
 #   benchmarks/grid_in_background.sh start [LANES]   # default 2 lanes; 1 while you build and test
 #   benchmarks/grid_in_background.sh status          # each running cell's last evaluation
+#   benchmarks/grid_in_background.sh pending         # the queue's cells not finished: running, stopped, not started
 #   benchmarks/grid_in_background.sh stop            # kill the lanes now (cells resume from their checkpoints)
 #   benchmarks/grid_in_background.sh snapshot        # unfinished cells' evaluations so far -> results/in_progress
 #   benchmarks/grid_in_background.sh commit          # commit the finished cells now (the lanes do every 2 min)
@@ -78,6 +79,7 @@ case "${1:-}" in
     pkill -f "sb3_rank2reward.cli" || true
     echo "lanes stopped; \`$0 start\` resumes their cells from the last checkpoints"
     ;;
+  pending) grid_here --queue "$QUEUE" --pending ;;
   snapshot) grid_here --queue "$QUEUE" --snapshot ;;  # bookkeeping: the code being worked on
   commit) commit_finished ;;
   report)  # the 65k table, figures and docs block from the committed cells: the grid's methods and variants
@@ -96,5 +98,5 @@ case "${1:-}" in
       ranking_only env env+fixed ;;
   _lane) grid --queue "$QUEUE" --workers 1 ;;
   _commit) commit_loop ;;
-  *) echo "usage: $0 start [LANES] | status | stop | snapshot | commit | report" >&2; exit 2 ;;
+  *) echo "usage: $0 start [LANES] | status | pending | stop | snapshot | commit | report" >&2; exit 2 ;;
 esac

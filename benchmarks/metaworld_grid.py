@@ -263,6 +263,30 @@ def snapshot(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
     print(f"{name}: {evaluations} evaluations copied to in_progress/")
 
 
+def last_evaluation(csv: Path) -> int:
+    """The step count of an eval.csv's last row; 0 where there is none."""
+    return int(float(csv.read_text().splitlines()[-1].split(",")[0])) if evaluation_count(csv) else 0
+
+
+def pending(task: str, method: str, seed: int, args: argparse.Namespace) -> tuple[str, int] | None:
+    """
+    A cell not yet kept, as one line (running, resumable from its checkpoint, or not started) and the steps its
+    checkpoint holds; None where the cell is finished.
+    """
+    name = cell_name(args.steps, task, method, seed)
+    run = args.root / "metaworld" / name
+    if finished(kept_cell(args.results, args.steps, task, method, seed), args.steps):
+        return None
+    done = last_evaluation(run / "eval.csv") if (run / "checkpoint").is_dir() else 0
+    state = ("running" if lock_is_live(run) else "stopped" if done else "not started") + (
+        f", checkpoint at {done} of {args.steps} steps" if done else "")
+    line = f"{task} {method} {seed}: {state}"
+    earlier = last_evaluation(in_progress_dir(args.results / name) / "eval.csv")
+    if earlier > done:  # a record of another machine, whose checkpoint is not here
+        line += f" (in_progress/ holds {earlier} steps of a run elsewhere)"
+    return line, done
+
+
 def take_lock(run: Path) -> bool:
     """Create run/.lock unless a live process holds it (a stale lock of a killed process is taken over)."""
     run.mkdir(parents=True, exist_ok=True)
@@ -646,6 +670,8 @@ if __name__ == "__main__":
     parser.add_argument("--report", action="store_true", help="only write the table and figures")
     parser.add_argument("--at", type=int, help="report the evaluation at this many steps (default: --steps)")
     parser.add_argument("--prepare", action="store_true", help="only record the videos and fit the rankers")
+    parser.add_argument("--pending", action="store_true",
+                        help="only list the cells not finished, in order: running, stopped (steps done) or not started")
     parser.add_argument("--snapshot", action="store_true",
                         help="only copy the evaluations so far of the cells not finished into RESULTS/in_progress/")
     parser.add_argument("--root", type=Path, default=HOME, help="run folders, videos, rankers (outside the repo)")
@@ -658,7 +684,7 @@ if __name__ == "__main__":
         args.tasks, args.methods, args.seeds = ([*dict.fromkeys(c[i] for c in cells)] for i in range(3))
     else:  # task-major: each task's methods and seeds complete before the next task starts
         cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
-    if args.prepare or not (args.queue or args.report or args.snapshot or args.calibrate):
+    if args.prepare or not (args.queue or args.report or args.snapshot or args.pending or args.calibrate):
         # videos and rankers before the workers start (a queue's cells make theirs as they come, under a lock)
         learned = sorted({(task, *split_method(method)[2:]) for task, method, _ in cells
                           if split_method(method)[0] != "env"})
@@ -670,6 +696,11 @@ if __name__ == "__main__":
         raise SystemExit(0)
     if args.calibrate:
         calibration(args)
+        raise SystemExit(0)
+    if args.pending:
+        left = [cell for cell in (pending(*cell, args) for cell in cells) if cell is not None]
+        print("\n".join([line for line, _ in left]))
+        print(f"{len(left)} cells left, {sum(args.steps - done for _, done in left)} steps")
         raise SystemExit(0)
     if args.snapshot:
         for cell in cells:

@@ -234,3 +234,26 @@ def test_keeping_a_finished_cell_drops_its_in_progress_record_and_the_folders_it
     assert grid.in_progress_dir(cells[1]).is_dir()  # the other seed's record, and so its folders, stay
     grid.keep_result(run, cells[1])
     assert sorted(p.name for p in (results / "in_progress").iterdir()) == []  # nothing empty left behind
+
+
+def test_pending_lists_each_unfinished_cell_with_the_steps_its_checkpoint_holds(grid, tmp_path):
+    args = grid.argparse.Namespace(results=tmp_path / "results", root=tmp_path / "root", steps=20000)
+    cell = {seed: args.root / "metaworld" / grid.cell_name(20000, "push-v3", "gail", seed) for seed in range(5)}
+    _kept_run(args.results / grid.cell_name(20000, "push-v3", "gail", 0), 20000)  # finished and kept
+    for seed, steps in ((1, 10000), (2, 15000)):  # stopped, and running (a live process holds its lock)
+        _kept_run(cell[seed], steps)
+        (cell[seed] / "result.json").unlink()
+        (cell[seed] / "checkpoint").mkdir()
+    (cell[2] / ".lock").write_text(str(grid.os.getpid()))
+    _kept_run(cell[3], 5000)  # evaluated once, but no checkpoint yet: it starts again from zero
+    (cell[3] / "result.json").unlink()
+    record = grid.in_progress_dir(args.results / grid.cell_name(20000, "push-v3", "gail", 4))
+    _kept_run(record, 15000)  # only another machine's record: nothing here to resume from
+    lines = [grid.pending("push-v3", "gail", seed, args) for seed in range(5)]
+    assert lines == [
+        None,
+        ("push-v3 gail 1: stopped, checkpoint at 10000 of 20000 steps", 10000),
+        ("push-v3 gail 2: running, checkpoint at 15000 of 20000 steps", 15000),
+        ("push-v3 gail 3: not started", 0),
+        ("push-v3 gail 4: not started (in_progress/ holds 15000 steps of a run elsewhere)", 0),
+    ]
