@@ -265,7 +265,10 @@ def snapshot(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
 
 def last_evaluation(csv: Path) -> int:
     """The step count of an eval.csv's last row; 0 where there is none."""
-    return int(float(csv.read_text().splitlines()[-1].split(",")[0])) if evaluation_count(csv) else 0
+    from sb3_rank2reward.training.policy_eval import read_eval_csv
+
+    rows = read_eval_csv(csv)
+    return int(rows[-1]["timesteps"]) if rows else 0
 
 
 def pending(task: str, method: str, seed: int, args: argparse.Namespace) -> tuple[str, int] | None:
