@@ -273,17 +273,17 @@ def last_evaluation(csv: Path) -> int:
 
 def pending(task: str, method: str, seed: int, args: argparse.Namespace) -> tuple[str, int] | None:
     """
-    A cell not yet kept, as one line (running, resumable from its checkpoint, or not started) and the steps its
-    checkpoint holds; None where the cell is finished.
+    A cell not yet kept, as one line (running, stopped with a checkpoint to resume from, or not started) and the
+    steps its checkpoint holds; None where the cell is finished.
     """
     name = cell_name(args.steps, task, method, seed)
     run = args.root / "metaworld" / name
     if finished(kept_cell(args.results, args.steps, task, method, seed), args.steps):
         return None
     done = last_evaluation(run / "eval.csv") if (run / "checkpoint").is_dir() else 0
-    state = ("running" if lock_is_live(run) else "stopped" if done else "not started") + (
-        f", checkpoint at {done} of {args.steps} steps" if done else "")
-    line = f"{task} {method} {seed}: {state}"
+    line = f"{task} {method} {seed}: " + ("running" if lock_is_live(run) else "stopped" if done else "not started")
+    if done:
+        line += f", checkpoint at {done} of {args.steps} steps"
     earlier = last_evaluation(in_progress_dir(args.results / name) / "eval.csv")
     if earlier > done:  # a record of another machine, whose checkpoint is not here
         line += f" (in_progress/ holds {earlier} steps of a run elsewhere)"
