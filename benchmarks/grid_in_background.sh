@@ -7,7 +7,8 @@
 #   benchmarks/grid_in_background.sh pending         # the queue's cells not finished: running, stopped, not started
 #   benchmarks/grid_in_background.sh stop            # kill the lanes now (cells resume from their checkpoints)
 #   benchmarks/grid_in_background.sh snapshot        # unfinished cells' evaluations so far -> results/in_progress
-#   benchmarks/grid_in_background.sh commit          # commit the finished cells now (the lanes do every 2 min)
+#   benchmarks/grid_in_background.sh commit          # commit the finished cells now (the lanes do every 2 min,
+#                                                    # and the running cells' evaluations every 20 min)
 #   benchmarks/grid_in_background.sh report          # the 65k table, figures and docs block from committed cells
 #
 # The lanes run a copy of the repository taken at `start` (ROOT/src), so edits to the work tree do not reach a
@@ -43,10 +44,20 @@ commit_finished() {  # every finished cell (its result.json landed) in a commit 
     done
 }
 
+snapshot_committed() {  # running cells' evaluations so far, committed: a machine that is not kept loses only steps
+  grid_here --queue "$QUEUE" --snapshot > /dev/null
+  git -C "$REPO" add -A -- "$RESULTS/in_progress"
+  git -C "$REPO" diff --cached --quiet -- "$RESULTS/in_progress" ||
+    git -C "$REPO" commit -q -m "Grid in progress: running cells' evaluations so far" -- "$RESULTS/in_progress"
+}
+
 commit_loop() {
+  rounds=0
   while pgrep -f "metaworld_grid.py --root $ROOT" > /dev/null; do
     sleep 120
     commit_finished
+    rounds=$((rounds + 1))
+    if [ $((rounds % 10)) -eq 0 ]; then snapshot_committed || true; fi
   done
   commit_finished  # the last lane's last cell
 }
