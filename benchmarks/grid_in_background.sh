@@ -106,7 +106,7 @@ case "${1:-}" in
       gail+goal+horizon+trunk+window5000 rank2reward+fingertips+fixed+noise+horizon gail+fingertips+fixed+noise+horizon \
       rank2reward+fingertips+fixed+noise+horizon+alpha0.1 rank2reward+horizon+alpha0.1 \
       rank2reward+fingertips+goal+horizon+trunk gail+fingertips+goal+horizon+trunk \
-      ranking_only env env+fixed ;;
+      ranking_only env env+fixed airl+horizon vice+horizon ;;
   _lane) grid --queue "$QUEUE" --workers 1 ;;
   _commit) commit_loop ;;
   *) echo "usage: $0 start [LANES] | status | pending | stop | snapshot | commit | report" >&2; exit 2 ;;
