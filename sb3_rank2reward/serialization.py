@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import secrets
@@ -251,6 +252,27 @@ def save_model_dir(
 
     names = {*(extra_files or {}), *replaces}
     return write_directory_atomically(path, fill, check=lambda folder: check_model_dir_replaceable(folder, kind, names))
+
+
+def model_dir_sha256(path: str | os.PathLike) -> str:
+    """
+    The SHA-256 of what :func:`save_model_dir` wrote (its config, then its weights file): two saved networks
+    share it only if both files are the same bytes.
+
+    :param path: the directory
+    :return: the digest, 64 hex digits
+    :raises FileNotFoundError: the directory lacks one of the files
+    """
+    digest = hashlib.sha256()
+    for name in (CONFIG_FILE, WEIGHTS_FILE):
+        file = Path(path) / name
+        if not file.is_file():
+            raise FileNotFoundError(f"{file} is missing: {path} is not a saved network")
+        digest.update(f"{name} {file.stat().st_size}\n".encode())  # where one file ends and the next begins
+        with file.open("rb") as stream:
+            for block in iter(lambda: stream.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
 
 
 def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:

@@ -146,6 +146,49 @@ def test_interrupted_run_resumes_from_its_checkpoint(state_ranker, tmp_path, mon
     assert resumed["n_updates"] == 8, "the discriminator's update count goes on from the finished run's"
 
 
+def test_resuming_with_another_ranker_in_the_same_folder_is_refused(state_ranker, tmp_path, capsys):
+    """A ranker refitted into the folder a run was started with (a new machine, new videos) would change the
+    reward under a buffer that holds the old one's: the run keeps the ranker's digest and refuses it."""
+    import shutil
+
+    from sb3_rank2reward.serialization import model_dir_sha256
+
+    ranker, out = tmp_path / "ranker", tmp_path / "run"
+    shutil.copytree(state_ranker, ranker)
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(ranker), "--out", str(out), *TINY, "--resume"]
+    assert main(args) == 0
+    digest = model_dir_sha256(ranker)
+    assert json.loads((out / "result.json").read_text())["ranker_sha256"] == digest
+    assert json.loads((out / "checkpoint" / "ranker.json").read_text()) == {"sha256": digest}
+    weights = ranker / "weights.pt"
+    original = weights.read_bytes()
+    state = torch.load(weights, weights_only=True)
+    torch.save({k: v + 0.01 if v.is_floating_point() else v for k, v in state.items()}, weights)
+    saved = (out / "checkpoint" / "model.zip").read_bytes()
+    longer = [*args]
+    longer[longer.index("--steps") + 1] = "360"
+    assert main(longer) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{ranker}: not the ranker {out / 'checkpoint'} was trained with" in err[0], err
+    assert "start the run anew in another --out" in err[0]
+    assert (out / "checkpoint" / "model.zip").read_bytes() == saved, "the refused resumption changes nothing"
+    assert [int(float(r["timesteps"])) for r in read_rows(out)] == [120, 240]
+    weights.write_bytes(original)
+    assert main(longer) == 0, "the run's own ranker, put back, resumes it"
+    assert [int(float(r["timesteps"])) for r in read_rows(out)] == [120, 240, 360]
+
+
+def test_a_checkpoint_without_a_ranker_digest_still_resumes(state_ranker, tmp_path):
+    """Checkpoints written before the digest was kept (runs in progress when the package was updated)."""
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY, "--resume"]
+    assert main(args) == 0
+    (out / "checkpoint" / "ranker.json").unlink()
+    args[args.index("--steps") + 1] = "360"
+    assert main(args) == 0
+    assert (out / "checkpoint" / "ranker.json").is_file(), "the next checkpoint keeps the digest"
+
+
 def test_a_run_resumed_at_its_last_step_writes_its_final_files(state_ranker, tmp_path):
     out = tmp_path / "run"
     args = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY, "--resume"]

@@ -30,9 +30,21 @@ from sb3_rank2reward.overlap import overlapped
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.reward_input import CameraFrames
-from sb3_rank2reward.serialization import reading_checkpoint_file, write_directory_atomically, write_file_atomically
+from sb3_rank2reward.serialization import (
+    model_dir_sha256,
+    reading_checkpoint_file,
+    write_directory_atomically,
+    write_file_atomically,
+)
 from sb3_rank2reward.termination import TerminationBiasCheck
-from sb3_rank2reward.training.checkpoint import BUFFER_FILE, CALLBACK_DIR, DISC_DIR, MODEL_FILE, CheckpointEvery
+from sb3_rank2reward.training.checkpoint import (
+    BUFFER_FILE,
+    CALLBACK_DIR,
+    DISC_DIR,
+    MODEL_FILE,
+    CheckpointEvery,
+    check_same_ranker,
+)
 from sb3_rank2reward.training.config import TrainConfig
 from sb3_rank2reward.training.envs import expert_goal_images, make_task_env, rendered_frame_size, wrap_reward
 from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, plot_learning_curve
@@ -143,6 +155,9 @@ class TrainingRun:
             self.ranker = split_ranker(self.ranker)
         self.recording = _recording(config)
         self.reward = self._reward()
+        # which ranker the rewards come from: kept with each checkpoint and in result.json
+        self.ranker_sha256 = (model_dir_sha256(config.ranker) if config.ranker and config.method != "env"
+                              else None)
         render = self.reward.reads_camera
         steps = self.episode_steps = _max_episode_steps(config)
         # D's expert trajectories, read before anything is made: a bad path fails here
@@ -277,6 +292,9 @@ class TrainingRun:
         return _learner_class(self.config.algo, self.config.overlap)("MlpPolicy", self.env, **self._algo_kwargs())
 
     def _load_model(self) -> BaseAlgorithm:
+        if self.ranker_sha256 is not None:
+            assert self.config.ranker is not None  # a digest is taken of the run's ranker
+            check_same_ranker(self.checkpoint, self.config.ranker, self.ranker_sha256)
         saved_disc = None
         if self.reward.disc is not None:  # checked before the (large) replay buffer is read
             saved_disc = Discriminator.load(self.checkpoint / DISC_DIR)
@@ -389,7 +407,8 @@ class TrainingRun:
                                          seed=EVAL_SEED, verbose=config.verbose)
         evaluation.keep_rows_until(self.model.num_timesteps)
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
-                                     after_save=lambda _: self._write_progress(evaluation.rows))
+                                     after_save=lambda _: self._write_progress(evaluation.rows),
+                                     ranker_sha256=self.ranker_sha256)
         bias_check = None if config.fixed_horizon or not self.reward.is_learned else TerminationBiasCheck(verbose=0)
         callbacks: list[BaseCallback] = [c for c in (disc_callback, evaluation, checkpoint, bias_check)
                                          if c is not None]
@@ -409,6 +428,7 @@ class TrainingRun:
         self._save_final()
         result = {"config": asdict(config), "final": evaluation.rows[-1], "evaluations": evaluation.rows,
                   "disc_expert": None if self.disc_expert is None else str(self.disc_expert),
+                  "ranker_sha256": self.ranker_sha256,
                   "seconds_this_session": time.perf_counter() - start}
         write_file_atomically(self.out / RESULT_FILE, json.dumps(result, indent=2))
         return result
