@@ -56,6 +56,7 @@ from pathlib import Path
 import numpy as np
 from docs_block import write_docs_block
 
+import sb3_rank2reward
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS as EPISODE_STEPS  # Meta-World episodes in `train`
 
 TASKS = ["reach-v3", "button-press-v3", "drawer-open-v3", "push-v3"]
@@ -111,12 +112,18 @@ THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
               "MUJOCO_GL": "egl"}
 
 
+PACKAGE_PARENT = Path(sb3_rank2reward.__file__).resolve().parents[1]
+
+
 def sb3_r2r(args: list[str], log: Path | None = None) -> None:
+    """Run ``sb3-r2r ARGS`` in a subprocess (its paths absolute: it runs in another folder)."""
     command = [sys.executable, "-m", "sb3_rank2reward.cli", *args]
     print("$ sb3-r2r " + shlex.join(args), flush=True)
     env = {**os.environ, **THREAD_ENV}
     with (open(log, "a") if log else open(os.devnull, "w")) as out:
-        subprocess.run(command, check=True, env=env, stdout=out if log else None,
+        # `python -m` puts its working directory first on the path: run from the folder of the package this
+        # script imported, so that a lane's copy of the repository runs its own code, not the work tree's
+        subprocess.run(command, check=True, env=env, stdout=out if log else None, cwd=PACKAGE_PARENT,
                        stderr=subprocess.STDOUT if log else None)
 
 
@@ -681,6 +688,7 @@ if __name__ == "__main__":
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
                         help="where finished cells' small files are kept (committed)")
     args = parser.parse_args()
+    args.root, args.results = args.root.resolve(), args.results.resolve()  # the subprocesses run elsewhere
     if args.queue:
         cells = read_queue(args.queue)
         # the table printed at the end covers the queue's tasks, methods and seeds

@@ -257,3 +257,24 @@ def test_pending_lists_each_unfinished_cell_with_the_steps_its_checkpoint_holds(
         ("push-v3 gail 3: not started", 0),
         ("push-v3 gail 4: not started (in_progress/ holds 15000 steps of a run elsewhere)", 0),
     ]
+
+
+def test_a_cell_runs_the_package_the_grid_imported_not_the_working_directory_s(grid, tmp_path, monkeypatch):
+    """`python -m` puts its working directory first on the path: a lane running a copy of the repository, started
+    from the work tree, would otherwise train with the work tree's code as it is edited."""
+    import subprocess
+
+    import sb3_rank2reward
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sb3_rank2reward").mkdir()  # a package of that name in the working directory must not be taken
+    (tmp_path / "sb3_rank2reward" / "__init__.py").write_text("raise ImportError('the working directory copy')")
+    (tmp_path / "sb3_rank2reward" / "cli.py").write_text("raise ImportError('the working directory copy')")
+    calls = []
+    real_run = subprocess.run
+    monkeypatch.setattr(subprocess, "run", lambda command, **kwargs: calls.append(kwargs) or real_run(
+        [command[0], "-c", "import sb3_rank2reward; print(sb3_rank2reward.__file__)"], **kwargs))
+    log = tmp_path / "log.txt"
+    grid.sb3_r2r(["--help"], log)
+    assert Path(log.read_text().strip()).resolve() == Path(sb3_rank2reward.__file__).resolve()
+    assert calls[0]["cwd"] == grid.PACKAGE_PARENT
