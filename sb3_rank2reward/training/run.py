@@ -156,8 +156,7 @@ class TrainingRun:
         self.recording = _recording(config)
         self.reward = self._reward()
         # which ranker the rewards come from: kept with each checkpoint and in result.json
-        self.ranker_sha256 = (model_dir_sha256(config.ranker) if config.ranker and config.method != "env"
-                              else None)
+        self.ranker_sha256 = model_dir_sha256(config.ranker) if config.ranker and self.reward.is_learned else None
         render = self.reward.reads_camera
         steps = self.episode_steps = _max_episode_steps(config)
         # D's expert trajectories, read before anything is made: a bad path fails here
