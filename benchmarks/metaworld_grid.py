@@ -421,8 +421,9 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
     for (task, method), curves in cells.items():
         seeds = finished_seeds(args.results, args.steps, task, method, args.seeds)  # read_cells' order
         if not curves:
-            if "+" not in method:  # the grid's own methods show what is missing; a variant not run is left out
-                lines.append(f"| {task} | {method} | 0 | not run yet | | | | | | |")
+            row = missing_row(task, method, bool(cells.get((task, f"{method}+horizon"))))
+            if row:
+                lines.append(row)
             continue
         last = [c[-1] for c in curves]
         anyst = np.array([r["success_any"] for r in last])
@@ -468,6 +469,19 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
     # around them stay as they are
     mark = f"metaworld-grid-steps{args.steps}-at{budget}"
     write_docs_block(f"<!-- {mark}:start -->", f"<!-- {mark}:end -->", block, f"{GRID_HEADING} {budget} steps")
+
+
+def missing_row(task: str, method: str, horizon_ran: bool) -> str | None:
+    """
+    The table's row for a method with no finished seed of ``task``: the grid's own methods show what is missing, a
+    variant not run is left out. A method whose ``+horizon`` cells ran says so: ``train``'s default gives D the
+    videos to the horizon, so the cells without it are superseded, not pending.
+    """
+    if "+" in method:
+        return None
+    if horizon_ran:
+        return f"| {task} | {method} | 0 | not run: `train`'s default is {method}+horizon (below) | | | | | | |"
+    return f"| {task} | {method} | 0 | not run yet | | | | | | |"
 
 
 def verdict(ours: np.ndarray, theirs: np.ndarray) -> str:

@@ -87,6 +87,14 @@ def test_ahead_only_beyond_both_spreads(grid):
     assert grid.verdict(np.array([0.0, 0.0, 0.0]), np.array([0.8, 0.7, 0.4])) == "behind"
 
 
+def test_a_method_without_seeds_says_whether_it_is_pending_or_superseded(grid):
+    pending = grid.missing_row("push-v3", "rank2reward", horizon_ran=False)
+    assert pending.startswith("| push-v3 | rank2reward | 0 | not run yet |")
+    superseded = grid.missing_row("push-v3", "gail", horizon_ran=True)
+    assert "not run: `train`'s default is gail+horizon" in superseded
+    assert grid.missing_row("push-v3", "gail+window5000", horizon_ran=False) is None  # a variant not run: no row
+
+
 def test_rank2reward_is_compared_with_gail_of_the_same_variants(grid):
     def cell(task, method, success, seeds=3):
         return {"task": task, "method": method, "seeds": seeds, "success_any": success,
