@@ -107,6 +107,7 @@ RANKER_VARIANTS = {
 }
 RECORD_DEMOS_OPTIONS = {**RECORDING_VARIANTS, **DEMO_VARIANTS}  # every variant's record-demos options
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
+README = Path("README.md")  # where the learning claims are summed up
 GRID_HEADING = "####"  # sections under "### The grid", the last of the page
 CAL_START, CAL_END = "<!-- metaworld-calibration:start -->", "<!-- metaworld-calibration:end -->"
 CALIBRATION_TASK, CALIBRATION_TARGET = "reach-v3", 0.8
@@ -469,6 +470,8 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
     # around them stay as they are
     mark = f"metaworld-grid-steps{args.steps}-at{budget}"
     write_docs_block(f"<!-- {mark}:start -->", f"<!-- {mark}:end -->", block, f"{GRID_HEADING} {budget} steps")
+    if budget == CLAIMS_BUDGET and {task for task, *_ in CLAIMS} <= set(args.tasks):
+        write_docs_block(*CLAIMS_MARKS, claims_table(results), "## Where the learning claims stand", README)
 
 
 def missing_row(task: str, method: str, horizon_ran: bool) -> str | None:
@@ -587,6 +590,52 @@ def how_quickly(results: list[dict], budget: int) -> list[str]:
             f"{len(compared)} tasks ({', '.join(sorted(ahead)) or 'none'}). Of the {sum(firsts.values())} seed pairs "
             f"where either method succeeds at some evaluation, rank2reward succeeds first on {firsts['rank2reward']}, "
             f"gail on {firsts['gail']}, both at once on {firsts['tied']}."]
+
+
+# the README's table of the learning claims: (task, setting as the README names it, the variants of the
+# rank2reward / gail pair, the env oracle of those videos)
+CLAIMS = [
+    ("drawer-open-v3", "default", "horizon", "env"),
+    ("door-close-v3", "default", "horizon", "env"),
+    ("reach-v3", "default (a new goal each episode)", "horizon", "env"),
+    ("reach-v3", "one goal", "fixed+noise+horizon", "env+fixed"),
+    ("reach-v3", "one goal, the fingertip expert's videos", "fingertips+fixed+noise+horizon", "env+fixed"),
+    ("reach-v3", "one goal, fingertips, `--disc-policy-window 5000`", "fingertips+fixed+noise+horizon+window5000",
+     "env+fixed"),
+    ("button-press-v3", "default", "horizon", "env"),
+    ("button-press-v3", "`--disc-policy-window 5000`", "horizon+window5000", "env"),
+    ("push-v3", "default", "horizon", "env"),
+]
+CLAIMS_MARKS = ("<!-- claims-table:start -->", "<!-- claims-table:end -->")
+CLAIMS_BUDGET = 65000  # the budget the README reports
+
+
+def claims_table(results: list[dict]) -> str:
+    """
+    The README's table: each of :data:`CLAIMS` with at least 2 seeds of both methods, success at any step and true
+    return of rank2reward / gail, in bold where rank2reward is ahead beyond the spread, and the env oracle.
+    """
+    by_key = {(r["task"], r["method"]): r for r in results if r["seeds"]}
+    lines = ["| task | setting | seeds | success at any step, Rank2Reward / GAIL | true return, Rank2Reward / GAIL "
+             "| SAC on the task's own reward |", "|---|---|---|---|---|---|"]
+    oracle_shown = set()
+    for task, setting, variants, oracle in CLAIMS:
+        ours, theirs = by_key.get((task, f"rank2reward+{variants}")), by_key.get((task, f"gail+{variants}"))
+        if ours is None or theirs is None or min(ours["seeds"], theirs["seeds"]) < 2:
+            continue
+        cols = []
+        for key, digits in (("success_any", 2), ("true_return", 0)):
+            a, b = np.array(ours[key]), np.array(theirs[key])
+            cols.append(f"**{mean_std(a, digits)}**" if verdict(a, b) == "ahead" else mean_std(a, digits))
+            cols[-1] += f" / {mean_std(b, digits)}"
+        seeds = str(ours["seeds"]) if ours["seeds"] == theirs["seeds"] else f"{ours['seeds']} / {theirs['seeds']}"
+        env = by_key.get((task, oracle))
+        scale = "—" if env is None else (
+            "(as above)" if (task, oracle) in oracle_shown else
+            f"{mean_std(np.array(env['success_any']))} / {mean_std(np.array(env['true_return']), 0)}")
+        oracle_shown.add((task, oracle))
+        lines.append(f"| {task} | {setting} | {seeds} | {' | '.join(cols)} | {scale} |")
+    return "\n".join(lines)
 
 
 def wall_clock(results: list[dict]) -> str:
