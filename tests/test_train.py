@@ -75,6 +75,52 @@ def test_train_every_method_writes_a_complete_run(state_ranker, tmp_path, method
         assert learned == [float(r["true_return"]) for r in rows], "the oracle trains on the env's reward"
 
 
+@pytest.mark.parametrize("method", ["rank2reward", "ranking_only", "gail"])
+def test_the_expert_s_ranking_return_is_the_reference_beside_the_policy_s(state_ranker, tmp_path, capsys, method):
+    out = tmp_path / "run"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", method,
+                 "--out", str(out), *TINY, "--verbose", "1"]) == 0
+    reference = json.loads((out / "result.json").read_text())["expert_ranking_return"]
+    printed = capsys.readouterr().out
+    if method == "gail":  # no ranking term: no reference
+        assert reference is None and "the expert's" not in printed
+        return
+    # computed here from the ranker and the expert states it was fitted on, a step's reward being its next state's
+    ranker = Ranker.load(state_ranker)
+    with np.load(state_ranker.parent / "demos.npz") as demos:
+        expert = [demos[f"t{i}"] for i in range(len(demos.files))]
+    by_hand = [float(torch.nn.functional.logsigmoid(ranker.score(e[1:].astype(np.float32))).sum()) for e in expert]
+    assert reference["trajectories"] == 4 and reference["median_steps"] == len(expert[0]) - 1
+    assert reference["mean"] == pytest.approx(np.mean(by_hand), rel=1e-5)
+    assert reference["std"] == pytest.approx(np.std(by_hand), rel=1e-4)
+    assert f"expert reference: ranking return {reference['mean']:.1f}" in printed
+    assert printed.count(f"(the expert's {reference['mean']:.1f})") == 2, "each evaluation line shows it"
+
+
+def test_ranking_only_with_an_expert_it_cannot_score_runs_on_without_the_reference(state_ranker, tmp_path, capsys):
+    wrong = tmp_path / "wrong.npz"  # 4 numbers per state where the ranker takes Pendulum's 3: no D checks it
+    np.savez(wrong, t0=np.zeros((10, 4), np.float32))
+    out = tmp_path / "run"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", "ranking_only",
+                 "--expert", str(wrong), "--out", str(out), *TINY, "--verbose", "1"]) == 0
+    assert f"no expert reference for the ranking return: {wrong}: " in capsys.readouterr().out
+    assert json.loads((out / "result.json").read_text())["expert_ranking_return"] is None
+
+
+def test_the_learning_curve_shows_the_ranking_return_beside_the_expert_s_only_with_a_reference():
+    import io
+
+    from PIL import Image
+
+    from sb3_rank2reward.training.policy_eval import plot_learning_curve
+
+    rows = [{"timesteps": float(s), "success_final": 0.0, "success_any": 0.5, "true_return": 10.0,
+             "ranking_return": -50.0 + s / 100} for s in (100, 200)]
+    widths = [Image.open(io.BytesIO(plot_learning_curve(rows, expert_ranking_return=ref))).size[0]
+              for ref in (None, -60.0)]
+    assert widths == [900, 1350], "a third panel, as wide as each of the others"
+
+
 @pytest.mark.parametrize("algo", ["td3", "tqc", "ppo"])
 def test_train_other_learners(state_ranker, tmp_path, algo):
     pytest.importorskip("sb3_contrib")

@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.serialization import write_file_atomically
 from sb3_rank2reward.wrappers import ENV_REWARD_KEY, RANKING_KEY, Rank2RewardWrapper
 
@@ -71,6 +72,31 @@ def evaluate_policy_success(
     }
 
 
+def expert_ranking_returns(reward: LearnedReward, trajectories: list[np.ndarray]) -> np.ndarray:
+    """
+    The ranking return ``sum log p_RF(s')`` of each expert trajectory: the reference for a policy's
+    ``ranking_return``. A step's reward is that of its next state, so a trajectory of ``T + 1`` frames has ``T``
+    steps and its first frame (the reset state) earns none, as in an episode. A policy whose ranking return is
+    well above the expert's is at states the ranker scores higher than the expert's own: it games the ranker.
+
+    Example:
+        >>> from sb3_rank2reward import Ranker
+        >>> from sb3_rank2reward.networks import NetworkConfig
+        >>> from sb3_rank2reward.spaces import InputSpec
+        >>> reward = LearnedReward(Ranker(NetworkConfig(InputSpec((3,), "vector"), hidden_sizes=(8,))), None,
+        ...                        method="ranking_only")
+        >>> expert = [np.zeros((11, 3), np.float32), np.ones((21, 3), np.float32)]  # 10 and 20 steps
+        >>> returns = expert_ranking_returns(reward, expert)
+        >>> bool(np.isclose(returns[1], 20 * reward.ranking_term(np.ones((1, 3), np.float32))[0], rtol=1e-5))
+        True
+
+    :param reward: the learned reward (its ranking term; zeros for methods without one)
+    :param trajectories: one array of reward inputs per expert trajectory, shape ``(T + 1, *spec.shape)``
+    :return: one return per trajectory
+    """
+    return np.array([float(reward.ranking_term(trajectory[1:]).sum()) for trajectory in trajectories])
+
+
 def read_eval_csv(path: str | Path) -> list[dict[str, float]]:
     """The rows of an evaluation CSV written by :class:`SuccessEvalCallback` (empty if there is none)."""
     path = Path(path)
@@ -106,6 +132,8 @@ class SuccessEvalCallback(BaseCallback):
     :param disc_stats: ``f() -> dict`` with ``acc_expert`` and ``acc_policy`` of D's last update (recorded with
         each evaluation as ``disc_acc_*``), or ``None``
     :param seed: evaluation episodes start from ``reset(seed=seed + i)``, the same at every evaluation
+    :param expert_ranking_return: the expert's ranking return (:func:`expert_ranking_returns`, mean over its
+        trajectories), printed beside the policy's; ``None`` for a reward without a ranking term
     :param verbose: 1 prints a line per evaluation
     """
 
@@ -117,6 +145,7 @@ class SuccessEvalCallback(BaseCallback):
         csv_path: str | Path | None = None,
         disc_stats: Callable[[], dict[str, float]] | None = None,
         seed: int = 10_000,
+        expert_ranking_return: float | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -128,6 +157,7 @@ class SuccessEvalCallback(BaseCallback):
         self.csv_path = None if csv_path is None else Path(csv_path)
         self.disc_stats = disc_stats
         self.seed = seed
+        self.expert_ranking_return = expert_ranking_return
         self.rows: list[dict[str, float]] = [] if self.csv_path is None else read_eval_csv(self.csv_path)
         self.last_eval = int(self.rows[-1]["timesteps"]) if self.rows else 0
         self.start = time.perf_counter()
@@ -164,30 +194,43 @@ class SuccessEvalCallback(BaseCallback):
         if self.csv_path is not None:
             write_eval_csv(self.csv_path, self.rows)
         if self.verbose:
+            ranking = ("" if self.expert_ranking_return is None else f", ranking return {row['ranking_return']:.1f} "
+                       f"(the expert's {self.expert_ranking_return:.1f})")
             print(f"[eval] step {self.num_timesteps}: success final {row['success_final']:.2f} "
                   f"any {row['success_any']:.2f}, true return {row['true_return']:.1f}, "
-                  f"learned return {row['learned_return']:.1f}", flush=True)
+                  f"learned return {row['learned_return']:.1f}{ranking}", flush=True)
         return row
 
 
-def plot_learning_curve(rows: list[dict[str, float]], title: str = "") -> bytes:
+def plot_learning_curve(rows: list[dict[str, float]], title: str = "",
+                        expert_ranking_return: float | None = None) -> bytes:
     """
-    PNG of success (final step and any step) and true return against environment steps.
+    PNG of success (final step and any step) and true return against environment steps; with
+    ``expert_ranking_return``, also the ranking return beside the expert's.
 
     :param rows: evaluation rows (see :data:`EVAL_COLUMNS`)
     :param title: the figure's title
+    :param expert_ranking_return: the expert's ranking return (a line across the third panel), or ``None``
     """
     from matplotlib.figure import Figure  # not pyplot: the global backend (e.g. a notebook's) stays as it is
 
     steps = [r["timesteps"] for r in rows]
-    fig = Figure(figsize=(9, 3.2))
-    ax_success, ax_return = fig.subplots(1, 2)
+    panels = 2 if expert_ranking_return is None else 3
+    fig = Figure(figsize=(4.5 * panels, 3.2))
+    axes = fig.subplots(1, panels)
+    ax_success, ax_return = axes[0], axes[1]
     ax_success.plot(steps, [r["success_final"] for r in rows], marker="o", label="success at final step")
     ax_success.plot(steps, [r["success_any"] for r in rows], marker=".", linestyle="--", label="success at any step")
     ax_success.set(xlabel="environment steps", ylabel="success rate", ylim=(-0.05, 1.05))
     ax_success.legend(fontsize=8)
     ax_return.plot(steps, [r["true_return"] for r in rows], marker="o", label="true return")
     ax_return.set(xlabel="environment steps", ylabel="true return")
+    if expert_ranking_return is not None:
+        ax_ranking = axes[2]
+        ax_ranking.plot(steps, [r["ranking_return"] for r in rows], marker="o", label="the policy's")
+        ax_ranking.axhline(expert_ranking_return, color="gray", linestyle="--", label="the expert's")
+        ax_ranking.set(xlabel="environment steps", ylabel="ranking return")
+        ax_ranking.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     out = io.BytesIO()

@@ -47,7 +47,7 @@ from sb3_rank2reward.training.checkpoint import (
 )
 from sb3_rank2reward.training.config import TrainConfig
 from sb3_rank2reward.training.envs import expert_goal_images, make_task_env, rendered_frame_size, wrap_reward
-from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, plot_learning_curve
+from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, expert_ranking_returns, plot_learning_curve
 from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
 from sb3_rank2reward.trunk import can_split, split_ranker
 from sb3_rank2reward.video import Recording
@@ -196,7 +196,9 @@ class TrainingRun:
             self.checkpoint = self.out / CHECKPOINT_DIR
             self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
             self.model = self._load_model() if self.resuming else self._new_model()
-            self.disc_callback = self._disc_callback()
+            self.disc_callback = self._disc_callback()  # checks D's expert states
+            # the expert's ranking return: the reference for the policy's, which above it games the ranker
+            self.expert_ranking = self._expert_ranking()
             self._check_reward_input_memory()
             if self.model.num_timesteps > config.steps:
                 raise ValueError(f"{self.out} has run {self.model.num_timesteps} steps already: --steps must be at "
@@ -324,6 +326,36 @@ class TrainingRun:
         expert, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
         return expert, path.resolve()
 
+    def _expert_ranking(self) -> dict[str, float] | None:
+        """
+        The expert's ranking return (:func:`expert_ranking_returns`) over D's expert trajectories, or over the
+        ranker's expert input for a reward without D: its mean and std over the trajectories, their number and
+        median steps. ``None`` for a reward without the ranking term, a goal-conditioned one (each state's goal
+        is its episode's) or one whose expert input cannot be read (then it is said, and the run goes on).
+        """
+        reward, config = self.reward, self.config
+        if reward.ranker is None or reward.ranker.spec.goal:
+            return None
+        trajectories, where = self.disc_expert_trajectories, ""
+        try:
+            if trajectories is None:  # ranking_only: without D its expert was not read (nor checked)
+                assert config.ranker is not None and self.ranker is not None  # a ranking term has a ranker
+                trajectories, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
+                where = f"{path}: "
+            returns = expert_ranking_returns(reward, trajectories)
+        except (OSError, ValueError) as error:  # only a reference: the run goes on without it
+            if config.verbose:
+                print(f"no expert reference for the ranking return: {where}{error}", flush=True)
+            return None
+        reference = {"mean": float(returns.mean()), "std": float(returns.std()), "trajectories": len(returns),
+                     "median_steps": float(np.median([len(t) - 1 for t in trajectories]))}
+        if config.verbose:
+            episodes = f"; episodes run {self.episode_steps} steps" if self.episode_steps else ""
+            print(f"expert reference: ranking return {reference['mean']:.1f} ± {reference['std']:.1f} over "
+                  f"{len(returns)} expert trajectories of {reference['median_steps']:.0f} steps (median){episodes}",
+                  flush=True)
+        return reference
+
     def _disc_callback(self) -> DiscriminatorCallback | None:
         expert, path = self.disc_expert_trajectories, self.disc_expert
         if expert is None or path is None:
@@ -394,7 +426,11 @@ class TrainingRun:
     def _write_progress(self, rows: list[dict[str, float]]) -> None:
         if rows:
             write_file_atomically(self.out / CURVE_FILE, plot_learning_curve(
-                rows, title=f"{self.config.env}, {self.config.method}, seed {self.config.seed}"))
+                rows, title=f"{self.config.env}, {self.config.method}, seed {self.config.seed}",
+                expert_ranking_return=self._expert_ranking_mean()))
+
+    def _expert_ranking_mean(self) -> float | None:
+        return None if self.expert_ranking is None else self.expert_ranking["mean"]
 
     def train(self) -> dict[str, Any]:
         """Train until ``config.steps`` environment steps, evaluating and checkpointing; returns the result."""
@@ -404,7 +440,8 @@ class TrainingRun:
         stats = None if disc_callback is None else (lambda: disc_callback.last_stats)
         evaluation = SuccessEvalCallback(self.eval_env, eval_freq=config.eval_freq, n_episodes=config.eval_episodes,
                                          csv_path=self.out / EVAL_FILE, disc_stats=stats,
-                                         seed=EVAL_SEED, verbose=config.verbose)
+                                         seed=EVAL_SEED, expert_ranking_return=self._expert_ranking_mean(),
+                                         verbose=config.verbose)
         evaluation.keep_rows_until(self.model.num_timesteps)
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
                                      after_save=lambda _: self._write_progress(evaluation.rows),
@@ -428,7 +465,7 @@ class TrainingRun:
         self._save_final()
         result = {"config": asdict(config), "final": evaluation.rows[-1], "evaluations": evaluation.rows,
                   "disc_expert": None if self.disc_expert is None else str(self.disc_expert),
-                  "ranker_sha256": self.ranker_sha256,
+                  "ranker_sha256": self.ranker_sha256, "expert_ranking_return": self.expert_ranking,
                   "seconds_this_session": time.perf_counter() - start}
         write_file_atomically(self.out / RESULT_FILE, json.dumps(result, indent=2))
         return result
