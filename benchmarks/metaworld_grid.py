@@ -470,7 +470,9 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
     # around them stay as they are
     mark = f"metaworld-grid-steps{args.steps}-at{budget}"
     write_docs_block(f"<!-- {mark}:start -->", f"<!-- {mark}:end -->", block, f"{GRID_HEADING} {budget} steps")
-    if budget == CLAIMS_BUDGET and {task for task, *_ in CLAIMS} <= set(args.tasks):
+    claimed = {m for _, _, variants, oracle in CLAIMS for m in (f"rank2reward+{variants}", f"gail+{variants}", oracle)}
+    if (args.steps == budget == CLAIMS_BUDGET and {task for task, *_ in CLAIMS} <= set(args.tasks)
+            and claimed <= set(args.methods)):  # the whole grid's report, not a piece's
         write_docs_block(*CLAIMS_MARKS, claims_table(results), "## Where the learning claims stand", README)
 
 
@@ -613,7 +615,7 @@ CLAIMS_BUDGET = 65000  # the budget the README reports
 def claims_table(results: list[dict]) -> str:
     """
     The README's table: each of :data:`CLAIMS` with at least 2 seeds of both methods, success at any step and true
-    return of rank2reward / gail, in bold where rank2reward is ahead beyond the spread, and the env oracle.
+    return of rank2reward / gail, the side ahead beyond the spread in bold, and the env oracle.
     """
     by_key = {(r["task"], r["method"]): r for r in results if r["seeds"]}
     lines = ["| task | setting | seeds | success at any step, Rank2Reward / GAIL | true return, Rank2Reward / GAIL "
@@ -626,8 +628,9 @@ def claims_table(results: list[dict]) -> str:
         cols = []
         for key, digits in (("success_any", 2), ("true_return", 0)):
             a, b = np.array(ours[key]), np.array(theirs[key])
-            cols.append(f"**{mean_std(a, digits)}**" if verdict(a, b) == "ahead" else mean_std(a, digits))
-            cols[-1] += f" / {mean_std(b, digits)}"
+            outcome = verdict(a, b)  # the side ahead beyond the spread in bold
+            cols.append(f"**{mean_std(a, digits)}**" if outcome == "ahead" else mean_std(a, digits))
+            cols[-1] += f" / **{mean_std(b, digits)}**" if outcome == "behind" else f" / {mean_std(b, digits)}"
         seeds = str(ours["seeds"]) if ours["seeds"] == theirs["seeds"] else f"{ours['seeds']} / {theirs['seeds']}"
         env = by_key.get((task, oracle))
         scale = "—" if env is None else (

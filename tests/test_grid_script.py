@@ -145,12 +145,16 @@ def test_the_readme_s_claims_table_bolds_only_what_is_ahead_and_skips_pairs_of_o
                cell("reach-v3", "rank2reward+fingertips+fixed+noise+horizon", [1.0, 1.0], [900.0, 1000.0]),
                cell("reach-v3", "gail+fingertips+fixed+noise+horizon", [0.0, 0.0], [950.0, 1050.0]),
                cell("reach-v3", "env+fixed", [1.0, 1.0], [1300.0, 1300.0]),
-               cell("push-v3", "rank2reward+horizon", [0.0], [20.0]), cell("push-v3", "gail+horizon", [0.0], [10.0])]
+               cell("push-v3", "rank2reward+horizon", [0.0], [20.0]), cell("push-v3", "gail+horizon", [0.0], [10.0]),
+               cell("button-press-v3", "rank2reward+horizon", [0.0, 0.0], [50.0, 60.0]),  # gail ahead: its side bold
+               cell("button-press-v3", "gail+horizon", [0.0, 0.0], [100.0, 110.0])]
     rows = grid.claims_table(results).splitlines()[2:]
     assert rows == [
         "| reach-v3 | one goal | 3 | 0.33 ± 0.47 / 0.33 ± 0.47 | **1220 ± 59** / 667 ± 368 | 1.00 ± 0.00 / 1300 ± 0 |",
         "| reach-v3 | one goal, the fingertip expert's videos | 2 | **1.00 ± 0.00** / 0.00 ± 0.00 | 950 ± 50 / "
-        "1000 ± 50 | (as above) |"], rows  # push's pair of one seed each: no row
+        "1000 ± 50 | (as above) |",
+        "| button-press-v3 | default | 2 | 0.00 ± 0.00 / 0.00 ± 0.00 | 55 ± 5 / **105 ± 5** | — |"], rows
+    # push's pair of one seed each: no row
 
 
 def test_the_comparison_shows_the_env_oracle_for_scale(grid):

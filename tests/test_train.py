@@ -94,6 +94,10 @@ def test_the_expert_s_ranking_return_is_the_reference_beside_the_policy_s(state_
     assert reference["mean"] == pytest.approx(np.mean(by_hand), rel=1e-5)
     assert reference["std"] == pytest.approx(np.std(by_hand), rel=1e-4)
     assert f"expert reference: ranking return {reference['mean']:.1f}" in printed
+    # the demos run 200 steps, the episodes 40: the sums are not comparable, so the line gives the expert's per step
+    per_step = reference["mean"] / reference["median_steps"]
+    assert f"episodes run 40 steps: per step, the expert's {per_step:.3f}, so an episode like the expert's would " \
+           f"score {per_step * 40:.1f}" in printed
     assert printed.count(f"(the expert's {reference['mean']:.1f})") == 2, "each evaluation line shows it"
 
 
@@ -101,10 +105,20 @@ def test_ranking_only_with_an_expert_it_cannot_score_runs_on_without_the_referen
     wrong = tmp_path / "wrong.npz"  # 4 numbers per state where the ranker takes Pendulum's 3: no D checks it
     np.savez(wrong, t0=np.zeros((10, 4), np.float32))
     out = tmp_path / "run"
-    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", "ranking_only",
-                 "--expert", str(wrong), "--out", str(out), *TINY, "--verbose", "1"]) == 0
-    assert f"no expert reference for the ranking return: {wrong}: " in capsys.readouterr().out
+    with pytest.warns(UserWarning, match=f"no expert reference for the ranking return: {wrong}: "):
+        assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", "ranking_only",
+                     "--expert", str(wrong), "--out", str(out), *TINY]) == 0
     assert json.loads((out / "result.json").read_text())["expert_ranking_return"] is None
+
+
+def test_an_expert_trajectory_of_one_frame_has_no_step_and_no_return(state_ranker):
+    from sb3_rank2reward.reward import LearnedReward
+    from sb3_rank2reward.training.policy_eval import expert_ranking_returns
+
+    reward = LearnedReward(Ranker.load(state_ranker), None, method="ranking_only")
+    returns = expert_ranking_returns(reward, [np.zeros((1, 3), np.float32), np.zeros((5, 3), np.float32)])
+    assert returns.shape == (1,) and returns[0] == pytest.approx(4 * reward.ranking_term(np.zeros((1, 3),
+                                                                                         np.float32))[0])
 
 
 def test_the_learning_curve_shows_the_ranking_return_beside_the_expert_s_only_with_a_reference():

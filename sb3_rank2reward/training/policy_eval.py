@@ -92,9 +92,10 @@ def expert_ranking_returns(reward: LearnedReward, trajectories: list[np.ndarray]
 
     :param reward: the learned reward (its ranking term; zeros for methods without one)
     :param trajectories: one array of reward inputs per expert trajectory, shape ``(T + 1, *spec.shape)``
-    :return: one return per trajectory
+    :return: one return per trajectory of at least 2 frames (one of a single frame has no step)
     """
-    return np.array([float(reward.ranking_term(trajectory[1:]).sum()) for trajectory in trajectories])
+    return np.array([float(reward.ranking_term(trajectory[1:]).sum()) for trajectory in trajectories
+                     if len(trajectory) > 1])
 
 
 def read_eval_csv(path: str | Path) -> list[dict[str, float]]:
@@ -132,9 +133,9 @@ class SuccessEvalCallback(BaseCallback):
     :param disc_stats: ``f() -> dict`` with ``acc_expert`` and ``acc_policy`` of D's last update (recorded with
         each evaluation as ``disc_acc_*``), or ``None``
     :param seed: evaluation episodes start from ``reset(seed=seed + i)``, the same at every evaluation
+    :param verbose: 1 prints a line per evaluation
     :param expert_ranking_return: the expert's ranking return (:func:`expert_ranking_returns`, mean over its
         trajectories), printed beside the policy's; ``None`` for a reward without a ranking term
-    :param verbose: 1 prints a line per evaluation
     """
 
     def __init__(
@@ -145,8 +146,8 @@ class SuccessEvalCallback(BaseCallback):
         csv_path: str | Path | None = None,
         disc_stats: Callable[[], dict[str, float]] | None = None,
         seed: int = 10_000,
-        expert_ranking_return: float | None = None,
         verbose: int = 0,
+        expert_ranking_return: float | None = None,
     ) -> None:
         super().__init__(verbose)
         if eval_freq <= 0 or n_episodes <= 0:
@@ -227,7 +228,8 @@ def plot_learning_curve(rows: list[dict[str, float]], title: str = "",
     ax_return.set(xlabel="environment steps", ylabel="true return")
     if expert_ranking_return is not None:
         ax_ranking = axes[2]
-        ax_ranking.plot(steps, [r["ranking_return"] for r in rows], marker="o", label="the policy's")
+        # rows of an eval.csv written before the column existed lack it
+        ax_ranking.plot(steps, [r.get("ranking_return", math.nan) for r in rows], marker="o", label="the policy's")
         ax_ranking.axhline(expert_ranking_return, color="gray", linestyle="--", label="the expert's")
         ax_ranking.set(xlabel="environment steps", ylabel="ranking return")
         ax_ranking.legend(fontsize=8)

@@ -197,12 +197,12 @@ class TrainingRun:
             self.resuming = resume and (self.checkpoint / MODEL_FILE).is_file()
             self.model = self._load_model() if self.resuming else self._new_model()
             self.disc_callback = self._disc_callback()  # checks D's expert states
-            # the expert's ranking return: the reference for the policy's, which above it games the ranker
-            self.expert_ranking = self._expert_ranking()
             self._check_reward_input_memory()
             if self.model.num_timesteps > config.steps:
                 raise ValueError(f"{self.out} has run {self.model.num_timesteps} steps already: --steps must be at "
                                  f"least that, not {config.steps}")
+            # the expert's ranking return: the reference for the policy's (a policy far above it games the ranker)
+            self.expert_ranking = self._expert_ranking()
             self._write_config(new_run)
         except BaseException:
             self.close()
@@ -328,10 +328,10 @@ class TrainingRun:
 
     def _expert_ranking(self) -> dict[str, float] | None:
         """
-        The expert's ranking return (:func:`expert_ranking_returns`) over D's expert trajectories, or over the
-        ranker's expert input for a reward without D: its mean and std over the trajectories, their number and
-        median steps. ``None`` for a reward without the ranking term, a goal-conditioned one (each state's goal
-        is its episode's) or one whose expert input cannot be read (then it is said, and the run goes on).
+        The expert's ranking return (:func:`expert_ranking_returns`) over the expert trajectories D takes (read
+        for this alone for ``ranking_only``): its mean and std over the trajectories, their number and median
+        steps. ``None`` for a reward without the ranking term, a goal-conditioned one (each state's goal is its
+        episode's), or expert trajectories that cannot be scored (a warning says why; the run goes on).
         """
         reward, config = self.reward, self.config
         if reward.ranker is None or reward.ranker.spec.goal:
@@ -343,17 +343,24 @@ class TrainingRun:
                 trajectories, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
                 where = f"{path}: "
             returns = expert_ranking_returns(reward, trajectories)
+            if not len(returns):
+                raise ValueError("no expert trajectory has a step (each is a single frame)")
         except (OSError, ValueError) as error:  # only a reference: the run goes on without it
-            if config.verbose:
-                print(f"no expert reference for the ranking return: {where}{error}", flush=True)
+            warnings.warn(f"no expert reference for the ranking return: {where}{error}", stacklevel=2)
             return None
+        steps = float(np.median([len(t) - 1 for t in trajectories if len(t) > 1]))
         reference = {"mean": float(returns.mean()), "std": float(returns.std()), "trajectories": len(returns),
-                     "median_steps": float(np.median([len(t) - 1 for t in trajectories]))}
+                     "median_steps": steps}
         if config.verbose:
-            episodes = f"; episodes run {self.episode_steps} steps" if self.episode_steps else ""
-            print(f"expert reference: ranking return {reference['mean']:.1f} ± {reference['std']:.1f} over "
-                  f"{len(returns)} expert trajectories of {reference['median_steps']:.0f} steps (median){episodes}",
-                  flush=True)
+            episodes = self.episode_steps
+            line = (f"expert reference: ranking return {reference['mean']:.1f} ± {reference['std']:.1f} over "
+                    f"{len(returns)} expert trajectories of {steps:.0f} steps (median)")
+            if episodes:
+                line += f"; episodes run {episodes} steps"
+                if abs(steps - episodes) > 0.1 * episodes:  # sums over other lengths: compare per step
+                    line += (f": per step, the expert's {reference['mean'] / steps:.3f}, so an episode like the "
+                             f"expert's would score {reference['mean'] / steps * episodes:.1f}")
+            print(line, flush=True)
         return reference
 
     def _disc_callback(self) -> DiscriminatorCallback | None:
