@@ -89,15 +89,14 @@ def test_the_expert_s_ranking_return_is_the_reference_beside_the_policy_s(state_
     ranker = Ranker.load(state_ranker)
     with np.load(state_ranker.parent / "demos.npz") as demos:
         expert = [demos[f"t{i}"] for i in range(len(demos.files))]
-    by_hand = [float(torch.nn.functional.logsigmoid(ranker.score(e[1:].astype(np.float32))).sum()) for e in expert]
-    assert reference["trajectories"] == 4 and reference["median_steps"] == len(expert[0]) - 1
+    # the demos run 200 steps, the episodes 40: the expert's return is that of its first 40 steps, as an episode's
+    by_hand = [float(torch.nn.functional.logsigmoid(ranker.score(e[1:41].astype(np.float32))).sum()) for e in expert]
+    assert reference["trajectories"] == 4 and reference["median_steps"] == len(expert[0]) - 1 == 200
+    assert reference["episode_steps"] == 40
     assert reference["mean"] == pytest.approx(np.mean(by_hand), rel=1e-5)
     assert reference["std"] == pytest.approx(np.std(by_hand), rel=1e-4)
-    assert f"expert reference: ranking return {reference['mean']:.1f}" in printed
-    # the demos run 200 steps, the episodes 40: the sums are not comparable, so the line gives the expert's per step
-    per_step = reference["mean"] / reference["median_steps"]
-    assert f"episodes run 40 steps: per step, the expert's {per_step:.3f}, so an episode like the expert's would " \
-           f"score {per_step * 40:.1f}" in printed
+    assert (f"expert reference: ranking return {reference['mean']:.1f} ± {reference['std']:.1f} over 4 expert "
+            "trajectories of 200 steps (median), cut to the episodes' 40") in printed
     assert printed.count(f"(the expert's {reference['mean']:.1f})") == 2, "each evaluation line shows it"
 
 

@@ -72,12 +72,16 @@ def evaluate_policy_success(
     }
 
 
-def expert_ranking_returns(reward: LearnedReward, trajectories: list[np.ndarray]) -> np.ndarray:
+def expert_ranking_returns(reward: LearnedReward, trajectories: list[np.ndarray],
+                           episode_steps: int | None = None) -> np.ndarray:
     """
     The ranking return ``sum log p_RF(s')`` of each expert trajectory: the reference for a policy's
     ``ranking_return``. A step's reward is that of its next state, so a trajectory of ``T + 1`` frames has ``T``
-    steps and its first frame (the reset state) earns none, as in an episode. A policy whose ranking return is
-    well above the expert's is at states the ranker scores higher than the expert's own: it games the ranker.
+    steps and its first frame (the reset state) earns none, as in an episode. With ``episode_steps``, each return
+    is over that many steps, as a policy's episode is: a shorter trajectory holds its last frame to the end (the
+    expert stays where it finished, as ``record-demos``' ``horizon/`` videos do), a longer one is cut there. A
+    policy whose ranking return is well above the expert's is at states the ranker scores higher than the
+    expert's own, as a policy that games the ranker is.
 
     Example:
         >>> from sb3_rank2reward import Ranker
@@ -86,16 +90,28 @@ def expert_ranking_returns(reward: LearnedReward, trajectories: list[np.ndarray]
         >>> reward = LearnedReward(Ranker(NetworkConfig(InputSpec((3,), "vector"), hidden_sizes=(8,))), None,
         ...                        method="ranking_only")
         >>> expert = [np.zeros((11, 3), np.float32), np.ones((21, 3), np.float32)]  # 10 and 20 steps
+        >>> one = reward.ranking_term(np.ones((1, 3), np.float32))[0]
         >>> returns = expert_ranking_returns(reward, expert)
-        >>> bool(np.isclose(returns[1], 20 * reward.ranking_term(np.ones((1, 3), np.float32))[0], rtol=1e-5))
+        >>> bool(np.isclose(returns[1], 20 * one, rtol=1e-5))
+        True
+        >>> held = expert_ranking_returns(reward, expert, episode_steps=30)  # the last frame held 10 more steps
+        >>> bool(np.isclose(held[1], 30 * one, rtol=1e-5))
         True
 
     :param reward: the learned reward (its ranking term; zeros for methods without one)
     :param trajectories: one array of reward inputs per expert trajectory, shape ``(T + 1, *spec.shape)``
+    :param episode_steps: the steps of an episode, or ``None`` for each trajectory's own length
     :return: one return per trajectory of at least 2 frames (one of a single frame has no step)
     """
-    return np.array([float(reward.ranking_term(trajectory[1:]).sum()) for trajectory in trajectories
-                     if len(trajectory) > 1])
+    returns = []
+    for trajectory in trajectories:
+        if len(trajectory) < 2:
+            continue
+        steps = trajectory[1:] if episode_steps is None else trajectory[1:episode_steps + 1]
+        terms = reward.ranking_term(steps)
+        held = 0 if episode_steps is None else max(0, episode_steps - len(steps))
+        returns.append(float(terms.sum()) + held * float(terms[-1]))
+    return np.array(returns)
 
 
 def read_eval_csv(path: str | Path) -> list[dict[str, float]]:

@@ -326,12 +326,18 @@ class TrainingRun:
         expert, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
         return expert, path.resolve()
 
-    def _expert_ranking(self) -> dict[str, float] | None:
+    def _episode_steps(self) -> int | None:
+        """The episodes' length in steps: the run's, or the evaluation env's time limit (``None``: none)."""
+        spec = self.eval_env.spec
+        return self.episode_steps or (spec.max_episode_steps if spec is not None else None)
+
+    def _expert_ranking(self) -> dict[str, Any] | None:
         """
-        The expert's ranking return (:func:`expert_ranking_returns`) over the expert trajectories D takes (read
-        for this alone for ``ranking_only``): its mean and std over the trajectories, their number and median
-        steps. ``None`` for a reward without the ranking term, a goal-conditioned one (each state's goal is its
-        episode's), or expert trajectories that cannot be scored (a warning says why; the run goes on).
+        The expert's ranking return (:func:`expert_ranking_returns`, over an episode's steps) of the expert
+        trajectories D takes (read for this alone for ``ranking_only``): its mean and std over the trajectories,
+        their number, their median steps and the episodes'. ``None`` for a reward without the ranking term, a
+        goal-conditioned one (each state's goal is its episode's), or expert trajectories that cannot be scored
+        (a warning says why; the run goes on).
         """
         reward, config = self.reward, self.config
         if reward.ranker is None or reward.ranker.spec.goal:
@@ -342,7 +348,7 @@ class TrainingRun:
                 assert config.ranker is not None and self.ranker is not None  # a ranking term has a ranker
                 trajectories, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
                 where = f"{path}: "
-            returns = expert_ranking_returns(reward, trajectories)
+            returns = expert_ranking_returns(reward, trajectories, self._episode_steps())
             if not len(returns):
                 raise ValueError("no expert trajectory has a step (each is a single frame)")
         except (OSError, ValueError) as error:  # only a reference: the run goes on without it
@@ -350,17 +356,13 @@ class TrainingRun:
             return None
         steps = float(np.median([len(t) - 1 for t in trajectories if len(t) > 1]))
         reference = {"mean": float(returns.mean()), "std": float(returns.std()), "trajectories": len(returns),
-                     "median_steps": steps}
+                     "median_steps": steps, "episode_steps": self._episode_steps()}
         if config.verbose:
-            episodes = self.episode_steps
-            line = (f"expert reference: ranking return {reference['mean']:.1f} ± {reference['std']:.1f} over "
-                    f"{len(returns)} expert trajectories of {steps:.0f} steps (median)")
-            if episodes:
-                line += f"; episodes run {episodes} steps"
-                if abs(steps - episodes) > 0.1 * episodes:  # sums over other lengths: compare per step
-                    line += (f": per step, the expert's {reference['mean'] / steps:.3f}, so an episode like the "
-                             f"expert's would score {reference['mean'] / steps * episodes:.1f}")
-            print(line, flush=True)
+            episodes = reference["episode_steps"]
+            over = "" if not episodes or steps == episodes else (
+                f", {'held at their last frame' if steps < episodes else 'cut'} to the episodes' {episodes}")
+            print(f"expert reference: ranking return {reference['mean']:.1f} ± {reference['std']:.1f} over "
+                  f"{len(returns)} expert trajectories of {steps:.0f} steps (median){over}", flush=True)
         return reference
 
     def _disc_callback(self) -> DiscriminatorCallback | None:
@@ -372,9 +374,7 @@ class TrainingRun:
             print(f"discriminator: {len(expert)} expert trajectories from {self.disc_expert} "
                   f"(median {np.median([len(e) for e in expert]):.0f} frames); {self._disc_input_line()}", flush=True)
         if config.method != "vice":  # vice's positives are the final frames alone
-            spec = self.eval_env.spec
-            steps = self.episode_steps or (spec.max_episode_steps if spec is not None else None)
-            warn_if_expert_ends_early(expert, steps)
+            warn_if_expert_ends_early(expert, self._episode_steps())
         try:  # checks the expert states against D's input, before the run writes anything
             return DiscriminatorCallback(
                 expert, reward_fn=self.reward,
