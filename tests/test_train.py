@@ -539,6 +539,24 @@ def test_frozen_reward_script_trains_anew_on_the_run_s_final_disc_never_updated(
     assert (results / "frozen" / "eval.csv").read_text() == (frozen / "eval.csv").read_text()
 
 
+def test_expert_reference_script_gives_the_reference_train_prints(state_ranker, tmp_path):
+    """benchmarks/expert_reference.py: the expert's ranking return as `train` computes it, from either videos."""
+    run, out = tmp_path / "run", tmp_path / "reference.json"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(run), *TINY]) == 0
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        script = importlib.import_module("expert_reference")
+    finally:
+        sys.path.pop(0)
+    demos = state_ranker.parent / "demos.npz"  # what the ranker was fitted on, and D's expert in the run
+    script.main([str(state_ranker), "--horizon", str(demos), "--episode-steps", "40", "--out", str(out)])
+    trained = json.loads((run / "result.json").read_text())["expert_ranking_return"]
+    scored = json.loads(out.read_text())[state_ranker.name]
+    for videos in ("own_videos", "horizon_videos"):
+        assert scored[videos]["mean"] == pytest.approx(trained["mean"], rel=1e-6), videos
+        assert scored[videos]["trajectories"] == trained["trajectories"] == 4
+
+
 def test_reward_drift_script_reads_every_relabel_of_a_run(state_ranker, tmp_path):
     """benchmarks/metaworld_reward_drift.py: one row per D update, read back from the run's TensorBoard log."""
     run = tmp_path / "run"
