@@ -78,6 +78,8 @@ VARIANTS = {  # method+variant -> extra train options
     "gp10": ["--disc-grad-penalty", "10"],
     # D as a positive-unlabeled classifier (nnPU), a quarter of the policy's states taken to look like the expert's
     "pu0.25": ["--disc-pu-prior", "0.25"],
+    # a tenth: firmer offline than 0.25 (more of the policy's late states called the policy's), nearer a plain D
+    "pu0.1": ["--disc-pu-prior", "0.1"],
 }
 # variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
 # method with one has videos and a ranker of its own
