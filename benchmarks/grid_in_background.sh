@@ -3,6 +3,10 @@
 # at the lowest priority), every finished cell committed as it lands.
 #
 #   benchmarks/grid_in_background.sh start [LANES]   # default 2 lanes; 1 while you build and test
+#
+# The queue is benchmarks/metaworld_budget_queue.txt (the grid at each task's budget, cells with their own
+# STEPS), or GRID_QUEUE; GRID_STEPS is the budget of cells that name none (the 65k grid:
+# GRID_QUEUE=benchmarks/metaworld_queue.txt GRID_STEPS=65000).
 #   benchmarks/grid_in_background.sh status          # each running cell's last evaluation
 #   benchmarks/grid_in_background.sh pending         # the queue's cells not finished: running, stopped, not started
 #   benchmarks/grid_in_background.sh stop            # kill the lanes now (cells resume from their checkpoints)
@@ -21,7 +25,7 @@ ROOT=${GRID_ROOT:-$HOME/sb3-r2r-runs}
 STEPS=${GRID_STEPS:-65000}
 PYTHON=${PYTHON:-$REPO/.venv/bin/python}
 RESULTS=$REPO/benchmarks/results/metaworld
-QUEUE=$REPO/benchmarks/metaworld_queue.txt
+QUEUE=$(cd "$REPO" && realpath "${GRID_QUEUE:-benchmarks/metaworld_budget_queue.txt}")
 mkdir -p "$ROOT/logs"
 
 grid() {  # metaworld_grid.py from the lanes' copy, on this repository's results and queue
@@ -35,7 +39,7 @@ grid_here() {  # metaworld_grid.py of this work tree: the report is made by the 
 }
 
 commit_finished() {  # every finished cell (its result.json landed) in a commit of its own
-  git -C "$REPO" ls-files --others --exclude-standard -- "$RESULTS/steps$STEPS" | { grep '/result.json$' || true; } |
+  git -C "$REPO" ls-files --others --exclude-standard -- "$RESULTS"/steps* | { grep '/result.json$' || true; } |
     while read -r result; do
       cell=$(dirname "$result")
       git -C "$REPO" add -A -- "$cell" "$RESULTS/in_progress"
@@ -80,7 +84,7 @@ case "${1:-}" in
     echo "started $lanes lane(s) on $ROOT (logs in $ROOT/logs)"
     ;;
   status)
-    for csv in "$ROOT"/metaworld/steps"$STEPS"/*/*/seed*/eval.csv; do
+    for csv in "$ROOT"/metaworld/steps*/*/*/seed*/eval.csv; do
       [ -f "$csv" ] && [ ! -f "$(dirname "$csv")/result.json" ] && echo "$csv: $(tail -n 1 "$csv" | cut -d, -f1-4)"
     done
     pgrep -af "sb3_rank2reward.cli" | cut -c1-200 || echo "no cell running"

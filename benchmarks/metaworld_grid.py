@@ -80,6 +80,9 @@ VARIANTS = {  # method+variant -> extra train options
     "pu0.25": ["--disc-pu-prior", "0.25"],
     # a tenth: firmer offline than 0.25 (more of the policy's late states called the policy's), nearer a plain D
     "pu0.1": ["--disc-pu-prior", "0.1"],
+    # SBX's SAC (JAX), the fastest learner on this CPU: the budget grid's learner
+    "sbx": ["--algo", "sbx-sac"],
+    "crossq": ["--algo", "sbx-crossq"],
 }
 # variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
 # method with one has videos and a ranker of its own
@@ -741,32 +744,47 @@ def run_calibration_seed(name: Path, seed: int, args: argparse.Namespace) -> Non
         (run / ".lock").unlink(missing_ok=True)
 
 
-def read_queue(path: Path) -> list[tuple[str, str, int]]:
-    """The cells a queue file lists: one ``TASK METHOD SEED`` per line; blank lines and ``#`` comments skipped."""
+Cell = tuple[str, str, int] | tuple[str, str, int, int]
+"""A queued cell: ``(task, method, seed)``, or with its own budget ``(task, method, seed, steps)``."""
+
+
+def read_queue(path: Path) -> list[Cell]:
+    """
+    The cells a queue file lists: one ``TASK METHOD SEED [STEPS]`` per line (STEPS: the cell's own budget, default
+    the grid's ``--steps``); blank lines and ``#`` comments skipped.
+    """
     if not path.is_file():
         raise SystemExit(f"error: queue file {path} does not exist")
-    cells = []
+    cells: list[Cell] = []
     for number, line in enumerate(path.read_text().splitlines(), 1):
         words = line.split("#", 1)[0].split()
         if not words:
             continue
-        if len(words) != 3 or not words[2].isdigit():
-            raise SystemExit(f"error: {path}:{number}: expected 'TASK METHOD SEED', got {line.strip()!r}")
+        if len(words) not in (3, 4) or not all(w.isdigit() for w in words[2:]):
+            raise SystemExit(f"error: {path}:{number}: expected 'TASK METHOD SEED [STEPS]', got {line.strip()!r}")
         split_method(words[1])  # an unknown variant stops the queue before anything runs
-        cells.append((words[0], words[1], int(words[2])))
+        cells.append((words[0], words[1], int(words[2])) if len(words) == 3
+                     else (words[0], words[1], int(words[2]), int(words[3])))
     if not cells:
         raise SystemExit(f"error: queue file {path} lists no cells")
     return cells
 
 
-def next_queued(path: Path, tried: set, args: argparse.Namespace) -> tuple[str, str, int] | None:
+def cell_args(cell: Cell, args: argparse.Namespace) -> tuple[str, str, int, argparse.Namespace]:
+    """A cell's task, method and seed, and the grid's settings with the cell's own budget where it has one."""
+    task, method, seed, *steps = cell
+    return task, method, seed, (argparse.Namespace(**{**vars(args), "steps": steps[0]}) if steps else args)
+
+
+def next_queued(path: Path, tried: set, args: argparse.Namespace) -> Cell | None:
     """
     The first cell of the queue file, read afresh, that is neither finished nor in ``tried``: the plan may be
     edited while the grid runs. A file made invalid meanwhile stops the worker with its ``error:`` line.
     """
     index, count = args.shard
     for cell in read_queue(path)[index::count]:
-        if cell not in tried and not finished(kept_cell(args.results, args.steps, *cell), args.steps):
+        task, method, seed, its = cell_args(cell, args)
+        if cell not in tried and not finished(kept_cell(its.results, its.steps, task, method, seed), its.steps):
             return cell
     return None
 
@@ -779,7 +797,7 @@ def run_queue(path: Path, tried: set, args: argparse.Namespace) -> None:
     """One worker of a queue: take the next cell until none is left (a cell another worker holds is passed over)."""
     while not (args.root / STOP_FILE).exists() and (cell := next_queued(path, tried, args)) is not None:
         tried.add(cell)  # shared by the workers of one launch: each cell is tried once, failed or not
-        run_cell(*cell, args)
+        run_cell(*cell_args(cell, args))
     if (args.root / STOP_FILE).exists():
         print(f"{args.root / STOP_FILE} exists: no new cell taken (remove it to go on)", flush=True)
 
@@ -823,16 +841,19 @@ if __name__ == "__main__":
                         help="where finished cells' small files are kept (committed)")
     args = parser.parse_args()
     args.root, args.results = args.root.resolve(), args.results.resolve()  # the subprocesses run elsewhere
+    own_budgets = False
+    cells: list[Cell]
     if args.queue:
         cells = read_queue(args.queue)
         # the table printed at the end covers the queue's tasks, methods and seeds
         args.tasks, args.methods, args.seeds = ([*dict.fromkeys(c[i] for c in cells)] for i in range(3))
+        own_budgets = any(len(c) == 4 for c in cells)  # then each budget's report is made apart
     else:  # task-major: each task's methods and seeds complete before the next task starts
         cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
     if args.prepare or not (args.queue or args.report or args.snapshot or args.pending or args.calibrate):
         # videos and rankers before the workers start (a queue's cells make theirs as they come, under a lock)
-        learned = sorted({(task, *split_method(method)[2:]) for task, method, _ in cells
-                          if split_method(method)[0] != "env"})
+        learned = sorted({(cell[0], *split_method(cell[1])[2:]) for cell in cells
+                          if split_method(cell[1])[0] != "env"})
         for task, recording, expert, ranker_variants in learned:
             ensure_ranker(task, args, recording, ranker_variants)
             if expert:
@@ -843,13 +864,17 @@ if __name__ == "__main__":
         calibration(args)
         raise SystemExit(0)
     if args.pending:
-        left = [cell for cell in (pending(*cell, args) for cell in cells) if cell is not None]
+        left = []
+        for cell in cells:
+            task, method, seed, its = cell_args(cell, args)
+            if (found := pending(task, method, seed, its)) is not None:
+                left.append((found[0], its.steps - found[1]))
         print("\n".join([line for line, _ in left]))
-        print(f"{len(left)} cells left, {sum(args.steps - done for _, done in left)} steps")
+        print(f"{len(left)} cells left, {sum(steps for _, steps in left)} steps")
         raise SystemExit(0)
     if args.snapshot:
         for cell in cells:
-            snapshot(*cell, args)
+            snapshot(*cell_args(cell, args))
         raise SystemExit(0)
     if not args.report:
         index, count = args.shard
@@ -857,8 +882,9 @@ if __name__ == "__main__":
         # (one set of tried cells, shared by the queue's workers)
         jobs: list[Callable[[], None]] = (
             [partial(run_queue, args.queue, set(), args)] * args.workers if args.queue
-            else [partial(run_cell, *cell, args) for cell in cells[index::count]])
+            else [partial(run_cell, *cell_args(cell, args)) for cell in cells[index::count]])
         with ThreadPoolExecutor(args.workers) as pool:
             for future in [pool.submit(job) for job in jobs]:
                 future.result()
-    report(args, write=args.report)
+    if not own_budgets:
+        report(args, write=args.report)

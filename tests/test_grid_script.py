@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib
+import json
 import sys
 import threading
 import time
@@ -35,14 +37,39 @@ def test_the_committed_queue_parses_and_lists_each_cell_once(grid):
     assert all(task in tasks and method in methods and seed in seeds for task, method, seed in cells)
 
 
+def test_the_committed_budget_queue_parses_and_lists_each_cell_once(grid):
+    cells = grid.read_queue(ROOT / "benchmarks" / "metaworld_budget_queue.txt")
+    assert len(cells) == len(set(cells)) > 0 and all(len(cell) == 4 for cell in cells), "each cell names its budget"
+    assert all("+sbx" in cell[1] for cell in cells), "the budget grid learns with SBX's SAC"
+
+
 def test_a_queue_keeps_its_order_and_skips_comments(grid, tmp_path):
     queue = tmp_path / "queue.txt"
-    queue.write_text("# plan\n\npush-v3 gail+horizon 1  # second seed\nreach-v3 env+fixed 0\n")
-    assert grid.read_queue(queue) == [("push-v3", "gail+horizon", 1), ("reach-v3", "env+fixed", 0)]
+    queue.write_text("# plan\n\npush-v3 gail+horizon 1  # second seed\nreach-v3 env+fixed 0\n"
+                     "hammer-v3 env+sbx 0 300000\n")
+    assert grid.read_queue(queue) == [("push-v3", "gail+horizon", 1), ("reach-v3", "env+fixed", 0),
+                                      ("hammer-v3", "env+sbx", 0, 300000)]
+
+
+def test_a_cell_with_its_own_budget_runs_and_is_finished_at_that_budget(grid, tmp_path):
+    args = argparse.Namespace(steps=65000, results=tmp_path / "results", root=tmp_path / "root", shard=(0, 1))
+    assert grid.cell_args(("reach-v3", "env", 1), args) == ("reach-v3", "env", 1, args)
+    task, method, seed, its = grid.cell_args(("hammer-v3", "env+sbx", 0, 300000), args)
+    assert (task, method, seed, its.steps, args.steps) == ("hammer-v3", "env+sbx", 0, 300000, 65000)
+    assert grid.split_method("env+sbx")[1] == ["--algo", "sbx-sac"]
+    queue = tmp_path / "queue.txt"
+    queue.write_text("hammer-v3 env+sbx 0 300000\nhammer-v3 env+sbx 1 300000\n")
+    kept = args.results / "steps300000" / "hammer-v3" / "env+sbx" / "seed0"
+    kept.mkdir(parents=True)
+    (kept / "result.json").write_text(json.dumps({"final": {"timesteps": 65000}}))
+    assert grid.next_queued(queue, set(), args) == ("hammer-v3", "env+sbx", 0, 300000), "65k of its 300k: not done"
+    (kept / "result.json").write_text(json.dumps({"final": {"timesteps": 300000}}))
+    assert grid.next_queued(queue, set(), args) == ("hammer-v3", "env+sbx", 1, 300000)
 
 
 @pytest.mark.parametrize(("text", "message"), [
-    ("reach-v3 rank2reward\n", "queue.txt:1: expected 'TASK METHOD SEED'"),
+    ("reach-v3 rank2reward\n", "queue.txt:1: expected 'TASK METHOD SEED \\[STEPS\\]'"),
+    ("reach-v3 rank2reward 0 many\n", "queue.txt:1: expected 'TASK METHOD SEED \\[STEPS\\]'"),
     ("# only a comment\n", "lists no cells"),
     ("reach-v3 rank2reward+bogus 0\n", "unknown variant 'bogus'"),
 ])

@@ -8,12 +8,15 @@ from sb3_rank2reward.cli.options import add_settings_options, set_torch_threads,
 from sb3_rank2reward.serialization import check_writable_folder
 from sb3_rank2reward.training import TrainConfig, train
 from sb3_rank2reward.training.envs import check_action_space
+from sb3_rank2reward.training.learners import SBX_ALGOS, set_jax_threads
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     """``sb3-r2r train``: an SB3 agent on a learned reward."""
     set_torch_threads(args.threads)
     config = settings_from_args(TrainConfig, args)
+    if config.algo in SBX_ALGOS:  # before JAX starts: XLA sizes its thread pool once
+        set_jax_threads(args.threads)
     check_writable_folder(config.out, "run")  # before the ranker and the expert data are read
     check_action_space(config.env, config.algo)  # SB3 would assert it once the run is built
     result = train(config, resume=args.resume)
@@ -31,5 +34,6 @@ def add_train_command(commands: argparse._SubParsersAction) -> None:
                                  "gymnasium env), with periodic evaluation, checkpoints and resumption")
     add_settings_options(parser, TrainConfig)
     parser.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for small networks)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads, and JAX's for --algo sbx-... (1 is fastest for small networks)")
     parser.set_defaults(run=cmd_train)

@@ -8,9 +8,9 @@ from typing import Any
 from sb3_rank2reward.discriminator import check_grad_penalty, check_pu_prior
 from sb3_rank2reward.ranker import check_learning_rate
 from sb3_rank2reward.reward import METHODS, check_alpha, check_disc_logit_floor
+from sb3_rank2reward.training.learners import ALGOS, ON_POLICY_ALGOS
 from sb3_rank2reward.trunk import DISC_INPUTS
 
-ALGOS = ("sac", "td3", "tqc", "ppo")
 VEC_ENVS = ("dummy", "subproc")
 
 
@@ -24,7 +24,8 @@ class TrainConfig:
     :param ranker: the ranker directory (needed by every method but ``env``; its input defines the reward's
         input: camera frames for rankers trained on video, the observation otherwise)
     :param method: the reward, one of :data:`~sb3_rank2reward.reward.METHODS`
-    :param algo: ``sac``, ``td3``, ``tqc`` (sb3-contrib) or ``ppo``
+    :param algo: ``sac``, ``td3``, ``tqc`` (sb3-contrib), ``ppo``, or SBX's JAX learners ``sbx-sac``, ``sbx-tqc``,
+        ``sbx-crossq`` (the ``[sbx]`` extra; see :mod:`~sb3_rank2reward.training.learners`)
     :param steps: total environment steps
     :param seed: seeds the learner, the discriminator and the environments
     :param n_envs: sub-environments
@@ -141,8 +142,9 @@ class TrainConfig:
         if self.disc_policy_window is not None and self.disc_policy_window < self.disc_batch_size:
             raise ValueError(f"disc_policy_window must be at least disc_batch_size ({self.disc_batch_size}), "
                              f"not {self.disc_policy_window}")
-        if self.overlap and (self.algo == "ppo" or self.vec_env != "subproc"):
-            raise ValueError("--overlap needs an off-policy learner (--algo sac, td3, tqc) and --vec-env subproc (the "
+        if self.overlap and (self.algo in ON_POLICY_ALGOS or self.vec_env != "subproc"):
+            raise ValueError("--overlap needs an off-policy learner (--algo sac, td3, tqc, sbx-...) and --vec-env "
+                             "subproc (the "
                              f"sub-environments step in their own processes), not --algo {self.algo} with --vec-env "
                              f"{self.vec_env}")
         if self.method != "env" and self.ranker is None:

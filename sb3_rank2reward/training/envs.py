@@ -16,6 +16,7 @@ from sb3_rank2reward.experts.metaworld import ExpertGoalFrames
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.termination import FixedHorizon
+from sb3_rank2reward.training.learners import ON_POLICY_ALGOS
 from sb3_rank2reward.video import FramePreprocessing, Recording
 from sb3_rank2reward.wrappers import Rank2RewardWrapper
 
@@ -111,13 +112,13 @@ def make_task_env(
 
 def check_action_space(env_id: str, algo: str) -> None:
     """
-    Refuse, before a run is built, an off-policy learner for an env it cannot act in: SAC, TD3 and TQC act in a
-    ``Box`` (continuous actions) only; PPO acts in any space.
+    Refuse, before a run is built, an off-policy learner for an env it cannot act in: the off-policy learners
+    act in a ``Box`` (continuous actions) only; PPO acts in any space.
 
     :param env_id: a Meta-World task (always a ``Box``) or a gymnasium id
     :param algo: the ``--algo``
     """
-    if algo == "ppo" or is_metaworld_task(env_id):
+    if algo in ON_POLICY_ALGOS or is_metaworld_task(env_id):
         return
     env = make_task_env(env_id)
     try:
@@ -126,7 +127,7 @@ def check_action_space(env_id: str, algo: str) -> None:
         env.close()
     if not isinstance(space, gym.spaces.Box):
         raise ValueError(f"--algo {algo} needs continuous actions (a Box action space), but {env_id} has {space}: "
-                         "--algo ppo acts in it (sac, td3 and tqc take Box actions only)")
+                         "--algo ppo acts in it (the off-policy learners take Box actions only)")
 
 
 def rendered_frame_size(env_id: str, recording: Recording | None) -> int | None:

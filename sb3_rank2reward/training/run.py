@@ -14,7 +14,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
@@ -26,7 +25,6 @@ from sb3_rank2reward.callbacks import DiscriminatorCallback
 from sb3_rank2reward.data import read_ranker_expert
 from sb3_rank2reward.discriminator import Discriminator
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, is_metaworld_task
-from sb3_rank2reward.overlap import overlapped
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.reward_input import CameraFrames
@@ -47,6 +45,7 @@ from sb3_rank2reward.training.checkpoint import (
 )
 from sb3_rank2reward.training.config import TrainConfig
 from sb3_rank2reward.training.envs import expert_goal_images, make_task_env, rendered_frame_size, wrap_reward
+from sb3_rank2reward.training.learners import ON_POLICY_ALGOS, learner_class
 from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, expert_ranking_returns, plot_learning_curve
 from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
 from sb3_rank2reward.trunk import can_split, split_ranker
@@ -63,21 +62,6 @@ EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never
 # settings that may change between an interrupted run and its resumption
 # out: the folder may move; disc_input: a checkpoint's D of other inputs is refused on loading (_load_model)
 RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "disc_input"}
-
-
-def _learner_class(algo: str, overlap: bool = False) -> type[BaseAlgorithm]:
-    if overlap:
-        off_policy = _learner_class(algo)
-        assert issubclass(off_policy, OffPolicyAlgorithm)  # TrainConfig allows overlap for off-policy learners only
-        return overlapped(off_policy)
-    if algo == "tqc":
-        try:
-            from sb3_contrib import TQC
-        except ImportError as error:
-            raise ValueError("--algo tqc needs sb3-contrib: pip install 'sb3-rank2reward[contrib]'") from error
-        return TQC
-    learners: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "td3": TD3, "ppo": PPO}
-    return learners[algo]
 
 
 SHORT_EXPERT = 0.8  # warn when D's expert trajectories are shorter than this share of an episode
@@ -274,7 +258,7 @@ class TrainingRun:
         kwargs: dict[str, Any] = dict(learning_rate=config.learning_rate, seed=config.seed, verbose=0,
                                       policy_kwargs=dict(net_arch=list(config.net_arch)),
                                       tensorboard_log=str(self.out / "tb"))
-        if config.algo == "ppo":
+        if config.algo in ON_POLICY_ALGOS:
             # SB3's 2048 steps per rollout, unless the whole run is shorter
             n_steps = max(16, min(2048, config.steps // config.n_envs))
             return {**kwargs, "n_steps": n_steps, "batch_size": min(config.batch_size, n_steps * config.n_envs)}
@@ -290,7 +274,7 @@ class TrainingRun:
         return kwargs
 
     def _new_model(self) -> BaseAlgorithm:
-        return _learner_class(self.config.algo, self.config.overlap)("MlpPolicy", self.env, **self._algo_kwargs())
+        return learner_class(self.config.algo, self.config.overlap)("MlpPolicy", self.env, **self._algo_kwargs())
 
     def _load_model(self) -> BaseAlgorithm:
         if self.ranker_sha256 is not None:
@@ -304,7 +288,7 @@ class TrainingRun:
                 raise ValueError(f"{self.checkpoint / DISC_DIR}: the checkpoint's discriminator takes "
                                  f"{saved_disc.spec}, this run's would take {self.reward.disc.spec}: resume with the "
                                  f"inputs it was trained on (--disc-input {was}), or start again in a new --out")
-        cls = _learner_class(self.config.algo, self.config.overlap)
+        cls = learner_class(self.config.algo, self.config.overlap)
         kwargs: dict[str, Any] = {"tensorboard_log": str(self.out / "tb")}
         with reading_checkpoint_file(self.checkpoint / MODEL_FILE):
             model = cls.load(self.checkpoint / MODEL_FILE, env=self.env, **kwargs)
