@@ -40,8 +40,8 @@ if __name__ == "__main__":
         if not (videos / "test").exists():
             run(["record-demos", "--env", task, "--episodes", str(args.episodes), "--camera", args.camera,
                  "--horizon", "0", "--out", str(videos)])
-        if not (other / "test").exists():
-            run(["record-demos", "--env", task, "--episodes", "10", "--test-fraction", "1", "--seed", "5000",
+        if not (other / "train").exists():  # all 10 for testing: none is trained on
+            run(["record-demos", "--env", task, "--episodes", "10", "--test-fraction", "0", "--seed", "5000",
                  "--camera", args.other_camera, "--horizon", "0", "--out", str(other)])
         ranker = args.root / "rankers" / f"{task}-{args.loss}"
         start = time.perf_counter()
@@ -49,7 +49,7 @@ if __name__ == "__main__":
              "--loss", args.loss, "--val-fraction", "0.1", "--resume"])
         seconds = time.perf_counter() - start
         row = {"task": task, "loss": args.loss, "steps": args.steps, "fit_seconds": seconds}
-        for name, folder in (("test", videos / "test"), (args.other_camera, other / "test")):
+        for name, folder in (("test", videos / "test"), (args.other_camera, other / "train")):
             out = ranker / f"eval-{name}"
             run(["eval-ranker", str(ranker), str(folder), "--out", str(out)])
             summary = json.loads((out / "summary.json").read_text())["summary"]

@@ -13,7 +13,9 @@ One process, one torch thread, reach-v3 (84x84 corner2 frames, 150-step episodes
    of 10k and 100k (frames; the CNN is too slow for more);
 4. the trunk run again with `--vec-env subproc --overlap`: one sub-environment process renders and scores the
    next frame while this process takes SAC's gradient step (two cores for one run);
-5. optionally (`--concurrent 2`), two trunk runs at once, one per core: steps/s per core.
+5. the same with SBX's SAC (`--algo sbx-sac`, JAX on one thread): the env's reward, the trunk run, and the
+   trunk run overlapped, each against the SB3 baseline of the same run;
+6. optionally (`--concurrent 2`), two trunk runs at once, one per core: steps/s per core.
 
     python benchmarks/step_cost.py --ranker ~/sb3-r2r-runs/rankers/reach-v3-bce \
         --expert ~/sb3-r2r-runs/videos/reach-v3/train
@@ -32,11 +34,13 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "1")
+os.environ.setdefault("NPROC", "1")  # JAX's thread pool (SBX rows): one thread, as torch's
 
 import mujoco
 import numpy as np
@@ -49,7 +53,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_rank2reward import DiscriminatorCallback, Rank2RewardWrapper
-from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, relabel
+from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, relabel, score_slots
 from sb3_rank2reward.envs.metaworld import UprightRender
 from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.spaces import InputSpec
@@ -57,6 +61,8 @@ from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.run import TrainingRun
 
 TASK = "reach-v3"
+BATCH = 256  # SAC's batch: the transitions scored per gradient step at sample time
+SAMPLED_REPEATS = 200
 STEP_COST_HEADING = "## Cost of a camera-reward step"
 MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"
 
@@ -69,11 +75,11 @@ def add_run_options(parser: argparse.ArgumentParser, ranker_help: str, expert_he
     parser.add_argument("--learning-starts", type=int, default=500)
 
 
-def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "trunk", overlap: bool = False
-           ) -> TrainConfig:
+def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "trunk", overlap: bool = False,
+           algo: str = "sac") -> TrainConfig:
     return TrainConfig(env=TASK, out=out, ranker=None if method == "env" else str(args.ranker),
                        expert=None if method == "env" else str(args.expert), method=method, disc_input=disc_input,
-                       steps=args.steps, seed=0, eval_freq=10**9, checkpoint_freq=10**9,
+                       algo=algo, steps=args.steps, seed=0, eval_freq=10**9, checkpoint_freq=10**9,
                        learning_starts=args.learning_starts, verbose=0,
                        vec_env="subproc" if overlap else "dummy", overlap=overlap)
 
@@ -92,8 +98,8 @@ class LearningStartTimer(BaseCallback):
         return True
 
 
-def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk", overlap: bool = False
-               ) -> dict[str, float]:
+def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk", overlap: bool = False,
+               algo: str = "sac") -> dict[str, float]:
     """
     Environment steps per second of a whole `train` run after its setup, and of its steps after the random ones.
 
@@ -101,7 +107,7 @@ def throughput(args: argparse.Namespace, method: str, disc_input: str = "trunk",
     ``--learning-starts`` of ``--steps``, and a random step of `env` costs no rendering and no gradient step.
     """
     with tempfile.TemporaryDirectory() as out:
-        run = TrainingRun(config(args, out, method, disc_input, overlap))
+        run = TrainingRun(config(args, out, method, disc_input, overlap, algo))
         try:
             timer = LearningStartTimer(args.learning_starts)
             disc_callback = run._disc_callback()
@@ -202,8 +208,13 @@ def synthetic_inputs(buffer: ReplayBuffer, spec: InputSpec, dtype: np.dtype, rng
     return side
 
 
-def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int]) -> dict[str, float]:
-    """Seconds of one full relabel of buffers of ``sizes`` transitions (synthetic inputs of the real shape)."""
+def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int], sampled: dict[str, float] | None = None
+                    ) -> dict[str, float]:
+    """
+    Seconds of one full relabel of buffers of ``sizes`` transitions (synthetic inputs of the real shape); with
+    ``sampled``, also the milliseconds of scoring one batch as it is drawn (``ScoredReplayBuffer``: one per
+    gradient step, so per env step with SAC's defaults), written into it per size.
+    """
     with tempfile.TemporaryDirectory() as out:
         run = TrainingRun(config(args, out, "rank2reward", disc_input))
         reward_fn, spec = run.reward, run.reward.spec
@@ -225,6 +236,11 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int])
         relabel(buffer, reward_fn, side, ranking)
         result[str(n)] = time.perf_counter() - start
         print(f"  relabel {disc_input} {n}: {result[str(n)]:.2f} s", flush=True)
+        if sampled is not None:  # a fresh draw per call, as each gradient step draws its own batch
+            batches = iter([np.unique(rng.integers(0, n, size=BATCH)) for _ in range(SAMPLED_REPEATS + 1)])
+            score = partial(score_slots, buffer, reward_fn, reward_inputs=side, ranking=ranking)
+            sampled[str(n)] = 1000 * timed(lambda: score(next(batches)), SAMPLED_REPEATS)  # noqa: B023
+            print(f"  scored at sample time {disc_input} {n}: {sampled[str(n)]:.2f} ms a batch", flush=True)
         del buffer, side, ranking
         gc.collect()
     return result
@@ -246,7 +262,10 @@ def markdown(result: dict) -> str:
     names = {"env": "`env` (SAC, the env's reward, no rendering)",
              "rank2reward_trunk": "rank2reward, `--disc-input trunk`",
              "rank2reward_frames": "rank2reward, `--disc-input frames`",
-             "rank2reward_trunk_overlap": "rank2reward, trunk, `--vec-env subproc --overlap` (2 processes)"}
+             "rank2reward_trunk_overlap": "rank2reward, trunk, `--vec-env subproc --overlap` (2 processes)",
+             "env_sbx": "`env`, `--algo sbx-sac`",
+             "rank2reward_trunk_sbx": "rank2reward, trunk, `--algo sbx-sac`",
+             "rank2reward_trunk_sbx_overlap": "rank2reward, trunk, `--algo sbx-sac --vec-env subproc --overlap`"}
     learning = result["learning_ratio_to_env"]
     load = result["load_average_before"][0], result["load_average_after"][0]
     lines = [f"One process, one torch thread, reach-v3, {t['env']['steps']} SAC steps each (load average "
@@ -257,6 +276,8 @@ def markdown(result: dict) -> str:
              "|---|---|---|---|---|"]
     lines += [f"| {names[k]} | {v['steps_per_second']:.1f} | {r[k]:.2f} | {v['learning_steps_per_second']:.1f} "
               f"| {learning[k]:.2f} |" for k, v in t.items()]
+    lines += ["", "Ratios are to the `env` run of SB3's SAC measured in the same invocation, one run after another "
+              "(`--algo sbx-sac`: SBX's SAC in JAX, one XLA thread)."]
     lines += ["", "| per step | trunk | frames |", "|---|---|---|"]
     rows = [("render (84x84, corner2)", "render_ms", "{:.1f} ms"),
             ("render with MuJoCo's reflection pass (off in this package)", "render_with_reflection_ms", "{:.1f} ms"),
@@ -275,6 +296,12 @@ def markdown(result: dict) -> str:
     for d, values in relabel.items():
         lines.append(f"| {d} | " + " | ".join(f"{values[str(n)]:.2f} s" if str(n) in values else "—"
                                               for n in sizes) + " |")
+    if "sampled_ms" in result:  # per env step: a full relabel every k = 2000 steps, or a batch per gradient step
+        full, sampled = relabel["trunk"], result["sampled_ms"]
+        lines.append("| trunk, full relabel per env step at k = 2000 | " + " | ".join(
+            f"{1000 * full[str(n)] / 2000:.2f} ms" if str(n) in full else "—" for n in sizes) + " |")
+        lines.append(f"| trunk, a batch of {BATCH} scored as drawn (`ScoredReplayBuffer`), per env step | "
+                     + " | ".join(f"{sampled[str(n)]:.2f} ms" if str(n) in sampled else "—" for n in sizes) + " |")
     if "rank2reward_trunk_overlap" in t:
         o = t["rank2reward_trunk_overlap"]["learning_steps_per_second"]
         lines += ["", f"Overlapped (the gradient step runs while the sub-environment's process renders and scores the "
@@ -296,6 +323,9 @@ def main() -> None:
     parser.add_argument("--only-trunk-throughput", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--relabel-only", action="store_true",
                         help="only measure the trunk relabel again, into the existing --out file")
+    parser.add_argument("--throughput-only", action="store_true",
+                        help="only measure the throughput runs again (all of them, the baseline included), into the "
+                        "existing --out file")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/step_cost.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -304,26 +334,36 @@ def main() -> None:
         return
     if args.relabel_only:  # measure the relabel again into an existing result file
         result: dict = json.loads(args.out.read_text())
-        result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes)
+        result["sampled_ms"] = {}
+        result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes, result["sampled_ms"])
         args.out.write_text(json.dumps(result, indent=2))
         write_docs_block(MARK_START, MARK_END, markdown(result), STEP_COST_HEADING)
         return
     load_before = os.getloadavg()
-    result = {"task": TASK, "torch_threads": 1, "load_average_before": load_before}
-    runs = {"env": ("env", "trunk", False), "rank2reward_trunk": ("rank2reward", "trunk", False),
-            "rank2reward_frames": ("rank2reward", "frames", False),
-            "rank2reward_trunk_overlap": ("rank2reward", "trunk", True)}
+    result = json.loads(args.out.read_text()) if args.throughput_only else {}
+    result.update({"task": TASK, "torch_threads": 1, "load_average_before": load_before})
+    runs = {"env": ("env", "trunk", False, "sac"), "rank2reward_trunk": ("rank2reward", "trunk", False, "sac"),
+            "rank2reward_frames": ("rank2reward", "frames", False, "sac"),
+            "rank2reward_trunk_overlap": ("rank2reward", "trunk", True, "sac"),
+            "env_sbx": ("env", "trunk", False, "sbx-sac"),
+            "rank2reward_trunk_sbx": ("rank2reward", "trunk", False, "sbx-sac"),
+            "rank2reward_trunk_sbx_overlap": ("rank2reward", "trunk", True, "sbx-sac")}
     result["throughput"] = {}
-    for name, (method, disc_input, overlap) in runs.items():
-        result["throughput"][name] = throughput(args, method, disc_input, overlap)
+    for name, (method, disc_input, overlap, algo) in runs.items():
+        result["throughput"][name] = throughput(args, method, disc_input, overlap, algo)
         print(f"{name}: {result['throughput'][name]['steps_per_second']:.1f} steps/s", flush=True)
     base = result["throughput"]["env"]["steps_per_second"]
     result["ratio_to_env"] = {k: v["steps_per_second"] / base for k, v in result["throughput"].items()}
     base = result["throughput"]["env"]["learning_steps_per_second"]
     result["learning_ratio_to_env"] = {k: v["learning_steps_per_second"] / base
                                        for k, v in result["throughput"].items()}
+    if args.throughput_only:
+        result["load_average_after"] = os.getloadavg()
+        write_result(args.out, result, markdown(result), MARK_START, MARK_END, STEP_COST_HEADING)
+        return
     result["breakdown"] = {d: breakdown(args, d) for d in ("trunk", "frames")}
-    result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", args.relabel_sizes),
+    result["sampled_ms"] = {}
+    result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", args.relabel_sizes, result["sampled_ms"]),
                                  "frames": relabel_seconds(args, "frames", args.frames_relabel_sizes)}
     if args.concurrent:
         result["concurrent"] = concurrent(args, args.concurrent)

@@ -1,5 +1,6 @@
 """sb3-rank2reward: Rank2Reward shaped rewards learned from passive video, for Stable-Baselines3."""
 
+from sb3_rank2reward.buffers import ScoredReplayBuffer
 from sb3_rank2reward.callbacks import DiscriminatorCallback
 from sb3_rank2reward.discriminator import Discriminator, DiscriminatorTrainer
 from sb3_rank2reward.overlap import overlapped
@@ -21,6 +22,7 @@ __all__ = [
     "Rank2RewardWrapper",
     "Ranker",
     "RewardTerms",
+    "ScoredReplayBuffer",
     "evaluate_ranker",
     "fit_ranker",
     "overlapped",

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her import HerReplayBuffer
 
 from sb3_rank2reward.reward import LearnedReward, RewardTerms
@@ -28,6 +32,32 @@ def check_relabel_support(buffer: ReplayBuffer) -> None:
                          "Use optimize_memory_usage=False")
     if not isinstance(buffer, (ReplayBuffer, DictReplayBuffer)):
         raise ValueError(f"unsupported replay buffer {name}")
+
+
+class ScoredReplayBuffer(ReplayBuffer):
+    """
+    A replay buffer whose sampled transitions are scored with the current reward as they are drawn: the rewards
+    of the slots a batch draws are rewritten by :attr:`score_slots` (which ``DiscriminatorCallback`` sets) right
+    before SB3 reads them. Keeping every reward the learner trains on fresh then costs a batch's scoring per
+    gradient step, whatever the buffer's size, instead of a pass over the whole buffer after each update of D.
+    Without a scorer it is SB3's ``ReplayBuffer``. Pass it as ``replay_buffer_class=ScoredReplayBuffer``.
+
+    The slots a batch does not draw keep the reward they were last scored with: only what is sampled is current.
+    """
+
+    score_slots: Callable[[np.ndarray], np.ndarray] | None = None
+    """``slots -> rewards`` of shape ``(len(slots), n_envs)``: the current reward of every transition of those slots."""
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
+        if self.score_slots is not None:
+            slots = np.unique(batch_inds)  # a slot drawn twice is scored once
+            self.rewards[slots] = self.score_slots(slots)
+        return super()._get_samples(batch_inds, env)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.pop("score_slots", None)  # a saved buffer is data: the scorer is the callback's, set again on resume
+        return state
 
 
 def n_stored(buffer: ReplayBuffer) -> int:
@@ -295,6 +325,45 @@ class RankingCache:
             self.terms[missing] = reward_fn.ranking_term(flat).reshape(len(missing), -1)
             self.known[missing] = True
         return self.terms[:n]
+
+
+def score_slots(
+    buffer: ReplayBuffer,
+    reward_fn: LearnedReward,
+    slots: np.ndarray,
+    reward_inputs: RewardInputBuffer | None = None,
+    ranking: RankingCache | None = None,
+    layout: str = "same",
+) -> RewardTerms:
+    """
+    The current reward of every transition of the buffer's ``slots`` (all sub-environments), in one batched pass:
+    what :func:`relabel` writes for the whole buffer, for those slots alone.
+
+    :param buffer: the replay buffer
+    :param reward_fn: the current reward
+    :param slots: stored time slots (each holds ``n_envs`` transitions)
+    :param reward_inputs: the reward inputs, when they are not the next observations
+    :param ranking: cached ranking terms (then only the discriminator is evaluated)
+    :param layout: how the next observations hold the inputs (see :func:`observation_layout`)
+    :return: the reward terms, flat (``len(slots) * n_envs`` values, slot by slot)
+    """
+    spec = reward_fn.spec
+    assert spec is not None  # only learned rewards are scored
+    inputs = stored_inputs(buffer, spec, reward_inputs, layout)
+    known = None
+    if ranking is not None and reward_fn.ranker is not None:
+        missing = slots[~ranking.known[slots]]
+        if len(missing):  # stored before their terms were recorded (computed once)
+            ranking.terms[missing] = reward_fn.ranking_term(
+                inputs.slots(missing).reshape(-1, *spec.input_shape)).reshape(len(missing), -1)
+            ranking.known[missing] = True
+        known = ranking.terms[slots].reshape(-1)
+    if isinstance(inputs, RewardInputBuffer) and inputs.goal_ids is not None:
+        used, goal_index = np.unique(inputs.goal_ids[slots].reshape(-1), return_inverse=True)
+        return reward_fn.terms_with_goals(inputs.states[slots].reshape(-1, *spec.shape), inputs.goals[used],
+                                          goal_index, ranking=known)
+    flat = np.ascontiguousarray(inputs.slots(slots)).reshape(-1, *spec.input_shape)
+    return reward_fn(flat, what="replay buffer next states", ranking=known, check=False)
 
 
 def relabel(

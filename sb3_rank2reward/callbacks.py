@@ -14,16 +14,19 @@ import torch
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.type_aliases import TrainFreq
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from sb3_rank2reward.buffers import (
     RankingCache,
     RewardInputBuffer,
+    ScoredReplayBuffer,
     check_relabel_support,
     n_stored,
     observation_layout,
     relabel,
     sample_reward_inputs,
+    score_slots,
     stored_reward_inputs,
 )
 from sb3_rank2reward.data import Trajectories
@@ -36,11 +39,17 @@ from sb3_rank2reward.discriminator import (
     check_pu_prior,
 )
 from sb3_rank2reward.ranker import check_non_negative_int, check_positive_int
-from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.reward import LearnedReward, RewardTerms
 from sb3_rank2reward.serialization import reading_checkpoint_file
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper
 
 ON_POLICY_WINDOW = 100_000  # an on-policy learner keeps no buffer: the states D's negatives come from, by default
+FRESHNESS = ("auto", "buffer", "sample")
+"""How an off-policy learner's rewards are kept current after each update of D: ``"buffer"``, every stored
+reward is rewritten; ``"sample"``, each batch is scored as it is drawn (needs a :class:`ScoredReplayBuffer`);
+``"auto"``, whichever scores fewer transitions until the next update (``"buffer"`` without a
+:class:`ScoredReplayBuffer`)."""
+STATS_SLOTS = 4096  # with scoring at sample time, the logged spreads of the terms come from this many slots
 
 
 class RewardLink:
@@ -108,11 +117,13 @@ class DiscriminatorCallback(BaseCallback):
     """
     Retrain the discriminator every ``train_freq`` environment steps and keep the rewards fresh.
 
-    - Off-policy learners (SAC, TD3, DDPG, TQC, DQN): after each update, every reward in the replay buffer is
-      recomputed from its stored next state, in ``on_rollout_end``, which SB3 calls right before ``train()``;
-      so every gradient step sees the current reward. The frozen ranker's terms are kept beside the buffer, so
-      relabelling only runs the discriminator. Negatives are drawn uniformly from the whole buffer, as in the
-      authors' code, or from its most recent ``policy_window`` transitions.
+    - Off-policy learners (SAC, TD3, DDPG, TQC, DQN, and SBX's): after each update, every reward in the replay
+      buffer is recomputed from its stored next state, in ``on_rollout_end``, which SB3 calls right before
+      ``train()``; so every gradient step sees the current reward. With a :class:`ScoredReplayBuffer` and a
+      buffer larger than what the learner samples before the next update, each batch is scored as it is drawn
+      instead (``freshness``): the same rewards, at a cost that does not grow with the buffer. The frozen ranker's
+      terms are kept beside the buffer, so either way only the discriminator runs. Negatives are drawn uniformly
+      from the whole buffer, as in the authors' code, or from its most recent ``policy_window`` transitions.
     - On-policy learners (PPO, A2C): returns are computed before ``on_rollout_end``, so the update happens
       there and the new D shapes the next rollout. Negatives come from the last ``policy_window`` states.
 
@@ -141,6 +152,7 @@ class DiscriminatorCallback(BaseCallback):
     :param policy_window: how many of the most recent policy states (summed over sub-environments) D's negatives
         are drawn from: the policy as it is now rather than as it was (the paper's ``d^pi``). Default: the
         whole replay buffer (off-policy), the last 100,000 states (on-policy)
+    :param freshness: how the rewards are kept current, one of :data:`FRESHNESS`
     :param vice_final_frames: ``method="vice"`` only: positives are the last this many frames of each expert
         trajectory
     :param seed: seeds the sampling of batches
@@ -165,6 +177,7 @@ class DiscriminatorCallback(BaseCallback):
         grad_penalty: float = 0.0,
         pu_prior: float = 0.0,
         policy_window: int | None = None,
+        freshness: str = "auto",
         vice_final_frames: int = 5,
         seed: int = 0,
         reward_fn: LearnedReward | None = None,
@@ -183,6 +196,9 @@ class DiscriminatorCallback(BaseCallback):
             check_positive_int(policy_window, "policy_window")
         if policy_window is not None and policy_window < batch_size:
             raise ValueError(f"policy_window must be at least batch_size ({batch_size}), not {policy_window}")
+        if freshness not in FRESHNESS:
+            raise ValueError(f"freshness must be one of {FRESHNESS}, not {freshness!r}")
+        self.freshness = freshness
         self.given_reward_fn = reward_fn
         self.expert_source = expert
         self.train_freq = train_freq
@@ -256,6 +272,11 @@ class DiscriminatorCallback(BaseCallback):
         self.off_policy = isinstance(self.model, OffPolicyAlgorithm)
         if self.off_policy:
             check_relabel_support(self._replay_buffer)
+            if self.freshness == "sample" and not isinstance(self._replay_buffer, ScoredReplayBuffer):
+                raise ValueError("freshness 'sample' scores each batch as it is drawn, which needs the learner's "
+                                 "replay buffer to be a ScoredReplayBuffer: pass "
+                                 "replay_buffer_class=ScoredReplayBuffer to the learner")
+            self._set_scorer(False)
         reward_fn = link.reward_fn
         if not reward_fn.uses_disc:
             return  # ranking_only and env: D is not part of the reward, nothing to train or relabel
@@ -446,6 +467,39 @@ class DiscriminatorCallback(BaseCallback):
         index = self.rng.integers(0, len(self.recent), size=self.batch_size)
         return np.stack([self.recent[i] for i in index])
 
+    def _scores_at_sample_time(self) -> bool:
+        """Whether the rewards are kept current by scoring each batch as it is drawn (see :data:`FRESHNESS`)."""
+        buffer = self._replay_buffer
+        if self.freshness == "buffer" or not isinstance(buffer, ScoredReplayBuffer):
+            return False
+        if self.freshness == "sample":
+            return True
+        # transitions scored until the next update: a batch's slots (n_envs each) per gradient step, against a pass
+        # over the whole buffer
+        model = self.model
+        assert isinstance(model, OffPolicyAlgorithm)  # only off-policy learners have a replay buffer
+        train_freq = model.train_freq  # a TrainFreq once the model is set up
+        frequency = train_freq.frequency if isinstance(train_freq, TrainFreq) else 1
+        steps_per_rollout = frequency * buffer.n_envs
+        gradient_steps = model.gradient_steps if model.gradient_steps > 0 else steps_per_rollout
+        sampled = self.train_freq / steps_per_rollout * gradient_steps * model.batch_size * buffer.n_envs
+        return n_stored(buffer) * buffer.n_envs > sampled
+
+    def _set_scorer(self, on: bool) -> None:
+        """Score each batch of the replay buffer with the current reward as it is drawn (or stop doing so)."""
+        buffer = self._replay_buffer
+        if not isinstance(buffer, ScoredReplayBuffer):
+            return
+        if not on:
+            buffer.score_slots = None
+            return
+
+        def score(slots: np.ndarray) -> np.ndarray:  # what relabel() would write there now
+            terms = score_slots(buffer, self.reward_fn, slots, self.reward_inputs, self.ranking, self.layout)
+            return terms.reward.reshape(len(slots), -1)
+
+        buffer.score_slots = score
+
     def update_discriminator(self) -> None:
         """Take ``gradient_steps`` steps on D, push it to every copy, and relabel the replay buffer."""
         # only called for rewards with a discriminator
@@ -469,7 +523,15 @@ class DiscriminatorCallback(BaseCallback):
         self.logger.record("r2r/disc_updates", self.n_updates)
         if self.off_policy:
             start = time.perf_counter()
-            terms = relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking, self.layout)
+            if self._scores_at_sample_time():
+                self._set_scorer(True)
+                buffer = self._replay_buffer
+                slots = self.rng.choice(n_stored(buffer), size=min(STATS_SLOTS, n_stored(buffer)), replace=False)
+                terms: RewardTerms | None = score_slots(buffer, self.reward_fn, slots, self.reward_inputs,
+                                                        self.ranking, self.layout)
+            else:
+                self._set_scorer(False)
+                terms = relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking, self.layout)
             self.logger.record("r2r/relabel_seconds", time.perf_counter() - start)
             if terms is not None:
                 self.logger.record("r2r/reward", float(terms.reward.mean()))

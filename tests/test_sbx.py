@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
-from sb3_rank2reward import DiscriminatorCallback, overlapped
+from sb3_rank2reward import DiscriminatorCallback, ScoredReplayBuffer, overlapped
 from sb3_rank2reward.cli import main
 from sb3_rank2reward.training import TrainConfig
 from sb3_rank2reward.training.learners import SBX_ALGOS, learner_class
@@ -37,6 +37,18 @@ def test_sbx_sac_trains_on_the_current_reward_after_the_buffer_wraps(pendulum_ra
     batch = model.replay_buffer.sample(64)
     expected = callback.reward_fn(batch.next_observations.numpy()).reward
     np.testing.assert_allclose(batch.rewards.numpy().ravel(), expected, atol=1e-5)
+
+
+def test_sbx_sac_draws_batches_scored_with_the_current_reward(pendulum_ranker, pendulum_disc, pendulum_demos):
+    from .test_scored_sampling import check_every_batch
+
+    env = pendulum_env(pendulum_ranker, pendulum_disc, n_envs=2)
+    model = sbx.SAC("MlpPolicy", env, buffer_size=200, replay_buffer_class=ScoredReplayBuffer, **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32,
+                                     freshness="sample")
+    seen = check_every_batch(model, callback)
+    model.learn(500, callback=callback)
+    assert model.replay_buffer.full and callback.n_updates >= 5 and seen["batches"] > 50
 
 
 @pytest.mark.parametrize("algo", ["TQC", "CrossQ"])

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from sb3_rank2reward.callbacks import FRESHNESS
 from sb3_rank2reward.discriminator import check_grad_penalty, check_pu_prior
 from sb3_rank2reward.ranker import check_learning_rate
 from sb3_rank2reward.reward import METHODS, check_alpha, check_disc_logit_floor
@@ -56,6 +57,10 @@ class TrainConfig:
         ``1e-5``); with a higher floor, the states D calls the policy's are ordered by the ranking term alone
     :param disc_policy_window: draw D's negatives from the policy's most recent this many states (default: the
         whole replay buffer, as the authors; on-policy learners the last 100,000)
+    :param disc_freshness: off-policy learners: how the rewards are kept current after each update of D, one of
+        :data:`~sb3_rank2reward.callbacks.FRESHNESS` (``auto``: each batch scored as it is drawn once the buffer
+        holds more transitions than the learner samples before the next update, else every stored reward
+        rewritten; the same rewards either way)
     :param learning_starts: off-policy learners: random steps before learning
     :param learning_rate: the learner's learning rate
     :param batch_size: the learner's batch size
@@ -101,6 +106,7 @@ class TrainConfig:
     disc_pu_prior: float = field(default=0.0, metadata={"group": "discriminator"})
     disc_logit_floor: float | None = field(default=None, metadata={"group": "discriminator"})
     disc_policy_window: int | None = field(default=None, metadata={"group": "discriminator"})
+    disc_freshness: str = field(default="auto", metadata={"group": "discriminator", "choices": FRESHNESS})
     learning_starts: int = field(default=1000, metadata={"group": "learner"})
     learning_rate: float = field(default=3e-4, metadata={"group": "learner", "flag": "--lr"})
     batch_size: int = field(default=256, metadata={"group": "learner"})

@@ -21,6 +21,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_rank2reward.buffers import ScoredReplayBuffer
 from sb3_rank2reward.callbacks import DiscriminatorCallback
 from sb3_rank2reward.data import read_ranker_expert
 from sb3_rank2reward.discriminator import Discriminator
@@ -61,7 +62,7 @@ FINAL_DIR = "final"
 EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never overlap with training ones
 # settings that may change between an interrupted run and its resumption
 # out: the folder may move; disc_input: a checkpoint's D of other inputs is refused on loading (_load_model)
-RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "disc_input"}
+RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "disc_input", "disc_freshness"}
 
 
 SHORT_EXPERT = 0.8  # warn when D's expert trajectories are shorter than this share of an episode
@@ -266,6 +267,8 @@ class TrainingRun:
         buffer_size = config.buffer_size or min(config.steps, 1_000_000)
         kwargs.update(batch_size=config.batch_size, learning_starts=config.learning_starts,
                       buffer_size=max(1, buffer_size // config.n_envs) * config.n_envs)
+        if self.reward.uses_disc and not isinstance(self.env.observation_space, gym.spaces.Dict):
+            kwargs["replay_buffer_class"] = ScoredReplayBuffer  # batches scored as drawn, once that is cheaper
         if config.algo == "td3":
             shape = self.env.action_space.shape
             assert shape is not None  # TD3 acts in a Box
@@ -366,7 +369,7 @@ class TrainingRun:
                 gradient_steps=config.disc_gradient_steps, batch_size=config.disc_batch_size,
                 learning_starts=config.disc_learning_starts, use_mixup=config.disc_mixup,
                 grad_penalty=config.disc_grad_penalty, pu_prior=config.disc_pu_prior, seed=config.seed,
-                policy_window=config.disc_policy_window,
+                policy_window=config.disc_policy_window, freshness=config.disc_freshness,
                 resume_from=self.checkpoint / CALLBACK_DIR if self.resuming else None, verbose=config.verbose)
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from None

@@ -1,0 +1,117 @@
+"""Fresh rewards scored as each batch is drawn (``ScoredReplayBuffer``): every batch a gradient step samples holds
+the current reward of its stored next states, while the slots no batch draws are left as they were; ``auto``
+picks the cheaper of that and a pass over the whole buffer."""
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+
+from sb3_rank2reward import Discriminator, DiscriminatorCallback, ScoredReplayBuffer, fit_ranker
+from sb3_rank2reward.buffers import stored_reward_inputs
+
+from .test_freshness import angle_image, pendulum_env, tiny
+
+
+def current_rewards(model, callback) -> np.ndarray:
+    """The current reward of every stored transition, shape (stored slots, n_envs)."""
+    buffer, reward_fn = model.replay_buffer, callback.reward_fn
+    states = stored_reward_inputs(buffer, reward_fn.spec, callback.reward_inputs, callback.layout)
+    return reward_fn(states.reshape(-1, *reward_fn.spec.input_shape)).reward.reshape(len(states), buffer.n_envs)
+
+
+def check_every_batch(model, callback) -> dict:
+    """Assert, for every batch the learner draws, that the rewards it reads are the current ones."""
+    buffer, original, seen = model.replay_buffer, model.replay_buffer._get_samples, {"batches": 0, "rows": 0}
+
+    def get_samples(batch_inds, env=None):
+        samples = original(batch_inds, env)
+        if callback.n_updates:  # before D's first update every stored reward is the wrapper's, current
+            expected = current_rewards(model, callback)[batch_inds]
+            np.testing.assert_allclose(buffer.rewards[batch_inds], expected, atol=1e-5, rtol=0)
+            seen["batches"] += 1
+            seen["rows"] += len(batch_inds)
+        return samples
+
+    buffer._get_samples = get_samples
+    return seen
+
+
+@pytest.mark.parametrize("n_envs", [1, 4])
+def test_each_batch_drawn_holds_the_current_reward_after_the_buffer_wraps(pendulum_ranker, pendulum_disc,
+                                                                          pendulum_demos, n_envs):
+    env = pendulum_env(pendulum_ranker, pendulum_disc, n_envs=n_envs)
+    model = SAC("MlpPolicy", env, buffer_size=200 // n_envs * n_envs, replay_buffer_class=ScoredReplayBuffer,
+                **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, gradient_steps=2, batch_size=32,
+                                     freshness="sample")
+    seen = check_every_batch(model, callback)
+    model.learn(600, callback=callback)
+    assert model.replay_buffer.full, "the test must cover a buffer that has wrapped around"
+    assert callback.n_updates >= 5 and seen["batches"] > 50
+    stale = np.abs(model.replay_buffer.rewards - current_rewards(model, callback)) > 1e-3
+    assert stale.any(), "slots no batch drew since the last update keep their old reward: nothing rewrote them all"
+
+
+def test_batches_scored_as_drawn_from_reward_inputs_kept_beside_the_buffer(pendulum_demos):
+    frames = [np.stack([angle_image(s) for s in states]) for states in pendulum_demos["states"]]
+    ranker, _ = fit_ranker(frames, n_steps=30, hidden_sizes=(16,), progress_bar=False)
+    env = pendulum_env(ranker, Discriminator.like(ranker), n_envs=2,
+                       reward_input_fn=lambda env, obs: angle_image(obs),
+                       reward_input_space=gym.spaces.Box(0, 255, (12, 12, 3), np.uint8))
+    model = SAC("MlpPolicy", env, buffer_size=100, replay_buffer_class=ScoredReplayBuffer, **tiny())
+    callback = DiscriminatorCallback(frames, train_freq=40, gradient_steps=2, batch_size=32, freshness="sample")
+    seen = check_every_batch(model, callback)
+    model.learn(300, callback=callback)
+    assert callback.reward_inputs is not None and model.replay_buffer.full and seen["batches"] > 20
+
+
+def test_auto_rewrites_a_small_buffer_and_scores_batches_of_a_large_one(pendulum_ranker, pendulum_disc,
+                                                                        pendulum_demos):
+    # until the next update the learner samples train_freq * batch_size = 10 * 32 = 320 transitions
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=2000,
+                replay_buffer_class=ScoredReplayBuffer, **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=10, gradient_steps=1, batch_size=32)
+    modes = []
+    real = callback._scores_at_sample_time
+
+    def record() -> bool:
+        modes.append((model.replay_buffer.pos, real()))
+        return modes[-1][1]
+
+    callback._scores_at_sample_time = record
+    seen = check_every_batch(model, callback)
+    model.learn(600, callback=callback)
+    assert all(sampled == (stored > 320) for stored, sampled in modes), modes
+    assert {sampled for _, sampled in modes} == {False, True}, "both ways were taken"
+    assert seen["batches"] > 100
+
+
+def test_a_plain_buffer_is_rewritten_whole_and_sample_mode_needs_a_scored_one(pendulum_ranker, pendulum_disc,
+                                                                             pendulum_demos):
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=2000, **tiny())
+    assert type(model.replay_buffer) is ReplayBuffer
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=10, gradient_steps=1, batch_size=32)
+    model.learn(500, callback=callback)
+    np.testing.assert_allclose(model.replay_buffer.rewards[:500], current_rewards(model, callback), atol=1e-5)
+    strict = DiscriminatorCallback(pendulum_demos["states"], batch_size=32, freshness="sample")
+    with pytest.raises(ValueError, match="replay_buffer_class=ScoredReplayBuffer"):
+        model.learn(10, callback=strict)
+    with pytest.raises(ValueError, match="freshness must be one of"):
+        DiscriminatorCallback(pendulum_demos["states"], freshness="sometimes")
+
+
+def test_a_saved_scored_buffer_is_data_without_its_scorer(pendulum_ranker, pendulum_disc, pendulum_demos, tmp_path):
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=200,
+                replay_buffer_class=ScoredReplayBuffer, **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=40, batch_size=32, freshness="sample")
+    model.learn(120, callback=callback)
+    assert model.replay_buffer.score_slots is not None
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    with open(tmp_path / "buffer.pkl", "rb") as file:
+        loaded = pickle.load(file)
+    assert type(loaded) is ScoredReplayBuffer and loaded.score_slots is None
+    np.testing.assert_array_equal(loaded.rewards, model.replay_buffer.rewards)
