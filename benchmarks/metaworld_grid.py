@@ -83,6 +83,8 @@ VARIANTS = {  # method+variant -> extra train options
     # SBX's SAC (JAX), the fastest learner on this CPU: the budget grid's learner
     "sbx": ["--algo", "sbx-sac"],
     "crossq": ["--algo", "sbx-crossq"],
+    # the paper's authors' recipe: each reward computed once, at collection, never refreshed; D trained with mixup
+    "authors": ["--disc-freshness", "collection", "--disc-mixup"],
 }
 # variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
 # method with one has videos and a ranker of its own
@@ -748,6 +750,65 @@ Cell = tuple[str, str, int] | tuple[str, str, int, int]
 """A queued cell: ``(task, method, seed)``, or with its own budget ``(task, method, seed, steps)``."""
 
 
+BUDGET_TASKS = ["hammer-v3", "drawer-open-v3", "button-press-v3", "assembly-v3", "reach-v3", "door-close-v3",
+                "push-v3", "door-open-v3"]  # the paper's eight (its button task is button-press-topdown)
+BUDGET_MAX, BUDGET_METHOD = 300_000, "env+sbx"  # the calibration: SBX's SAC on the env's reward, up to 300k steps
+BUDGET_START, BUDGET_END = "<!-- metaworld-budgets:start -->", "<!-- metaworld-budgets:end -->"
+
+
+def task_budgets(results: Path) -> dict[str, dict]:
+    """
+    Each task's budget from its calibration cell (finished, or its evaluations so far): the first evaluation whose
+    any-step success reaches the calibration target, or ``BUDGET_MAX`` where a finished run never reaches it
+    (``None`` while a run that has not reached it is still going, or has not started).
+    """
+    from sb3_rank2reward.training.policy_eval import read_eval_csv
+
+    budgets = {}
+    for task in BUDGET_TASKS:
+        kept = results / cell_name(BUDGET_MAX, task, BUDGET_METHOD, 0)
+        done = finished(kept, BUDGET_MAX)
+        csv = kept / "eval.csv" if done else in_progress_dir(kept) / "eval.csv"
+        rows = read_eval_csv(csv) if csv.is_file() else []
+        first = next((r for r in rows if r["success_any"] >= CALIBRATION_TARGET), None)
+        budget = int(first["timesteps"]) if first else (BUDGET_MAX if done else None)
+        at = first or (rows[-1] if rows else None)
+        budgets[task] = {
+            "budget": budget, "reached": first is not None, "finished": done,
+            "evaluated_to": int(rows[-1]["timesteps"]) if rows else 0,
+            "success_any_at_budget": None if at is None else at["success_any"],
+            "true_return_at_budget": None if at is None else at["true_return"],
+            "best_success_any": max((r["success_any"] for r in rows), default=None)}
+    return budgets
+
+
+def shown(value: float | None, form: str) -> str:
+    """A table cell: ``value`` formatted, or a dash where there is none."""
+    return "—" if value is None else form.format(value)
+
+
+def budgets_report(args: argparse.Namespace) -> None:
+    """The calibration's table: each task's budget, into docs/benchmarks.md and metaworld_budgets.json."""
+    budgets = task_budgets(args.results)
+    lines = [f"SBX's SAC on the env's own reward from state, seed 0, up to {BUDGET_MAX:,} steps, 10 evaluation "
+             f"episodes every 5000 steps. A task's budget is its first evaluation with success at any step >= "
+             f"{CALIBRATION_TARGET}, or {BUDGET_MAX:,} where the run ends without one.", "",
+             "| task | budget | how it was set | success at any step there | true return there | evaluated to |",
+             "|---|---|---|---|---|---|"]
+    for task, b in budgets.items():
+        how = ("first evaluation >= 0.8" if b["reached"] else "never reached: the cap" if b["finished"]
+               else "running, not reached yet" if b["evaluated_to"] else "not run yet")
+        cells = [shown(b["budget"], "{:,}"), how, shown(b["success_any_at_budget"], "{:.1f}"),
+                 shown(b["true_return_at_budget"], "{:.0f}"), f"{b['evaluated_to']:,}"]
+        lines.append(f"| {task} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines)
+    print(text)
+    out = args.results.parent / "metaworld_budgets.json"
+    out.write_text(json.dumps({"target": CALIBRATION_TARGET, "max_steps": BUDGET_MAX, "method": BUDGET_METHOD,
+                               "tasks": budgets}, indent=2))
+    write_docs_block(BUDGET_START, BUDGET_END, text, "### Calibration: each task's budget")
+
+
 def read_queue(path: Path) -> list[Cell]:
     """
     The cells a queue file lists: one ``TASK METHOD SEED [STEPS]`` per line (STEPS: the cell's own budget, default
@@ -829,6 +890,8 @@ if __name__ == "__main__":
     parser.add_argument("--workers", type=int, default=1, help="cells run at once (one core each)")
     parser.add_argument("--shard", type=parse_shard, default=(0, 1), help="I/N: run every N-th cell from the I-th")
     parser.add_argument("--calibrate", action="store_true", help="run (or report) the budget's calibration")
+    parser.add_argument("--budgets", action="store_true",
+                        help="only report each task's budget from its calibration cell (SBX's SAC, env reward)")
     parser.add_argument("--report", action="store_true", help="only write the table and figures")
     parser.add_argument("--at", type=int, help="report the evaluation at this many steps (default: --steps)")
     parser.add_argument("--prepare", action="store_true", help="only record the videos and fit the rankers")
@@ -850,7 +913,8 @@ if __name__ == "__main__":
         own_budgets = any(len(c) == 4 for c in cells)  # then each budget's report is made apart
     else:  # task-major: each task's methods and seeds complete before the next task starts
         cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
-    if args.prepare or not (args.queue or args.report or args.snapshot or args.pending or args.calibrate):
+    if args.prepare or not (args.queue or args.report or args.snapshot or args.pending or args.calibrate
+                            or args.budgets):
         # videos and rankers before the workers start (a queue's cells make theirs as they come, under a lock)
         learned = sorted({(cell[0], *split_method(cell[1])[2:]) for cell in cells
                           if split_method(cell[1])[0] != "env"})
@@ -862,6 +926,9 @@ if __name__ == "__main__":
         raise SystemExit(0)
     if args.calibrate:
         calibration(args)
+        raise SystemExit(0)
+    if args.budgets:
+        budgets_report(args)
         raise SystemExit(0)
     if args.pending:
         left = []

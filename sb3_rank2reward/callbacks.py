@@ -44,11 +44,13 @@ from sb3_rank2reward.serialization import reading_checkpoint_file
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper
 
 ON_POLICY_WINDOW = 100_000  # an on-policy learner keeps no buffer: the states D's negatives come from, by default
-FRESHNESS = ("auto", "buffer", "sample")
+FRESHNESS = ("auto", "buffer", "sample", "collection")
 """How an off-policy learner's rewards are kept current after each update of D: ``"buffer"``, every stored
 reward is rewritten; ``"sample"``, each batch is scored as it is drawn (needs a :class:`ScoredReplayBuffer`);
 ``"auto"``, whichever scores fewer transitions until the next update (``"buffer"`` without a
-:class:`ScoredReplayBuffer`)."""
+:class:`ScoredReplayBuffer`). ``"collection"`` keeps them current in no way: each reward stays the one the
+wrapper computed when its transition was collected, as in the paper's authors' code, so older transitions keep
+the rewards of older D's (for comparing with that recipe only)."""
 STATS_SLOTS = 4096  # with scoring at sample time, the logged spreads of the terms come from this many slots
 
 
@@ -306,7 +308,7 @@ class DiscriminatorCallback(BaseCallback):
         if self.resume_from is not None:
             self._load_state(self.resume_from)
             self.resume_from = None
-            if self.off_policy:  # the buffer's rewards are recomputed with the restored D before any gradient step
+            if self.off_policy and self.freshness != "collection":  # rewards of the restored D, before any step
                 relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking, self.layout)
 
     def _reward_input_buffer(self, reward_fn: LearnedReward) -> RewardInputBuffer:
@@ -470,7 +472,7 @@ class DiscriminatorCallback(BaseCallback):
     def _scores_at_sample_time(self) -> bool:
         """Whether the rewards are kept current by scoring each batch as it is drawn (see :data:`FRESHNESS`)."""
         buffer = self._replay_buffer
-        if self.freshness == "buffer" or not isinstance(buffer, ScoredReplayBuffer):
+        if self.freshness in ("buffer", "collection") or not isinstance(buffer, ScoredReplayBuffer):
             return False
         if self.freshness == "sample":
             return True
@@ -523,14 +525,14 @@ class DiscriminatorCallback(BaseCallback):
         self.logger.record("r2r/disc_updates", self.n_updates)
         if self.off_policy:
             start = time.perf_counter()
-            if self._scores_at_sample_time():
-                self._set_scorer(True)
+            sampled = self._scores_at_sample_time()
+            self._set_scorer(sampled)
+            terms: RewardTerms | None
+            if sampled or self.freshness == "collection":  # the buffer is not rewritten: the spreads of a sample
                 buffer = self._replay_buffer
                 slots = self.rng.choice(n_stored(buffer), size=min(STATS_SLOTS, n_stored(buffer)), replace=False)
-                terms: RewardTerms | None = score_slots(buffer, self.reward_fn, slots, self.reward_inputs,
-                                                        self.ranking, self.layout)
+                terms = score_slots(buffer, self.reward_fn, slots, self.reward_inputs, self.ranking, self.layout)
             else:
-                self._set_scorer(False)
                 terms = relabel(self._replay_buffer, self.reward_fn, self.reward_inputs, self.ranking, self.layout)
             self.logger.record("r2r/relabel_seconds", time.perf_counter() - start)
             if terms is not None:

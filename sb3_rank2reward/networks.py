@@ -17,6 +17,11 @@ from sb3_rank2reward.spaces import InputSpec
 # (policy states early in training) cannot blow up the logits.
 FEATURE_CLIP = 10.0
 MIN_STD = 1e-3
+MAX_WIDTH = 2**16
+"""The widest layer a network may have (units or channels): a config asking for more is refused on loading."""
+MAX_PARAMETERS = 2**28
+"""The most weights a network may have (1 GiB of float32): a config asking for more is refused before any is
+allocated."""
 UNSPLIT_HIDDEN_SIZES = "unsplit_hidden_sizes"
 """Key of ``NetworkConfig.extra`` for a ranker split at its trunk: the head sizes of the ranker before the split,
 which a discriminator beside it takes by default (the split head's first layer is the ranker's projection)."""
@@ -45,6 +50,37 @@ class NetworkConfig:
     random_shift: int = 0
     feature_clip: float | None = FEATURE_CLIP
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # refused before any weight is allocated: a config.json from elsewhere may ask for anything
+        for name in ("hidden_sizes", "cnn_channels"):
+            for width in getattr(self, name):
+                if not isinstance(width, int | np.integer) or isinstance(width, bool) or not 1 <= width <= MAX_WIDTH:
+                    raise ValueError(f"{name} must hold whole numbers from 1 to {MAX_WIDTH}, not {width!r}")
+        if not isinstance(self.cnn_features, int | np.integer) or not 1 <= self.cnn_features <= MAX_WIDTH:
+            raise ValueError(f"cnn_features must be a whole number from 1 to {MAX_WIDTH}, not {self.cnn_features!r}")
+        if self.spec.kind == "image" and not self.cnn_channels:
+            raise ValueError("cnn_channels must list at least one convolution for an image input")
+        count = self.parameter_count()
+        if count > MAX_PARAMETERS:
+            raise ValueError(f"this network would have {count:,} weights (spec {self.spec.shape}, hidden_sizes "
+                             f"{list(self.hidden_sizes)}, cnn_channels {list(self.cnn_channels)}, cnn_features "
+                             f"{self.cnn_features}), more than the {MAX_PARAMETERS:,} allowed")
+
+    def parameter_count(self) -> int:
+        """How many weights the network has, computed from the sizes alone (nothing is allocated)."""
+        spec, count = self.spec, 0
+        if spec.kind == "image":
+            n_channels, height, width = spec.channels_first_shape
+            for n_out, kernel, stride in zip(self.cnn_channels, *conv_layout(height, width), strict=False):
+                count += (n_channels * kernel * kernel + 1) * n_out
+                height, width, n_channels = (height - kernel) // stride + 1, (width - kernel) // stride + 1, n_out
+            count += (max(height, 0) * max(width, 0) * n_channels + 1) * self.cnn_features
+            n_features = self.cnn_features
+        else:
+            n_features = int(np.prod(spec.shape, dtype=np.int64))
+        sizes = [n_features * (2 if spec.goal else 1), *self.hidden_sizes, 1]
+        return count + sum((n_in + 1) * n_out for n_in, n_out in itertools.pairwise(sizes))
 
     def to_json(self) -> dict[str, Any]:
         """The architecture as JSON data (saved in ``config.json``)."""
@@ -98,6 +134,13 @@ def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
     return padded[torch.arange(n)[:, None, None, None], torch.arange(c)[None, :, None, None], rows, cols]
 
 
+def conv_layout(height: int, width: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The kernel sizes and strides of :class:`ImageEncoder`'s convolutions for frames of this size."""
+    if min(height, width) < 36:  # small frames: a gentler first layer keeps a spatial map
+        return (3, 3, 3), (2, 1, 1)
+    return (8, 4, 3), (4, 2, 1)
+
+
 class ImageEncoder(nn.Module):
     """
     A small CNN for uint8 images (HWC or CHW), scaled to [0, 1] inside.
@@ -113,9 +156,7 @@ class ImageEncoder(nn.Module):
         self.shift = shift
         self.channels_last = spec.layout == "hwc"
         n_channels, height, width = spec.channels_first_shape
-        kernels, strides = (8, 4, 3), (4, 2, 1)
-        if min(height, width) < 36:  # small frames: a gentler first layer keeps a spatial map
-            kernels, strides = (3, 3, 3), (2, 1, 1)
+        kernels, strides = conv_layout(height, width)
         convs: list[nn.Module] = []
         n_in = n_channels
         for n_out, kernel, stride in zip(channels, kernels, strides, strict=False):

@@ -286,6 +286,9 @@ def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], 
     path = Path(path)
     config_path, weights_path = path / CONFIG_FILE, path / WEIGHTS_FILE
     for file in (config_path, weights_path):
+        if file.is_symlink():  # never followed: a saved model is its own files, not a pointer to others
+            raise ValueError(f"{file} is a symbolic link: a saved {kind}'s files must be regular files (copy the "
+                             "file it points to in its place)")
         if not file.is_file():
             raise FileNotFoundError(f"{file} is missing: {path} is not a saved {kind}")
     meta = read_json_object(config_path, f"a saved {kind}'s config")

@@ -8,6 +8,7 @@ import json
 import sys
 import threading
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -359,3 +360,27 @@ def test_a_cell_runs_the_package_the_grid_imported_not_the_working_directory_s(g
     grid.sb3_r2r(["--help"], log)
     assert Path(log.read_text().strip()).resolve() == Path(sb3_rank2reward.__file__).resolve()
     assert calls[0]["cwd"] == grid.PACKAGE_PARENT
+
+
+def test_each_task_s_budget_is_its_first_evaluation_at_the_target_or_the_cap(grid, tmp_path):
+    results = tmp_path / "results"
+    cell = partial(grid.cell_name, grid.BUDGET_MAX, method=grid.BUDGET_METHOD, seed=0)
+    # success t / steps at every 5000 steps: reaches 0.8 at the last evaluation, 20k
+    _kept_run(results / cell(task="hammer-v3"), 20000)
+    kept = results / cell(task="reach-v3")  # finished without reaching it: the cap
+    kept.mkdir(parents=True)
+    (kept / "result.json").write_text(json.dumps({"final": {"timesteps": grid.BUDGET_MAX}}))
+    (kept / "eval.csv").write_text("timesteps,success_final,success_any,true_return\n5000,0,0.5,10\n")
+    running = grid.in_progress_dir(results / cell(task="push-v3"))  # still going, evaluations so far
+    running.mkdir(parents=True)
+    (running / "eval.csv").write_text("timesteps,success_final,success_any,true_return\n5000,0,0.2,3\n")
+    budgets = grid.task_budgets(results)
+    assert budgets["reach-v3"]["budget"] == grid.BUDGET_MAX and not budgets["reach-v3"]["reached"]
+    assert budgets["push-v3"]["budget"] is None and budgets["push-v3"]["evaluated_to"] == 5000
+    assert budgets["door-open-v3"] == {"budget": None, "reached": False, "finished": False, "evaluated_to": 0,
+                                       "success_any_at_budget": None, "true_return_at_budget": None,
+                                       "best_success_any": None}
+    # hammer's 20k run is no finished 300k calibration: its evaluations so far (none in in_progress/) are none
+    assert budgets["hammer-v3"]["budget"] is None
+    _kept_run(grid.in_progress_dir(results / cell(task="hammer-v3")), 20000)
+    assert grid.task_budgets(results)["hammer-v3"]["budget"] == 20000

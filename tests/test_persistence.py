@@ -125,3 +125,41 @@ def test_saved_sb3_model_does_not_embed_reward_networks(tmp_path, pendulum_ranke
     for marker in (b"Ranker", b"Discriminator", b"sb3_rank2reward", b"DiscriminatorCallback"):
         assert marker not in blob
     SAC.load(tmp_path / "sac.zip")  # loads without the package's networks
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("hidden_sizes", [10**7], "hidden_sizes must hold whole numbers from 1 to 65536, not 10000000"),
+    ("hidden_sizes", [0], "hidden_sizes must hold whole numbers from 1 to 65536, not 0"),
+    ("hidden_sizes", [2.5], "hidden_sizes must hold whole numbers"),
+    ("cnn_channels", [10**6], "cnn_channels must hold whole numbers from 1 to 65536"),
+    ("hidden_sizes", [65536, 65536, 65536], "would have 8,590,393,345 weights .* more than the 268,435,456"),
+])
+def test_a_config_asking_for_absurd_sizes_is_refused_before_anything_is_allocated(tmp_path, monkeypatch, field,
+                                                                                   value, message):
+    ranker, _ = fit_ranker(ramp_trajectories(), n_steps=5, progress_bar=False)
+    ranker.save(tmp_path / "r")
+    config_file = tmp_path / "r" / "config.json"
+    data = json.loads(config_file.read_text())
+    data["config"]["network"][field] = value
+    config_file.write_text(json.dumps(data))
+
+    def no_allocation(*args, **kwargs):
+        raise AssertionError("a layer was allocated for a refused config")
+
+    monkeypatch.setattr(torch.nn.Linear, "__init__", no_allocation)
+    with pytest.raises(ValueError, match=message) as error:
+        Ranker.load(tmp_path / "r")
+    assert str(tmp_path / "r" / "config.json") in str(error.value), "the file is named"
+
+
+def test_a_weights_file_that_is_a_symlink_is_refused_not_followed(tmp_path):
+    ranker, _ = fit_ranker(ramp_trajectories(), n_steps=5, progress_bar=False)
+    ranker.save(tmp_path / "r")
+    weights = tmp_path / "r" / "weights.pt"
+    weights.rename(tmp_path / "elsewhere.pt")
+    weights.symlink_to(tmp_path / "elsewhere.pt")
+    with pytest.raises(ValueError, match="weights.pt is a symbolic link"):
+        Ranker.load(tmp_path / "r")
+    weights.unlink()
+    (tmp_path / "elsewhere.pt").rename(weights)
+    assert Ranker.load(tmp_path / "r") is not None, "the same file, in place, loads"

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_rank2reward import Discriminator, DiscriminatorCallback, ScoredReplayBuffer, fit_ranker
 from sb3_rank2reward.buffers import stored_reward_inputs
@@ -115,3 +116,23 @@ def test_a_saved_scored_buffer_is_data_without_its_scorer(pendulum_ranker, pendu
         loaded = pickle.load(file)
     assert type(loaded) is ScoredReplayBuffer and loaded.score_slots is None
     np.testing.assert_array_equal(loaded.rewards, model.replay_buffer.rewards)
+
+
+def test_collection_keeps_each_reward_as_the_wrapper_computed_it(pendulum_ranker, pendulum_disc, pendulum_demos):
+    """The authors' recipe, for comparison: a transition's reward is the D of the step it was collected at."""
+    model = SAC("MlpPolicy", pendulum_env(pendulum_ranker, pendulum_disc), buffer_size=1000,
+                replay_buffer_class=ScoredReplayBuffer, **tiny())
+    callback = DiscriminatorCallback(pendulum_demos["states"], train_freq=50, gradient_steps=5, batch_size=32,
+                                     freshness="collection")
+    rewards = {}
+
+    class Collected(BaseCallback):  # each step's reward as the wrapper computed it
+        def _on_step(self) -> bool:
+            rewards[self.num_timesteps] = float(self.locals["rewards"][0])
+            return True
+
+    model.learn(300, callback=[callback, Collected()])
+    assert callback.n_updates >= 4 and model.replay_buffer.score_slots is None
+    stored = model.replay_buffer.rewards[:300, 0]
+    np.testing.assert_allclose(stored, [rewards[t] for t in range(1, 301)], atol=1e-6)
+    assert np.abs(stored - current_rewards(model, callback)[:, 0]).max() > 1e-3, "older rewards are stale"

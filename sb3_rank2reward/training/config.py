@@ -60,7 +60,8 @@ class TrainConfig:
     :param disc_freshness: off-policy learners: how the rewards are kept current after each update of D, one of
         :data:`~sb3_rank2reward.callbacks.FRESHNESS` (``auto``: each batch scored as it is drawn once the buffer
         holds more transitions than the learner samples before the next update, else every stored reward
-        rewritten; the same rewards either way)
+        rewritten; the same rewards either way). ``collection`` never refreshes them (the authors' code, for
+        comparison)
     :param learning_starts: off-policy learners: random steps before learning
     :param learning_rate: the learner's learning rate
     :param batch_size: the learner's batch size

@@ -10,6 +10,7 @@ and random rollouts, then scored on held-out ones (AUC), and timed on batches of
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import time
@@ -49,6 +50,8 @@ def rollouts(task: str, recording: Recording, camera: CameraFrames, kind: str, s
             features.append(camera.from_frame(env.render()))
             done = terminated or truncated
         env.close()
+        del env, expert
+        gc.collect()  # an old rendering env collected after a new one renders blanks the new one's frames
         episodes.append(np.stack(features))
     return episodes
 
