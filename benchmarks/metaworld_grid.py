@@ -85,6 +85,8 @@ VARIANTS = {  # method+variant -> extra train options
     "crossq": ["--algo", "sbx-crossq"],
     # the paper's authors' recipe: each reward computed once, at collection, never refreshed; D trained with mixup
     "authors": ["--disc-freshness", "collection", "--disc-mixup"],
+    # the calibration: stop at the first evaluation with success at any step >= 0.8, the task's budget
+    "stop0.8": ["--stop-success", "0.8"],
 }
 # variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
 # method with one has videos and a ranker of its own
@@ -231,8 +233,12 @@ def kept_cell(results: Path, steps: int, task: str, method: str, seed: int) -> P
 
 
 def finished(run: Path, steps: int) -> bool:
+    """Whether the run has its ``steps``, or stopped early at the success it was to stop at (``+stop``)."""
     result = run / "result.json"
-    return result.is_file() and json.loads(result.read_text())["final"]["timesteps"] >= steps
+    if not result.is_file():
+        return False
+    data = json.loads(result.read_text())
+    return data["final"]["timesteps"] >= steps or data.get("stopped_at_success") is not None
 
 
 def copy_files(run: Path, kept: Path, names: tuple[str, ...]) -> None:
@@ -752,15 +758,16 @@ Cell = tuple[str, str, int] | tuple[str, str, int, int]
 
 BUDGET_TASKS = ["hammer-v3", "drawer-open-v3", "button-press-v3", "assembly-v3", "reach-v3", "door-close-v3",
                 "push-v3", "door-open-v3"]  # the paper's eight (its button task is button-press-topdown)
-BUDGET_MAX, BUDGET_METHOD = 300_000, "env+sbx"  # the calibration: SBX's SAC on the env's reward, up to 300k steps
+# the calibration: SBX's SAC on the env's reward, up to 300k steps, stopped at the first evaluation at the target
+BUDGET_MAX, BUDGET_METHOD = 300_000, "env+sbx+stop0.8"
 BUDGET_START, BUDGET_END = "<!-- metaworld-budgets:start -->", "<!-- metaworld-budgets:end -->"
 
 
 def task_budgets(results: Path) -> dict[str, dict]:
     """
     Each task's budget from its calibration cell (finished, or its evaluations so far): the first evaluation whose
-    any-step success reaches the calibration target, or ``BUDGET_MAX`` where a finished run never reaches it
-    (``None`` while a run that has not reached it is still going, or has not started).
+    any-step success reaches the calibration target (where the run stops), or ``BUDGET_MAX`` where a run that
+    never reaches it ends (``None`` while a run that has not reached it is still going, or has not started).
     """
     from sb3_rank2reward.training.policy_eval import read_eval_csv
 

@@ -41,7 +41,7 @@ def test_the_committed_queue_parses_and_lists_each_cell_once(grid):
 def test_the_committed_budget_queue_parses_and_lists_each_cell_once(grid):
     cells = grid.read_queue(ROOT / "benchmarks" / "metaworld_budget_queue.txt")
     assert len(cells) == len(set(cells)) > 0 and all(len(cell) == 4 for cell in cells), "each cell names its budget"
-    assert all("+sbx" in cell[1] for cell in cells), "the budget grid learns with SBX's SAC"
+    assert all("+sbx" in cell[1] or "+crossq" in cell[1] for cell in cells), "the budget grid learns with SBX"
 
 
 def test_a_queue_keeps_its_order_and_skips_comments(grid, tmp_path):
@@ -384,3 +384,12 @@ def test_each_task_s_budget_is_its_first_evaluation_at_the_target_or_the_cap(gri
     assert budgets["hammer-v3"]["budget"] is None
     _kept_run(grid.in_progress_dir(results / cell(task="hammer-v3")), 20000)
     assert grid.task_budgets(results)["hammer-v3"]["budget"] == 20000
+
+
+def test_a_calibration_run_that_stopped_at_its_target_is_finished(grid, tmp_path):
+    run = tmp_path / "run"
+    _kept_run(run, 20000)
+    assert not grid.finished(run, 300000)
+    (run / "result.json").write_text(json.dumps({"final": {"timesteps": 20000}, "stopped_at_success": 20000}))
+    assert grid.finished(run, 300000)
+    assert grid.split_method("env+sbx+stop0.8")[1] == ["--algo", "sbx-sac", "--stop-success", "0.8"]

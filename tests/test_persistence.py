@@ -158,7 +158,7 @@ def test_a_weights_file_that_is_a_symlink_is_refused_not_followed(tmp_path):
     weights = tmp_path / "r" / "weights.pt"
     weights.rename(tmp_path / "elsewhere.pt")
     weights.symlink_to(tmp_path / "elsewhere.pt")
-    with pytest.raises(ValueError, match="weights.pt is a symbolic link"):
+    with pytest.raises(ValueError, match=r"weights\.pt is a symbolic link"):
         Ranker.load(tmp_path / "r")
     weights.unlink()
     (tmp_path / "elsewhere.pt").rename(weights)

@@ -583,3 +583,21 @@ def test_reward_drift_script_reads_every_relabel_of_a_run(state_ranker, tmp_path
     (bare / "config.json").write_text((run / "config.json").read_text())
     with pytest.raises(FileNotFoundError, match="bare: no TensorBoard log"):
         script.drift(bare)
+
+
+def test_a_run_stops_at_the_first_evaluation_that_reaches_the_success_asked_for(tmp_path, capsys):
+    """Ledge reports success at every step it has not fallen: the first evaluation reaches any-step success 1."""
+    import tests.ledge_env  # noqa: F401  (registers Ledge-v0)
+
+    out = tmp_path / "run"
+    args = ["train", "--env", "Ledge-v0", "--method", "env", "--steps", "400", "--learning-starts", "50",
+            "--eval-freq", "100", "--eval-episodes", "2", "--checkpoint-freq", "100", "--batch-size", "32",
+            "--net-arch", "16", "--out", str(out), "--stop-success", "0.8"]
+    assert main(args) == 0
+    assert "training stops here" in capsys.readouterr().out
+    assert [r["timesteps"] for r in read_rows(out)] == ["100.0"], "no evaluation after the one that reached it"
+    result = json.loads((out / "result.json").read_text())
+    assert result["stopped_at_success"] == 100 and result["final"]["timesteps"] == 100
+    assert main([*args, "--resume", "--stop-success", "0.5"]) == 0, "when to stop may change on resuming"
+    assert main(["train", "--env", "Ledge-v0", "--method", "env", "--out", str(tmp_path / "bad"),
+                 "--stop-success", "1.5"]) == 2

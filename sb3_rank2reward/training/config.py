@@ -10,6 +10,7 @@ from sb3_rank2reward.discriminator import check_grad_penalty, check_pu_prior
 from sb3_rank2reward.ranker import check_learning_rate
 from sb3_rank2reward.reward import METHODS, check_alpha, check_disc_logit_floor
 from sb3_rank2reward.training.learners import ALGOS, ON_POLICY_ALGOS
+from sb3_rank2reward.training.policy_eval import check_stop_success
 from sb3_rank2reward.trunk import DISC_INPUTS
 
 VEC_ENVS = ("dummy", "subproc")
@@ -72,6 +73,8 @@ class TrainConfig:
         network takes that size after its preprocessing, e.g. a ranker fitted with ``--size``)
     :param fixed_variation: Meta-World: start every episode from the task variation this seed draws (default:
         the recording's, i.e. that of the expert videos; without one, positions are drawn at every reset)
+    :param stop_success: end the run at the first evaluation whose success at any step reaches this rate (e.g.
+        0.8: the budget at which a task is learned); ``None``, the default, runs all ``steps``
     :param verbose: 1 prints evaluations and discriminator updates
     :param fixed_horizon: episodes last their full length even when the env terminates (the final state is
         kept and scored until the time limit), so that ending early is not rewarded; see
@@ -116,6 +119,7 @@ class TrainConfig:
     camera: str | None = field(default=None, metadata={"group": "camera"})
     frame_size: int | None = field(default=None, metadata={"group": "camera"})
     fixed_variation: int | None = field(default=None, metadata={"group": "camera"})
+    stop_success: float | None = None
     verbose: int = 1
     fixed_horizon: bool = False
     vec_env: str = field(default="dummy", metadata={"choices": VEC_ENVS})
@@ -137,6 +141,7 @@ class TrainConfig:
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be at least 0, not {getattr(self, name)}")
         check_learning_rate(self.learning_rate)
+        check_stop_success(self.stop_success)
         check_alpha(self.alpha)
         if any(width <= 0 for width in self.net_arch):
             raise ValueError(f"net_arch's layer widths must be positive, not {self.net_arch}")

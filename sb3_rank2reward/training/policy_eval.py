@@ -133,6 +133,12 @@ def write_eval_csv(path: str | Path, rows: list[dict[str, float]]) -> None:
     write_file_atomically(path, buffer.getvalue())
 
 
+def check_stop_success(value: float | None, name: str = "stop_success") -> None:
+    """Refuse a success rate to stop at outside ``(0, 1]`` (``None``: no stop)."""
+    if value is not None and not (isinstance(value, int | float) and 0 < value <= 1):
+        raise ValueError(f"{name} must be a success rate in (0, 1], not {value!r}")
+
+
 class SuccessEvalCallback(BaseCallback):
     """
     At the first rollout end after every ``eval_freq`` environment steps, evaluate the policy with
@@ -152,6 +158,8 @@ class SuccessEvalCallback(BaseCallback):
     :param verbose: 1 prints a line per evaluation
     :param expert_ranking_return: the expert's ranking return (:func:`expert_ranking_returns`, mean over its
         trajectories), printed beside the policy's; ``None`` for a reward without a ranking term
+    :param stop_success: end training at the first evaluation whose success at any step reaches this (``None``:
+        never); :attr:`stopped_at` is then that evaluation's step
     """
 
     def __init__(
@@ -164,10 +172,14 @@ class SuccessEvalCallback(BaseCallback):
         seed: int = 10_000,
         verbose: int = 0,
         expert_ranking_return: float | None = None,
+        stop_success: float | None = None,
     ) -> None:
         super().__init__(verbose)
         if eval_freq <= 0 or n_episodes <= 0:
             raise ValueError(f"eval_freq and n_episodes must be positive, not {eval_freq} and {n_episodes}")
+        check_stop_success(stop_success)
+        self.stop_success = stop_success
+        self.stopped_at: int | None = None
         self.eval_env = eval_env
         self.eval_freq = eval_freq
         self.n_episodes = n_episodes
@@ -187,7 +199,7 @@ class SuccessEvalCallback(BaseCallback):
             write_eval_csv(self.csv_path, self.rows)
 
     def _on_step(self) -> bool:
-        return True
+        return self.stopped_at is None  # False ends learn() at this step
 
     def _on_rollout_end(self) -> None:
         # at a rollout's end, after the discriminator callback (placed first) has updated D: the learned return
@@ -210,12 +222,16 @@ class SuccessEvalCallback(BaseCallback):
             self.logger.record(f"eval/{key}", row[key])
         if self.csv_path is not None:
             write_eval_csv(self.csv_path, self.rows)
+        if self.stop_success is not None and row["success_any"] >= self.stop_success:
+            self.stopped_at = self.num_timesteps
         if self.verbose:
             ranking = ("" if self.expert_ranking_return is None else f", ranking return {row['ranking_return']:.1f} "
                        f"(the expert's {self.expert_ranking_return:.1f})")
             print(f"[eval] step {self.num_timesteps}: success final {row['success_final']:.2f} "
                   f"any {row['success_any']:.2f}, true return {row['true_return']:.1f}, "
                   f"learned return {row['learned_return']:.1f}{ranking}", flush=True)
+            if self.stopped_at is not None:
+                print(f"[eval] success at any step reached {self.stop_success}: training stops here", flush=True)
         return row
 
 

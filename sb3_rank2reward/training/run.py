@@ -62,7 +62,9 @@ FINAL_DIR = "final"
 EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never overlap with training ones
 # settings that may change between an interrupted run and its resumption
 # out: the folder may move; disc_input: a checkpoint's D of other inputs is refused on loading (_load_model)
-RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "disc_input", "disc_freshness"}
+# disc_freshness: the same rewards either way; stop_success: when to stop, not what is learned
+RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "disc_input", "disc_freshness",
+                     "stop_success"}
 
 
 SHORT_EXPERT = 0.8  # warn when D's expert trajectories are shorter than this share of an episode
@@ -435,7 +437,7 @@ class TrainingRun:
         evaluation = SuccessEvalCallback(self.eval_env, eval_freq=config.eval_freq, n_episodes=config.eval_episodes,
                                          csv_path=self.out / EVAL_FILE, disc_stats=stats,
                                          seed=EVAL_SEED, expert_ranking_return=self._expert_ranking_mean(),
-                                         verbose=config.verbose)
+                                         stop_success=config.stop_success, verbose=config.verbose)
         evaluation.keep_rows_until(self.model.num_timesteps)
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
                                      after_save=lambda _: self._write_progress(evaluation.rows),
@@ -451,7 +453,8 @@ class TrainingRun:
             for callback in (evaluation, checkpoint):
                 callback.init_callback(self.model)
                 callback.on_training_start({}, {})
-        if not evaluation.rows or evaluation.rows[-1]["timesteps"] < self.model.num_timesteps:
+        stopped = evaluation.stopped_at is not None  # stopped by stop_success: that evaluation is the final one
+        if not stopped and (not evaluation.rows or evaluation.rows[-1]["timesteps"] < self.model.num_timesteps):
             evaluation.evaluate()  # the final policy is always evaluated
         if remaining > 0:  # else the checkpoint it resumed from is the model as it is
             checkpoint.save()
@@ -460,6 +463,7 @@ class TrainingRun:
         result = {"config": asdict(config), "final": evaluation.rows[-1], "evaluations": evaluation.rows,
                   "disc_expert": None if self.disc_expert is None else str(self.disc_expert),
                   "ranker_sha256": self.ranker_sha256, "expert_ranking_return": self.expert_ranking,
+                  "stopped_at_success": evaluation.stopped_at,
                   "seconds_this_session": time.perf_counter() - start}
         write_file_atomically(self.out / RESULT_FILE, json.dumps(result, indent=2))
         return result
