@@ -76,11 +76,11 @@ def add_run_options(parser: argparse.ArgumentParser, ranker_help: str, expert_he
 
 
 def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "trunk", overlap: bool = False,
-           algo: str = "sac") -> TrainConfig:
+           algo: str = "sac", disc_hidden_sizes: list[int] | None = None) -> TrainConfig:
     return TrainConfig(env=TASK, out=out, ranker=None if method == "env" else str(args.ranker),
                        expert=None if method == "env" else str(args.expert), method=method, disc_input=disc_input,
                        algo=algo, steps=args.steps, seed=0, eval_freq=10**9, checkpoint_freq=10**9,
-                       learning_starts=args.learning_starts, verbose=0,
+                       learning_starts=args.learning_starts, verbose=0, disc_hidden_sizes=disc_hidden_sizes,
                        vec_env="subproc" if overlap else "dummy", overlap=overlap)
 
 
@@ -208,15 +208,17 @@ def synthetic_inputs(buffer: ReplayBuffer, spec: InputSpec, dtype: np.dtype, rng
     return side
 
 
-def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int], sampled: dict[str, float] | None = None
+def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int],
+                    sampled: dict[str, float] | None = None, disc_hidden_sizes: list[int] | None = None
                     ) -> dict[str, float]:
     """
     Seconds of one full relabel of buffers of ``sizes`` transitions (synthetic inputs of the real shape); with
     ``sampled``, also the milliseconds of scoring one batch as it is drawn (``ScoredReplayBuffer``: one per
-    gradient step, so per env step with SAC's defaults), written into it per size.
+    gradient step, so per env step with SAC's defaults), written into it per size. ``disc_hidden_sizes``: D's
+    head (default: train's).
     """
     with tempfile.TemporaryDirectory() as out:
-        run = TrainingRun(config(args, out, "rank2reward", disc_input))
+        run = TrainingRun(config(args, out, "rank2reward", disc_input, disc_hidden_sizes=disc_hidden_sizes))
         reward_fn, spec = run.reward, run.reward.spec
         assert run.ranker is not None and spec is not None  # rank2reward: a ranker, so an input
         dtype = run.ranker.input_dtype
@@ -294,14 +296,23 @@ def markdown(result: dict) -> str:
     lines += ["", "| full relabel of | " + " | ".join(f"{n:,} transitions" for n in sizes) + " |",
               "|---|" + "---|" * len(sizes)]
     for d, values in relabel.items():
+        if d == "trunk_narrow":
+            d = f"trunk, D's head {' x '.join(map(str, result['narrow_disc']))}"
         lines.append(f"| {d} | " + " | ".join(f"{values[str(n)]:.2f} s" if str(n) in values else "—"
                                               for n in sizes) + " |")
     if "sampled_ms" in result:  # per env step: a full relabel every k = 2000 steps, or a batch per gradient step
-        full, sampled = relabel["trunk"], result["sampled_ms"]
-        lines.append("| trunk, full relabel per env step at k = 2000 | " + " | ".join(
-            f"{1000 * full[str(n)] / 2000:.2f} ms" if str(n) in full else "—" for n in sizes) + " |")
-        lines.append(f"| trunk, a batch of {BATCH} scored as drawn (`ScoredReplayBuffer`), per env step | "
-                     + " | ".join(f"{sampled[str(n)]:.2f} ms" if str(n) in sampled else "—" for n in sizes) + " |")
+        lines += ["", "Keeping every reward fresh, per env step (one gradient step per env step, SAC's default):", "",
+                  "| D's head | how | " + " | ".join(f"{n:,} transitions" for n in sizes) + " |",
+                  "|---|---|" + "---|" * len(sizes)]
+        heads = [("256 (train's default)", "trunk", "sampled_ms")]
+        if "narrow_disc" in result:
+            heads.append((" x ".join(map(str, result["narrow_disc"])), "trunk_narrow", "sampled_ms_narrow"))
+        for head, full_key, sampled_key in heads:
+            full, sampled = relabel[full_key], result[sampled_key]
+            lines.append(f"| {head} | full relabel every 2000 steps | " + " | ".join(
+                f"{1000 * full[str(n)] / 2000:.2f} ms" if str(n) in full else "—" for n in sizes) + " |")
+            lines.append(f"| {head} | a batch of {BATCH} scored as drawn | " + " | ".join(
+                f"{sampled[str(n)]:.2f} ms" if str(n) in sampled else "—" for n in sizes) + " |")
     if "rank2reward_trunk_overlap" in t:
         o = t["rank2reward_trunk_overlap"]["learning_steps_per_second"]
         lines += ["", f"Overlapped (the gradient step runs while the sub-environment's process renders and scores the "
@@ -323,6 +334,8 @@ def main() -> None:
     parser.add_argument("--only-trunk-throughput", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--relabel-only", action="store_true",
                         help="only measure the trunk relabel again, into the existing --out file")
+    parser.add_argument("--narrow-disc", type=int, nargs="+", default=[32, 256],
+                        help="a narrower D head, measured beside train's default (--disc-hidden-sizes)")
     parser.add_argument("--throughput-only", action="store_true",
                         help="only measure the throughput runs again (all of them, the baseline included), into the "
                         "existing --out file")
@@ -334,8 +347,10 @@ def main() -> None:
         return
     if args.relabel_only:  # measure the relabel again into an existing result file
         result: dict = json.loads(args.out.read_text())
-        result["sampled_ms"] = {}
+        result["sampled_ms"], result["sampled_ms_narrow"], result["narrow_disc"] = {}, {}, args.narrow_disc
         result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes, result["sampled_ms"])
+        result["relabel_seconds"]["trunk_narrow"] = relabel_seconds(args, "trunk", args.relabel_sizes,
+                                                                    result["sampled_ms_narrow"], args.narrow_disc)
         args.out.write_text(json.dumps(result, indent=2))
         write_docs_block(MARK_START, MARK_END, markdown(result), STEP_COST_HEADING)
         return
@@ -362,8 +377,10 @@ def main() -> None:
         write_result(args.out, result, markdown(result), MARK_START, MARK_END, STEP_COST_HEADING)
         return
     result["breakdown"] = {d: breakdown(args, d) for d in ("trunk", "frames")}
-    result["sampled_ms"] = {}
+    result["sampled_ms"], result["sampled_ms_narrow"], result["narrow_disc"] = {}, {}, args.narrow_disc
     result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", args.relabel_sizes, result["sampled_ms"]),
+                                 "trunk_narrow": relabel_seconds(args, "trunk", args.relabel_sizes,
+                                                                 result["sampled_ms_narrow"], args.narrow_disc),
                                  "frames": relabel_seconds(args, "frames", args.frames_relabel_sizes)}
     if args.concurrent:
         result["concurrent"] = concurrent(args, args.concurrent)

@@ -601,3 +601,13 @@ def test_a_run_stops_at_the_first_evaluation_that_reaches_the_success_asked_for(
     assert main([*args, "--resume", "--stop-success", "0.5"]) == 0, "when to stop may change on resuming"
     assert main(["train", "--env", "Ledge-v0", "--method", "env", "--out", str(tmp_path / "bad"),
                  "--stop-success", "1.5"]) == 2
+
+
+def test_disc_hidden_sizes_shape_the_discriminator_trained_and_saved(state_ranker, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY,
+                 "--disc-hidden-sizes", "16", "8"]) == 0
+    assert Discriminator.load(out / "final" / "disc").config.hidden_sizes == (16, 8)
+    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(tmp_path / "bad"),
+                 "--disc-hidden-sizes", "0"]) == 2
+    assert "disc_hidden_sizes must list positive layer widths" in capsys.readouterr().err

@@ -58,6 +58,8 @@ class TrainConfig:
         ``1e-5``); with a higher floor, the states D calls the policy's are ordered by the ranking term alone
     :param disc_policy_window: draw D's negatives from the policy's most recent this many states (default: the
         whole replay buffer, as the authors; on-policy learners the last 100,000)
+    :param disc_hidden_sizes: hidden layers of D's head (default: the ranker's, 256 for a camera ranker's head on
+        its trunk features); a narrower first layer makes D's updates and its scoring of batches cheaper
     :param disc_freshness: off-policy learners: how the rewards are kept current after each update of D, one of
         :data:`~sb3_rank2reward.callbacks.FRESHNESS` (``auto``: each batch scored as it is drawn once the buffer
         holds more transitions than the learner samples before the next update, else every stored reward
@@ -110,6 +112,7 @@ class TrainConfig:
     disc_pu_prior: float = field(default=0.0, metadata={"group": "discriminator"})
     disc_logit_floor: float | None = field(default=None, metadata={"group": "discriminator"})
     disc_policy_window: int | None = field(default=None, metadata={"group": "discriminator"})
+    disc_hidden_sizes: list[int] | None = field(default=None, metadata={"group": "discriminator"})
     disc_freshness: str = field(default="auto", metadata={"group": "discriminator", "choices": FRESHNESS})
     learning_starts: int = field(default=1000, metadata={"group": "learner"})
     learning_rate: float = field(default=3e-4, metadata={"group": "learner", "flag": "--lr"})
@@ -145,6 +148,9 @@ class TrainConfig:
         check_alpha(self.alpha)
         if any(width <= 0 for width in self.net_arch):
             raise ValueError(f"net_arch's layer widths must be positive, not {self.net_arch}")
+        if self.disc_hidden_sizes is not None and (not self.disc_hidden_sizes
+                                                   or any(width <= 0 for width in self.disc_hidden_sizes)):
+            raise ValueError(f"disc_hidden_sizes must list positive layer widths, not {self.disc_hidden_sizes}")
         check_disc_logit_floor(self.disc_logit_floor)
         check_grad_penalty(self.disc_grad_penalty, "disc_grad_penalty")
         if self.disc_grad_penalty > 0 and self.disc_input == "frames":

@@ -251,7 +251,8 @@ class TrainingRun:
         if config.method == "env":
             return LearnedReward(None, None, method="env")
         assert self.ranker is not None  # TrainConfig requires --ranker for every method but env
-        disc = (Discriminator.like(self.ranker, seed=config.seed)
+        hidden = None if config.disc_hidden_sizes is None else tuple(config.disc_hidden_sizes)
+        disc = (Discriminator.like(self.ranker, hidden_sizes=hidden, seed=config.seed)
                 if config.method != "ranking_only" else None)
         return LearnedReward(self.ranker, disc, method=config.method, alpha=config.alpha,
                              disc_logit_floor=config.disc_logit_floor)

@@ -84,6 +84,8 @@ def main() -> None:
     torch.set_num_threads(1)
     split = split_ranker(Ranker.load(args.ranker))
     recording = Recording.load(args.ranker)
+    if recording is None:
+        raise SystemExit(f"error: {args.ranker} has no recording.json: this probe takes a ranker of recorded videos")
     camera = CameraFrames.for_model(split)
     task = recording.env
     expert_train = np.concatenate(read_expert(args.videos / "train", split))
