@@ -23,7 +23,7 @@ os.environ.setdefault("LP_NUM_THREADS", "1")
 os.environ.setdefault("NPROC", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
-import step_cost  # type: ignore[import-not-found]  # benchmarks/, put on the path above
+import step_cost  # type: ignore[import-not-found, unused-ignore]  # in benchmarks/, on the path above
 import torch
 
 from sb3_rank2reward import overlap
