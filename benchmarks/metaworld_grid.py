@@ -800,7 +800,8 @@ def budgets_report(args: argparse.Namespace) -> None:
     lines = [f"SBX's SAC on the env's own reward from state, seed 0, up to {BUDGET_MAX:,} steps, 10 evaluation "
              f"episodes every 5000 steps. A task's budget is its first evaluation with success at any step >= "
              f"{CALIBRATION_TARGET}, or {BUDGET_MAX:,} where the run ends without one.", "",
-             "| task | budget | how it was set | success at any step there | true return there | evaluated to |",
+             "| task | budget | how it was set | success at any step there (running: at the last evaluation) | "
+             "true return there | evaluated to |",
              "|---|---|---|---|---|---|"]
     for task, b in budgets.items():
         how = ("first evaluation >= 0.8" if b["reached"] else "never reached: the cap" if b["finished"]
