@@ -317,14 +317,19 @@ class RankingCache:
 
     def fill(self, n: int, inputs: StoredInputs, reward_fn: LearnedReward) -> np.ndarray:
         """The terms of the first ``n`` slots of ``inputs``, computing (once) those not recorded."""
+        self.fill_slots(np.flatnonzero(~self.known[:n]), inputs, reward_fn)
+        return self.terms[:n]
+
+    def fill_slots(self, slots: np.ndarray, inputs: StoredInputs, reward_fn: LearnedReward) -> np.ndarray:
+        """The terms of ``slots`` of ``inputs``, computing (once) those not recorded."""
         spec = reward_fn.spec
         assert spec is not None  # only learned rewards have ranking terms
-        missing = np.flatnonzero(~self.known[:n])
+        missing = slots[~self.known[slots]]
         if len(missing):
             flat = inputs.slots(missing).reshape(-1, *spec.input_shape)
             self.terms[missing] = reward_fn.ranking_term(flat).reshape(len(missing), -1)
             self.known[missing] = True
-        return self.terms[:n]
+        return self.terms[slots]
 
 
 def score_slots(
@@ -352,12 +357,7 @@ def score_slots(
     inputs = stored_inputs(buffer, spec, reward_inputs, layout)
     known = None
     if ranking is not None and reward_fn.ranker is not None:
-        missing = slots[~ranking.known[slots]]
-        if len(missing):  # stored before their terms were recorded (computed once)
-            ranking.terms[missing] = reward_fn.ranking_term(
-                inputs.slots(missing).reshape(-1, *spec.input_shape)).reshape(len(missing), -1)
-            ranking.known[missing] = True
-        known = ranking.terms[slots].reshape(-1)
+        known = ranking.fill_slots(slots, inputs, reward_fn).reshape(-1)
     if isinstance(inputs, RewardInputBuffer) and inputs.goal_ids is not None:
         used, goal_index = np.unique(inputs.goal_ids[slots].reshape(-1), return_inverse=True)
         return reward_fn.terms_with_goals(inputs.states[slots].reshape(-1, *spec.shape), inputs.goals[used],
