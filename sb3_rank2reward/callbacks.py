@@ -29,6 +29,7 @@ from sb3_rank2reward.buffers import (
     score_slots,
     stored_reward_inputs,
 )
+from sb3_rank2reward.checks import check_non_negative_int, check_positive_int
 from sb3_rank2reward.data import Trajectories
 from sb3_rank2reward.discriminator import (
     DiscriminatorTrainer,
@@ -38,7 +39,6 @@ from sb3_rank2reward.discriminator import (
     check_pu_applies,
     check_pu_prior,
 )
-from sb3_rank2reward.ranker import check_non_negative_int, check_positive_int
 from sb3_rank2reward.reward import LearnedReward, RewardTerms
 from sb3_rank2reward.serialization import reading_checkpoint_file
 from sb3_rank2reward.wrappers import DISC_KEY, RANKING_KEY, REWARD_INPUT_KEY, Rank2RewardVecWrapper, Rank2RewardWrapper

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import numbers
 import os
 import time
 import warnings
@@ -18,12 +17,11 @@ from torch import nn
 from tqdm import tqdm  # not tqdm.auto: it warns in notebooks without ipywidgets
 
 from sb3_rank2reward.data import Trajectories, as_trajectories, stack_frames
+from sb3_rank2reward.fit_config import RANKING_LOSSES, FitConfig, fit_config
 from sb3_rank2reward.metrics import value_order_correlation
 from sb3_rank2reward.networks import NetworkConfig
 from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.serialization import unreadable_reason
-
-RANKING_LOSSES = ("bce", "bt")
 
 
 class Ranker(RewardModel):
@@ -262,44 +260,6 @@ class RankerTrainer:
         return ranker
 
 
-def check_learning_rate(learning_rate: float, name: str = "learning_rate") -> None:
-    """Refuse a learning rate that is not a positive, finite number (a ``ValueError`` naming ``name``)."""
-    if not (math.isfinite(learning_rate) and learning_rate > 0):
-        raise ValueError(f"{name} must be positive, not {learning_rate}")
-
-
-def check_positive_int(value: int, name: str) -> None:
-    """
-    Refuse a count that is not a positive integer (a ``ValueError`` naming ``name``). A float is refused too,
-    even ``5.0``: ``range`` and array sizes would refuse it later, far from where it was given.
-
-    :param value: the count
-    :param name: how to name it in the message
-    """
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, not {value!r}")
-
-
-def check_non_negative_int(value: int, name: str) -> None:
-    """Refuse a count that is not a non-negative integer (a ``ValueError`` naming ``name``), as
-    :func:`check_positive_int` but allowing 0."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-        raise ValueError(f"{name} must be a non-negative integer, not {value!r}")
-
-
-def check_fit_settings(loss: str, n_steps: int, batch_size: int, goal: str | None, checkpoint_every: int = 1,
-                       learning_rate: float = 1e-4, log_every: int = 1) -> None:
-    """Refuse settings no ranker can be fitted with (a ``ValueError`` naming the setting)."""
-    check_learning_rate(learning_rate)
-    if loss not in RANKING_LOSSES:
-        raise ValueError(f"loss must be one of {RANKING_LOSSES}, not {loss!r}")
-    for name, value in (("n_steps", n_steps), ("batch_size", batch_size), ("checkpoint_every", checkpoint_every),
-                        ("log_every", log_every)):
-        check_positive_int(value, name)
-    if goal not in (None, "last-frame"):
-        raise ValueError(f"goal must be None or 'last-frame', not {goal!r}")
-
-
 def save_fit_checkpoint(path: Path, state: dict[str, Any]) -> None:
     """Write a training checkpoint atomically: a crash while saving leaves the previous one intact."""
     tmp = path.with_name(f".{path.name}.tmp")
@@ -345,82 +305,62 @@ def warn_if_constant(metrics: dict[str, Any]) -> None:
 
 def fit_ranker(
     trajectories: Trajectories | np.ndarray,
+    config: FitConfig | None = None,
+    *,
     key: str | None = None,
-    loss: str = "bce",
-    use_mixup: bool = True,
-    n_steps: int = 5000,
-    batch_size: int = 96,
-    learning_rate: float = 1e-4,
-    weight_decay: float = 1e-4,
-    hidden_sizes: tuple[int, ...] = (256, 256),
-    random_shift: int | None = None,
-    goal: str | None = None,
     val_trajectories: Trajectories | np.ndarray | None = None,
     frame_preprocessing: dict[str, Any] | None = None,
     checkpoint_path: str | os.PathLike | None = None,
-    checkpoint_every: int = 500,
-    seed: int = 0,
     progress_bar: bool = True,
-    log_every: int = 100,
+    **settings: Any,
 ) -> tuple[Ranker, dict[str, Any]]:
     """
-    Train a ranker on expert trajectories; defaults follow the authors' code (batch 96, Adam 1e-4, 5000 steps).
+    Train a ranker on expert trajectories, with the settings of ``config`` (defaults: the authors' code).
 
     Example:
-        >>> ranker, metrics = fit_ranker(expert_states, n_steps=2000)  # doctest: +SKIP
-        >>> metrics["train_voc_mean"]  # doctest: +SKIP
-        0.97
+        >>> states = [np.linspace(0, 1, 40, dtype=np.float32)[:, None] * [1.0, -1.0] for _ in range(4)]
+        >>> ranker, metrics = fit_ranker(states, n_steps=200, progress_bar=False)
+        >>> metrics["train_voc_mean"] > 0.9
+        True
 
     :param trajectories: one array ``(T, *state_shape)`` per expert trajectory (or dicts, see ``key``)
+    :param config: how to fit (:class:`~sb3_rank2reward.fit_config.FitConfig`; default: its defaults)
     :param key: the key to use when trajectories are dicts of arrays (Dict observations)
-    :param loss: ``"bce"`` (per-frame cross-entropy, calibrated to ``t / T``) or ``"bt"`` (Bradley-Terry)
-    :param use_mixup: mix examples (in the head's input space) with ``lam ~ Beta(1, 1)``
-    :param n_steps: gradient steps
-    :param batch_size: pairs per step
-    :param learning_rate: Adam learning rate
-    :param weight_decay: Adam weight decay
-    :param hidden_sizes: hidden layers of the head
-    :param random_shift: images only: random-shift augmentation in pixels (default 4 for images)
-    :param goal: ``"last-frame"`` conditions the ranker on each trajectory's last frame (inputs become
-        ``(2, *state_shape)``: state and goal stacked, see :func:`with_goal`); ``None`` for no goal
     :param val_trajectories: held-out trajectories for the validation metrics
     :param frame_preprocessing: how raw frames were turned into these states (saved with the ranker, so that
         the reward wrapper can do the same); see :class:`~sb3_rank2reward.video.FramePreprocessing`
     :param checkpoint_path: a file to save training state to every ``checkpoint_every`` steps; if it exists,
         training resumes from it (and gives the same ranker as an uninterrupted run); removed at the end
-    :param checkpoint_every: steps between checkpoints
-    :param seed: seeds initialisation and sampling; the same seed gives the same ranker
     :param progress_bar: show a tqdm progress bar
-    :param log_every: record the loss every this many steps
+    :param settings: :class:`~sb3_rank2reward.fit_config.FitConfig` fields overriding ``config``'s
+        (``n_steps=2000``, ``goal="last-frame"``, ...)
     :return: the trained, frozen ranker and a dict of training metrics
     """
-    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every, learning_rate, log_every)
+    fit = fit_config(config, settings)
     trajs, spec = as_trajectories(trajectories, key=key)
-    if goal is not None:
+    if fit.goal is not None:
         spec = spec.with_goal()
     val_trajs = None
     if val_trajectories is not None:
         val_trajs, val_spec = as_trajectories(val_trajectories, key=key, what="validation trajectories")
         if val_spec.shape != spec.shape or val_spec.kind != spec.kind:
             raise ValueError(f"validation trajectories have states {val_spec}, the training ones {spec}")
-    if random_shift is None:
-        random_shift = 4 if spec.kind == "image" else 0
-    settings = {"loss": loss, "use_mixup": use_mixup, "n_steps": n_steps, "batch_size": batch_size,
-                "learning_rate": learning_rate, "weight_decay": weight_decay, "hidden_sizes": list(hidden_sizes),
-                "random_shift": random_shift, "goal": goal, "seed": seed, "n_trajectories": len(trajs),
+    random_shift = fit.random_shift if fit.random_shift is not None else (4 if spec.kind == "image" else 0)
+    fit_record = {**fit.recorded(), "random_shift": random_shift, "n_trajectories": len(trajs),
                 "n_frames": int(sum(len(t) for t in trajs)), "shape": list(spec.shape)}
-    config = NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes), random_shift=random_shift)
+    network = NetworkConfig(spec, hidden_sizes=fit.hidden_sizes, random_shift=random_shift)
+    n_steps, batch_size, checkpoint_every = fit.n_steps, fit.batch_size, fit.checkpoint_every
     with torch.random.fork_rng():
-        torch.manual_seed(seed)
-        ranker = Ranker(config, loss=loss, frame_preprocessing=frame_preprocessing)
+        torch.manual_seed(fit.seed)
+        ranker = Ranker(network, loss=fit.loss, frame_preprocessing=frame_preprocessing)
         if spec.kind == "vector":
             ranker.net.set_statistics(stack_frames(trajs))
-        sampler = PairSampler(trajs, np.random.default_rng(seed))
-        generator = torch.Generator().manual_seed(seed)
-        trainer = RankerTrainer(ranker, learning_rate, weight_decay, use_mixup, log_every)
+        sampler = PairSampler(trajs, np.random.default_rng(fit.seed))
+        generator = torch.Generator().manual_seed(fit.seed)
+        trainer = RankerTrainer(ranker, fit.learning_rate, fit.weight_decay, fit.use_mixup, fit.log_every)
         first_step = 0
         checkpoint = None if checkpoint_path is None else Path(checkpoint_path)
-        state = None if checkpoint is None else load_fit_checkpoint(checkpoint, settings)
+        state = None if checkpoint is None else load_fit_checkpoint(checkpoint, fit_record)
         if state is not None:
             ranker.load_state_dict(state["model"])
             trainer.optimizer.load_state_dict(state["optimizer"])
@@ -444,7 +384,7 @@ def fit_ranker(
             if checkpoint is not None and done % checkpoint_every == 0 and done < n_steps:
                 trainer.check_finite(done)  # never a diverged checkpoint: the last good one stays
                 save_fit_checkpoint(checkpoint, {
-                    "settings": settings, "step": done, "history": trainer.history, "model": ranker.state_dict(),
+                    "settings": fit_record, "step": done, "history": trainer.history, "model": ranker.state_dict(),
                     "optimizer": trainer.optimizer.state_dict(), "numpy_rng": sampler.rng.bit_generator.state,
                     "torch_rng": torch.get_rng_state(), "mixup_rng": generator.get_state()})
         steps.close()
@@ -452,7 +392,7 @@ def fit_ranker(
     trainer.check_finite(n_steps)
     trainer.freeze(np.stack([with_goal(t)[0] if spec.goal else t[0] for t in trajs]))
     history = trainer.history
-    metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
+    metrics: dict[str, Any] = {**fit_record, "history": history, "train_seconds": train_seconds,
                                "pairs_per_second": (n_steps - first_step) * batch_size / max(train_seconds, 1e-9)}
     metrics.update(evaluate_ranker(ranker, trajs, prefix="train_", check=False))
     warn_if_constant(metrics)

@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium.core import ActType, ObsType
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_rank2reward.ranker import check_positive_int
+from sb3_rank2reward.checks import check_positive_int
 
 ABSORBING_KEY = "absorbing"  # info key: the step is an absorbing step after the environment terminated
 

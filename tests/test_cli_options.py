@@ -8,6 +8,7 @@ import pytest
 
 from sb3_rank2reward.cli import build_parser, main
 from sb3_rank2reward.cli.options import param_help, settings_from_args
+from sb3_rank2reward.fit_config import FitConfig
 from sb3_rank2reward.training import TrainConfig
 
 
@@ -21,6 +22,29 @@ def test_every_train_setting_is_an_option_with_the_dataclass_default_and_help():
     helps = param_help(TrainConfig)
     assert set(helps) == {f.name for f in fields(TrainConfig)}
     assert "FixedHorizon. Without it" in helps["fixed_horizon"]  # a role inside a continued line is kept
+
+
+def test_every_fit_setting_is_a_fit_ranker_option_with_the_dataclass_default():
+    args = build_parser().parse_args(["fit-ranker", "videos", "--out", "r"])
+    assert settings_from_args(FitConfig, args) == FitConfig()
+    assert set(param_help(FitConfig)) == {f.name for f in fields(FitConfig)}
+    args = build_parser().parse_args(["fit-ranker", "videos", "--out", "r", "--steps", "20", "--lr", "3e-4",
+                                      "--no-mixup", "--hidden-sizes", "64", "32", "--goal", "last-frame",
+                                      "--random-shift", "2", "--workers", "0", "--val-fraction", "0.25"])
+    assert settings_from_args(FitConfig, args) == FitConfig(
+        n_steps=20, learning_rate=3e-4, use_mixup=False, hidden_sizes=(64, 32), goal="last-frame", random_shift=2,
+        workers=0, val_fraction=0.25)
+    help_text = build_parser()._subparsers._group_actions[0].choices["fit-ranker"].format_help()
+    assert help_text.count("frame store and torchrun") == 1, "the store's options in one help section"
+
+
+def test_fit_settings_given_as_keywords_override_the_config_and_unknown_ones_are_named():
+    config = FitConfig(n_steps=300, seed=2)
+    from sb3_rank2reward.fit_config import fit_config
+    assert fit_config(config, {"n_steps": 40}) == FitConfig(n_steps=40, seed=2)
+    assert fit_config(None, {}) == FitConfig()
+    with pytest.raises(TypeError, match="not fit settings: steps"):
+        fit_config(config, {"steps": 40})
 
 
 def test_train_options_reach_the_config():
@@ -37,7 +61,7 @@ def test_train_options_reach_the_config():
     (["train", "--env", "Pendulum-v1", "--out", "{tmp}/run", "--method", "env", "--steps", "0"],
      "steps must be positive"),
     (["train", "--env", "Pendulum-v1", "--out", "{tmp}/run", "--ranker", "{tmp}", "--disc-policy-window", "100"],
-     "disc_policy_window must be at least disc_batch_size (256), not 100"),
+     "--disc-policy-window must be at least disc_batch_size (256), not 100"),
     *[(["train", "--env", "CartPole-v1", "--out", "{tmp}/run", "--method", "env", "--algo", algo, "--steps", "200"],
        f"--algo {algo} needs continuous actions (a Box action space), but CartPole-v1 has Discrete(2): --algo ppo")
       for algo in ("sac", "td3", "tqc")],

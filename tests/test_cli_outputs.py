@@ -186,19 +186,22 @@ def test_record_demos_refuses_counts_no_recording_can_have(tmp_path, capsys, opt
 
 @pytest.mark.parametrize("options, message", [
     (["--threads", "-1"], "--threads must be at least 1"),
-    (["--checkpoint-every", "0"], "--checkpoint-every must be at least 1, not 0"),
-    (["--steps", "0"], "--steps must be at least 1, not 0"),
-    (["--batch-size", "0"], "--batch-size must be at least 1, not 0"),
-    (["--lr", "-1"], "--lr must be a positive number, not -1.0"),
-    (["--lr", "nan"], "--lr must be a positive number, not nan"),
-    (["--seed", "-1"], "--seed must be at least 0, not -1"),
-    (["--workers", "-1"], "--workers must be at least 0"),
+    (["--checkpoint-every", "0"], "--checkpoint-every must be a positive integer, not 0"),
+    (["--steps", "0"], "--steps must be a positive integer, not 0"),
+    (["--batch-size", "0"], "--batch-size must be a positive integer, not 0"),
+    (["--lr", "-1"], "--lr must be positive, not -1.0"),
+    (["--lr", "nan"], "--lr must be positive, not nan"),
+    (["--seed", "-1"], "--seed must be a non-negative integer, not -1"),
+    (["--workers", "-1"], "--workers must be a non-negative integer, not -1"),
+    (["--val-fraction", "1"], "--val-fraction must lie in [0, 1), not 1.0"),
+    (["--hidden-sizes", "0"], "--hidden-sizes must list positive layer widths, not [0]"),
+    (["--weight-decay", "-1"], "--weight-decay must be at least 0, not -1.0"),
     (["--dist-timeout", "0"], "--dist-timeout must be a positive number of seconds, not 0.0"),
     (["--dist-timeout", "nan"], "--dist-timeout must be a positive number of seconds, not nan"),
     (["--memory-limit", "nan"], "--memory-limit must be a positive number of GiB, not nan"),
     (["--memory-limit", "-1"], "--memory-limit must be a positive number of GiB, not -1.0"),
-    (["--lr", "inf"], "--lr must be a positive number, not inf"),
-    (["--lr", "0"], "--lr must be a positive number, not 0.0"),
+    (["--lr", "inf"], "--lr must be positive, not inf"),
+    (["--lr", "0"], "--lr must be positive, not 0.0"),
 ])
 def test_fit_ranker_refuses_values_no_fit_can_have(arrays, tmp_path, capsys, options, message):
     argv = ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5", *options]
@@ -294,7 +297,7 @@ def test_eval_ranker_refuses_a_frame_store(arrays, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("options, message", [
-    (["--val-fraction", "2"], "--val-fraction) must lie in [0, 1), not 2.0"),
+    (["--val-fraction", "2"], "--val-fraction must lie in [0, 1), not 2.0"),
     (["--size", "0"], "size must be (width, height) in pixels, both positive, not (0, 0)"),
     (["--fps", "inf"], "fps must be a positive finite frame rate, got inf"),
     (["--crop", "-5", "-5", "10", "10"], "x and y at least 0"),
@@ -365,12 +368,12 @@ def test_arrays_larger_than_memory_are_refused_before_loading(tmp_path, capsys, 
 
 
 def test_an_os_error_is_one_error_line_naming_the_path_and_the_reason(arrays, tmp_path, capsys, monkeypatch):
-    import sb3_rank2reward.cli.rankers as rankers
+    import sb3_rank2reward.fitting as fitting
 
     def refused(*args, **kwargs):
         raise PermissionError(13, "Permission denied", str(tmp_path / "x"))
 
-    monkeypatch.setattr(rankers, "fit_ranker", refused)  # as open() deep inside a command raises it
+    monkeypatch.setattr(fitting, "fit_ranker", refused)  # as open() deep inside a command raises it
     err = one_error(capsys, ["fit-ranker", str(arrays), "--out", str(tmp_path / "r"), "--steps", "5"])
     assert err.strip().endswith(f"error: {tmp_path / 'x'}: Permission denied"), err
 
@@ -393,16 +396,16 @@ def _unwritable(monkeypatch, folder):
                                      "fit-ranker --cache"])
 def test_an_out_that_cannot_be_written_is_refused_before_any_work(arrays, tmp_path, capsys, monkeypatch, command):
     import sb3_rank2reward.cli.demos as demos
-    import sb3_rank2reward.cli.options as options
     import sb3_rank2reward.cli.rankers as rankers
     import sb3_rank2reward.cli.store as store
     import sb3_rank2reward.cli.train as train
+    import sb3_rank2reward.fitting as fitting
 
     def no_work(*args, **kwargs):
         raise AssertionError("the work started")
 
-    for module, name in ((rankers, "fit_ranker"), (rankers, "reward_curves"), (store, "index_videos"),
-                         (demos, "collect_pendulum_demos"), (train, "train"), (options, "read_trajectories")):
+    for module, name in ((fitting, "fit_ranker"), (rankers, "reward_curves"), (store, "index_videos"),
+                         (demos, "collect_pendulum_demos"), (train, "train"), (fitting, "read_trajectories")):
         monkeypatch.setattr(module, name, no_work)
     ranker = tmp_path / "ranker"
     ranker.mkdir()  # (eval-ranker loads the ranker first: a real one is not needed to reach the check)

@@ -459,13 +459,13 @@ def test_resume_refuses_fewer_steps_than_done_and_follows_a_moved_folder(state_r
 
 
 @pytest.mark.parametrize("option, value, message", [
-    ("--max-episode-steps", "-1", "max_episode_steps must be positive"),
-    ("--buffer-size", "-5", "buffer_size must be positive"),
-    ("--learning-starts", "-10", "learning_starts must be at least 0"),
+    ("--max-episode-steps", "-1", "--max-episode-steps must be positive"),
+    ("--buffer-size", "-5", "--buffer-size must be positive"),
+    ("--learning-starts", "-10", "--learning-starts must be at least 0"),
     ("--alpha", "nan", "alpha must be a finite number"),
-    ("--lr", "inf", "learning_rate must be positive, not inf"),
-    ("--net-arch", "0", "net_arch's layer widths must be positive"),
-    ("--frame-size", "0", "frame_size must be positive"),
+    ("--lr", "inf", "--lr must be positive, not inf"),
+    ("--net-arch", "0", "--net-arch's layer widths must be positive"),
+    ("--frame-size", "0", "--frame-size must be positive"),
     ("--threads", "0", "--threads must be at least 1"),
 ])
 def test_train_refuses_values_no_run_can_have(state_ranker, tmp_path, capsys, option, value, message):

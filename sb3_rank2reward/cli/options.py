@@ -6,34 +6,18 @@ import argparse
 import json
 import math
 import re
-import sys
 import types
 import typing
-import warnings
 from dataclasses import MISSING, fields
-from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
-from sb3_rank2reward.serialization import check_writable_folder
-from sb3_rank2reward.video import FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
-from sb3_rank2reward.video.encoders import ENCODER_FILE
-from sb3_rank2reward.video.memory import with_default_size
-from sb3_rank2reward.video.recording import RECORDING_FILE
+from sb3_rank2reward.video import FramePreprocessing, FrozenEncoder
 
 _PARAM = re.compile(r"^\s*:param (\w+):\s*(.*)$")
 _FIELD = re.compile(r"^:\w+(\s+\w+)?:(\s|$)")  # :return:, :raises X: (not roles such as :class:`X`)
 _ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]+\.)?([\w]+)`")  # :class:`~a.b.C` -> C
-
-
-EVAL_FILES = ("summary.json", "curves.png")
-"""What ``eval-ranker`` writes into its folder (by default ``RANKER/eval``)."""
-RANKER_DIR_FILES = ("metrics.json", RECORDING_FILE, "val_curves.png", ENCODER_FILE,
-                    *(f"eval/{name}" for name in EVAL_FILES))
-"""What ``fit-ranker`` and ``eval-ranker`` write into a ranker directory besides its weights: a refit replaces
-them (the evaluation is of the ranker replaced), and nothing else."""
 
 
 def format_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
@@ -80,13 +64,7 @@ def check_option(flag: str, value: Any, ok: bool, what: str) -> None:
 
 
 def check_fit_options(args: argparse.Namespace) -> None:
-    """Refuse, before any data are read, ``fit-ranker`` option values no fit can have (naming the option)."""
-    for flag, value in (("--steps", args.steps), ("--batch-size", args.batch_size),
-                        ("--checkpoint-every", args.checkpoint_every)):
-        check_option(flag, value, value >= 1, "at least 1")
-    check_option("--lr", args.lr, math.isfinite(args.lr) and args.lr > 0, "a positive number")
-    check_option("--seed", args.seed, args.seed >= 0, "at least 0")
-    check_option("--workers", args.workers, args.workers >= 0, "at least 0 (0: gather pairs in the training process)")
+    """Refuse, before any data are read, values of ``fit-ranker``'s own options (those not of ``FitConfig``)."""
     check_option("--dist-timeout", args.dist_timeout, math.isfinite(args.dist_timeout) and args.dist_timeout > 0,
                  "a positive number of seconds")
     if args.memory_limit is not None:
@@ -122,14 +100,16 @@ def param_help(cls: type) -> dict[str, str]:
     return {name: _ROLE.sub(r"\1", " ".join(text)).replace("``", "") for name, text in found.items()}
 
 
-def add_settings_options(parser: argparse.ArgumentParser, cls: type) -> None:
+def add_settings_options(parser: argparse.ArgumentParser, cls: type) -> dict[str, argparse._ArgumentGroup]:
     """
     One option per field of the dataclass ``cls``: ``--field-name`` (or ``metadata["flag"]``), typed from its
     annotation, with its default, ``metadata["choices"]``, its ``:param:`` line as help and ``metadata["group"]``
-    as the help section. Fields without a default are required; booleans (default ``False``) are flags.
+    as the help section. Fields without a default are required; booleans are flags (``--no-x`` for those on by
+    default, as ``metadata["flag"]`` names them).
 
     :param parser: the command's parser
     :param cls: the settings dataclass
+    :return: the help sections made, by title (a command adds its own options of that section to them)
     """
     docs = param_help(cls)
     hints = typing.get_type_hints(cls)
@@ -141,28 +121,40 @@ def add_settings_options(parser: argparse.ArgumentParser, cls: type) -> None:
         kind = hints[f.name]
         args = [a for a in typing.get_args(kind) if a is not type(None)]
         base = args[0] if typing.get_origin(kind) in (typing.Union, types.UnionType) else kind
-        kwargs: dict[str, Any] = {"dest": f.name, "help": docs.get(f.name, "")}
+        kwargs: dict[str, Any] = {"dest": f.name, "help": f.metadata.get("help", docs.get(f.name, ""))}
         if f.default is MISSING and f.default_factory is MISSING:
             kwargs["required"] = True
         else:
             # one of the two is set; mypy cannot narrow default_factory by `f.default is not MISSING`
             kwargs["default"] = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[operator]
         if base is bool:
-            kwargs["action"] = "store_true"
-        elif typing.get_origin(base) is list:
+            kwargs["action"] = "store_false" if kwargs.get("default") else "store_true"
+        elif typing.get_origin(base) in (list, tuple):
             kwargs.update(nargs="+", type=typing.get_args(base)[0])
         else:
             kwargs["type"] = base
         if "choices" in f.metadata:
             kwargs["choices"] = f.metadata["choices"]
-        if kwargs.get("default") is not None and kwargs.get("default") is not False:
+        if kwargs.get("default") not in (None, False, True):
             kwargs["help"] += " (default: %(default)s)"
         target.add_argument(flag, **kwargs)
+    return groups
 
 
 def settings_from_args(cls: type, args: argparse.Namespace) -> Any:
-    """The dataclass ``cls`` filled from the options :func:`add_settings_options` made."""
-    return cls(**{f.name: getattr(args, f.name) for f in fields(cls)})
+    """
+    The dataclass ``cls`` filled from the options :func:`add_settings_options` made. A setting it refuses is
+    named by its option: ``n_steps must be ...`` becomes ``--steps must be ...``.
+    """
+    try:
+        return cls(**{f.name: getattr(args, f.name) for f in fields(cls)})
+    except ValueError as error:
+        message = str(error)
+        for f in sorted(fields(cls), key=lambda f: -len(f.name)):
+            if message.startswith((f"{f.name} ", f"{f.name}'s ")):
+                flag = f.metadata.get("flag", "--" + f.name.replace("_", "-"))
+                raise ValueError(flag + message[len(f.name):]) from error
+        raise
 
 
 def add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
@@ -181,16 +173,11 @@ def add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
                        help="keep frames as stored, ignoring the display matrix (phone videos: rotation)")
 
 
-def preprocessing_from_args(args: argparse.Namespace, path: Path | None = None) -> FramePreprocessing:
-    """The frame preprocessing of the options; with no ``--size`` (and no encoder), large frames get the default."""
-    preprocessing = FramePreprocessing(every=args.every, fps=args.fps, crop=tuple(args.crop) if args.crop else None,
-                                       size=None if args.size is None else (args.size, args.size), flip=args.flip,
-                                       autorotate=not args.no_autorotate, trim_idle=args.trim_idle)
-    if path is not None and not getattr(args, "encoder", None):
-        preprocessing, note = with_default_size(preprocessing, path)
-        if note:
-            print(f"note: {note}")
-    return preprocessing
+def preprocessing_from_args(args: argparse.Namespace) -> FramePreprocessing:
+    """The frame preprocessing of the options."""
+    return FramePreprocessing(every=args.every, fps=args.fps, crop=tuple(args.crop) if args.crop else None,
+                              size=None if args.size is None else (args.size, args.size), flip=args.flip,
+                              autorotate=not args.no_autorotate, trim_idle=args.trim_idle)
 
 
 def encoder_from_args(args: argparse.Namespace) -> FrozenEncoder | None:
@@ -210,38 +197,3 @@ def encoder_from_args(args: argparse.Namespace) -> FrozenEncoder | None:
         raise ValueError(f"--encoder-std must be positive finite numbers, not {' '.join(map(str, args.encoder_std))}")
     return FrozenEncoder.from_file(args.encoder, kind=args.encoder_kind, mean=args.encoder_mean, std=args.encoder_std,
                                    architecture=architecture)
-
-
-def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
-                encoder: FrozenEncoder | None = None, cache_dir: str | None = None,
-                training_batch: int | None = None, memory_limit: float | None = None,
-                reports: list[dict] | None = None, frame_shape: tuple[int, ...] | None = None,
-                frame_shape_hint: str = "") -> tuple[list[np.ndarray], list[str]]:
-    """
-    Read a folder of videos for a command, printing warnings, skipped files and what was done to each video.
-    ``frame_shape`` and ``frame_shape_hint`` are :func:`read_trajectories`'.
-
-    :return: the trajectories and their source files
-    """
-    if cache_dir and encoder is not None:
-        check_writable_folder(cache_dir, "feature cache (--cache)")  # before any video is encoded
-    cache = FeatureCache(cache_dir) if cache_dir and encoder is not None else None
-    limit = None if memory_limit is None else int(memory_limit * 1024**3)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=encoder,
-                                                      cache=cache, memory_limit=limit,
-                                                      training_batch=training_batch, reports=reports,
-                                                      frame_shape=frame_shape, frame_shape_hint=frame_shape_hint)
-    for warning in caught:  # every one, also repeats (one per bad file)
-        sys.stderr.write(format_warning(warning.message, warning.category, warning.filename, warning.lineno))
-    if problems:
-        print(f"skipped {len(problems)} bad file(s) of {len(problems) + len(frames)}", file=sys.stderr)
-    for report in reports or []:
-        done = [f"turned {report['rotation']} degrees (display matrix)"] if report.get("rotation") else []
-        if "trimmed" in report:
-            start, end = report["trimmed"]
-            done.append(f"trimmed {start} idle frames at the start, {end} at the end")
-        if done:
-            print(f"{report['name']}: {', '.join(done)}; {report['frames']} frames kept")
-    return frames, [str(s.path) for s in sources]

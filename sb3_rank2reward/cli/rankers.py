@@ -5,120 +5,45 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from functools import partial
 from pathlib import Path
 
 from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
 from sb3_rank2reward.cli.options import (
-    EVAL_FILES,
-    RANKER_DIR_FILES,
     add_preprocessing_options,
+    add_settings_options,
     check_fit_options,
     encoder_from_args,
     preprocessing_from_args,
-    read_videos,
     set_torch_threads,
+    settings_from_args,
 )
-from sb3_rank2reward.cli.store import cmd_fit_ranker_store, fit_checkpoint, is_store
-from sb3_rank2reward.data import (
-    as_trajectories,
-    expected_frame_shape,
-    is_array_input,
-    load_named_trajectory_arrays,
-    split_trajectories,
+from sb3_rank2reward.data import expected_frame_shape, is_array_input, load_named_trajectory_arrays
+from sb3_rank2reward.fit_config import STORE_GROUP, FitConfig
+from sb3_rank2reward.fitting import (
+    EVAL_FILES,
+    check_not_a_recording_root,
+    fit_ranker_run,
+    is_store,
+    read_videos,
 )
-from sb3_rank2reward.distributed import launched_by_torchrun
-from sb3_rank2reward.ranker import Ranker, fit_ranker
-from sb3_rank2reward.serialization import check_model_dir_replaceable, check_replaceable, write_directory_atomically
-from sb3_rank2reward.video.recording import HORIZON_FOLDER, RECORDING_FILE, Recording
-from sb3_rank2reward.video.sources import VIDEO_SUFFIXES
+from sb3_rank2reward.ranker import Ranker
+from sb3_rank2reward.serialization import check_replaceable, write_directory_atomically
 
 
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
-    """``sb3-r2r fit-ranker``: a ranker from videos or arrays."""
+    """``sb3-r2r fit-ranker``: a ranker from videos, arrays or a frame store (data-parallel under torchrun)."""
     set_torch_threads(args.threads)
-    check_fit_options(args)  # (a store's fit too: it is dispatched below)
-    path, out = Path(args.input), Path(args.out)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no such file or folder")
-    if is_store(path):
-        return cmd_fit_ranker_store(args)
-    check_out_outside_input(out, path)
-    check_not_a_recording_root(path, "train")
-    check_model_dir_replaceable(out, "ranker", RANKER_DIR_FILES)  # before the training, not after it
-    checkpoint = fit_checkpoint(out, args.resume)
-    if launched_by_torchrun():
-        raise ValueError(f"{path}: data-parallel fit-ranker reads a frame store; make one first with "
-                         "sb3-r2r index-videos")
-    preprocessing, encoder, recording = None, None, None
-    reports: list[dict] = []
-    if is_array_input(path):
-        trajectories, names = load_named_trajectory_arrays(path)
-        if path.is_dir() and any(f.suffix.lower() in VIDEO_SUFFIXES for f in path.iterdir()):
-            print(f"note: {path} holds .npy arrays beside videos: the ranker learns from the arrays (states)")
-    else:
-        preprocessing = preprocessing_from_args(args, path)
-        encoder = encoder_from_args(args)
-        trajectories, names = read_videos(path, preprocessing, args.skip_bad, encoder, args.cache,
-                                           training_batch=args.batch_size, memory_limit=args.memory_limit,
-                                           reports=reports)
-        recording = Recording.find(path)
-    trajectories, _ = as_trajectories(trajectories, names=names)  # all checked, each named by its file
-    train_idx, val_idx = split_trajectories(len(trajectories), args.val_fraction, args.seed, names)
-    ranker, metrics = fit_ranker(
-        [trajectories[i] for i in train_idx], loss=args.loss, use_mixup=not args.no_mixup, n_steps=args.steps,
-        batch_size=args.batch_size, learning_rate=args.lr, seed=args.seed,
-        val_trajectories=[trajectories[i] for i in val_idx] or None, goal=args.goal,
-        frame_preprocessing=None if preprocessing is None else preprocessing.to_json(),
-        checkpoint_path=checkpoint, checkpoint_every=args.checkpoint_every)
-    ranker.input_encoder = encoder
-    # the training input, relative to the ranker directory (so that the two can move together), and as it was
-    metrics["input"] = os.path.relpath(path.resolve(), out.resolve())
-    metrics["input_absolute"] = str(path.resolve())
-    metrics["input_trajectories"] = len(trajectories)
-    metrics["train_videos"] = [names[i] for i in train_idx]
-    metrics["val_videos"] = [names[i] for i in val_idx]
-    if reports:
-        metrics["videos"] = {r["name"]: {k: v for k, v in r.items() if k != "name"} for r in reports}
-    files: dict = {"metrics.json": metrics}
-    if recording is not None:
-        files[RECORDING_FILE] = recording.to_json()
-    if val_idx and preprocessing is not None:
-        curves = reward_curves(ranker, [trajectories[i] for i in val_idx], [names[i] for i in val_idx])
-        files["val_curves.png"] = plot_reward_curves(curves, title="held-out videos")
-    ranker.save(out, extra_files=files, replaces=RANKER_DIR_FILES)
-    summary = {k: v for k, v in metrics.items() if k not in ("history", "train_videos", "val_videos", "input",
-                                                             "input_absolute", "input_trajectories", "videos")}
-    print(json.dumps(summary, indent=2))
-    print(f"wrote {out}")
+    check_fit_options(args)
+    config = settings_from_args(FitConfig, args)  # before any data are read
+    run = fit_ranker_run(args.input, args.out, config, preprocessing=preprocessing_from_args(args),
+                         encoder=encoder_from_args(args), resume=args.resume, skip_bad=args.skip_bad,
+                         cache=args.cache, memory_limit=args.memory_limit, device=args.device,
+                         dist_timeout=args.dist_timeout)
+    if run.wrote is not None:  # rank 0 of a data-parallel fit, or a fit alone
+        print(json.dumps(run.summary, indent=2))
+        print(f"wrote {run.wrote}")
     return 0
-
-
-def check_out_outside_input(out: Path, path: Path) -> None:
-    """
-    Refuse a ranker directory ``out`` inside the input folder ``path``: its files would be read as input by the
-    next fit from that folder (``weights.pt`` as a video, say).
-
-    :param out: ``--out``
-    :param path: the input folder (or file: nothing is refused)
-    """
-    if path.is_dir() and path.resolve() in out.resolve().parents:
-        raise ValueError(f"--out {out} lies inside the input folder {path}: the ranker's files would then be read "
-                         "as input; choose a folder outside it")
-
-
-def check_not_a_recording_root(path: Path, split: str) -> None:
-    """
-    Refuse the top folder of a ``record-demos`` recording as input: its ``train/``, ``test/`` and ``horizon/``
-    together would mix the held-out episodes into a fit and count ``horizon/``'s copies of each episode twice.
-
-    :param path: the input folder
-    :param split: the subfolder the command should read (``"train"`` to fit, ``"test"`` to evaluate)
-    """
-    if path.is_dir() and Recording.load(path) is not None and (path / split).is_dir():
-        raise ValueError(f"{path} is a record-demos recording, whose train/, test/ and {HORIZON_FOLDER}/ hold "
-                         f"different or repeated episodes: pass {path / split}")
 
 
 def cmd_eval_ranker(args: argparse.Namespace) -> int:
@@ -160,26 +85,16 @@ def add_fit_ranker_command(commands: argparse._SubParsersAction) -> None:
                               "data-parallel under torchrun)")
     fit.add_argument("input", help="folder of videos / frame folders (nested), .npz / .npy arrays, or a store")
     fit.add_argument("--out", required=True, help="ranker directory to write (config.json, weights.pt, metrics.json)")
-    fit.add_argument("--loss", choices=["bce", "bt"], default="bce")
-    fit.add_argument("--steps", type=int, default=5000)
-    fit.add_argument("--batch-size", type=int, default=96)
-    fit.add_argument("--lr", type=float, default=1e-4)
-    fit.add_argument("--no-mixup", action="store_true")
-    fit.add_argument("--val-fraction", type=float, default=0.1, help="share of trajectories held out")
+    groups = add_settings_options(fit, FitConfig)
     fit.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
-    fit.add_argument("--checkpoint-every", type=int, default=500)
     fit.add_argument("--skip-bad", action="store_true", help="warn about bad files and go on without them")
-    fit.add_argument("--goal", choices=["last-frame"], default=None,
-                     help="condition the ranker on each video's last frame (the paper's Ego4D setting)")
-    fit.add_argument("--seed", type=int, default=0)
     fit.add_argument("--threads", type=int, default=None,
                      help="torch threads (default: torch's choice; use 1 when other jobs share the cores)")
     fit.add_argument("--memory-limit", type=float, default=None, metavar="GIB",
                      help="refuse a corpus whose decoded frames and training would need more than this (default: "
                      "80%% of the memory available)")
     add_preprocessing_options(fit)
-    scale = fit.add_argument_group("frame store and torchrun (input a store from index-videos)")
-    scale.add_argument("--workers", type=int, default=1, help="data-loader processes gathering pairs, per rank")
+    scale = groups[STORE_GROUP]
     scale.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                        help="where to train (auto: the GPU of LOCAL_RANK if there is one; NCCL then, else gloo)")
     scale.add_argument("--dist-timeout", type=float, default=300.0,

@@ -16,11 +16,11 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from sb3_rank2reward.distributed import DistInfo, barrier, broadcast_object, guarded, step_seed
+from sb3_rank2reward.fit_config import FitConfig, fit_config
 from sb3_rank2reward.networks import NetworkConfig
 from sb3_rank2reward.ranker import (
     Ranker,
     RankerTrainer,
-    check_fit_settings,
     evaluate_ranker,
     load_fit_checkpoint,
     save_fit_checkpoint,
@@ -49,24 +49,13 @@ def fit_ranker_from_store(
     store: FrameStore,
     train_ids: Sequence[int],
     val_ids: Sequence[int] = (),
-    loss: str = "bce",
-    use_mixup: bool = True,
-    n_steps: int = 5000,
-    batch_size: int = 96,
-    learning_rate: float = 1e-4,
-    weight_decay: float = 1e-4,
-    hidden_sizes: tuple[int, ...] = (256, 256),
-    random_shift: int | None = None,
-    goal: str | None = None,
+    config: FitConfig | None = None,
+    *,
     frame_preprocessing: dict[str, Any] | None = None,
     checkpoint_path: str | os.PathLike | None = None,
-    checkpoint_every: int = 500,
-    seed: int = 0,
-    workers: int = 1,
-    eval_trajectories: int = 64,
     progress_bar: bool = True,
-    log_every: int = 100,
     info: DistInfo | None = None,
+    **settings: Any,
 ) -> tuple[Ranker, dict[str, Any]]:
     """
     Train a ranker on a store's trajectories, reading frames as pairs are drawn (memory does not grow with the
@@ -74,34 +63,25 @@ def fit_ranker_from_store(
     world_size`` pairs per step from its own share of the training trajectories, seeded per rank and step, and
     ``DistributedDataParallel`` averages the gradients, so a step sees ``batch_size`` pairs whatever the
     number of ranks. Only rank 0 writes the checkpoint; ``checkpoint_path`` may be resumed with any number of
-    ranks. The settings and defaults are those of :func:`~sb3_rank2reward.ranker.fit_ranker`.
+    ranks. The settings are those of :func:`~sb3_rank2reward.ranker.fit_ranker`, with ``workers`` and
+    ``eval_trajectories`` besides.
 
     :param store: the store (frames, or features from a frozen encoder)
     :param train_ids: indices of the training trajectories in the store
     :param val_ids: indices of held-out trajectories, evaluated by rank 0 at the end
-    :param loss: ``"bce"`` or ``"bt"``
-    :param use_mixup: mix examples (in the head's input space)
-    :param n_steps: gradient steps
-    :param batch_size: pairs per step over all ranks (a multiple of the number of ranks)
-    :param learning_rate: Adam learning rate
-    :param weight_decay: Adam weight decay
-    :param hidden_sizes: hidden layers of the head
-    :param random_shift: images only: random-shift augmentation in pixels (default 4 for images)
-    :param goal: ``"last-frame"`` to condition on each trajectory's last frame, or ``None``
+    :param config: how to fit (:class:`~sb3_rank2reward.fit_config.FitConfig`; default: its defaults);
+        ``batch_size`` counts pairs over all ranks (a multiple of the number of ranks)
     :param frame_preprocessing: saved with the ranker (the store's preprocessing)
     :param checkpoint_path: training state saved here every ``checkpoint_every`` steps and resumed from
-    :param checkpoint_every: steps between checkpoints
-    :param seed: seeds initialisation and sampling
-    :param workers: ``torch.utils.data`` worker processes gathering pairs per rank (0: in the training process)
-    :param eval_trajectories: training metrics use at most this many training trajectories (a seeded choice)
     :param progress_bar: show a tqdm progress bar on rank 0
-    :param log_every: record the loss every this many steps
     :param info: this process's place in a data-parallel run (see
         :func:`~sb3_rank2reward.distributed.init_distributed`); ``None`` runs alone on the CPU
+    :param settings: :class:`~sb3_rank2reward.fit_config.FitConfig` fields overriding ``config``'s
     :return: the trained, frozen ranker (on the CPU, on every rank) and its metrics (evaluated on rank 0 only)
     """
     info = info or DistInfo()
-    check_fit_settings(loss, n_steps, batch_size, goal, checkpoint_every, learning_rate, log_every)
+    fit = fit_config(config, settings)
+    n_steps, batch_size, seed, workers = fit.n_steps, fit.batch_size, fit.seed, fit.workers
     if batch_size % info.world_size:
         raise ValueError(f"batch size {batch_size} does not split evenly over {info.world_size} ranks; use a "
                          f"multiple of {info.world_size}")
@@ -111,26 +91,23 @@ def fit_ranker_from_store(
         raise ValueError(f"{store.root}: a training trajectory has fewer than 2 frames")
     example = store.gather(np.array([train_ids[0]]), np.array([0]))[0]
     spec = InputSpec.from_example(example)
-    if goal is not None:
+    if fit.goal is not None:
         spec = spec.with_goal()
-    if random_shift is None:
-        random_shift = 4 if spec.kind == "image" else 0
-    settings = {"loss": loss, "use_mixup": use_mixup, "n_steps": n_steps, "batch_size": batch_size,
-                "learning_rate": learning_rate, "weight_decay": weight_decay, "hidden_sizes": list(hidden_sizes),
-                "random_shift": random_shift, "goal": goal, "seed": seed, "n_trajectories": len(train_ids),
+    random_shift = fit.random_shift if fit.random_shift is not None else (4 if spec.kind == "image" else 0)
+    fit_record = {**fit.recorded(), "random_shift": random_shift, "n_trajectories": len(train_ids),
                 "n_frames": int(sum(store.trajectories[i].length for i in train_ids)), "shape": list(spec.shape)}
     device = torch.device(info.device)
-    config = NetworkConfig(spec, hidden_sizes=tuple(hidden_sizes), random_shift=random_shift)
+    network = NetworkConfig(spec, hidden_sizes=fit.hidden_sizes, random_shift=random_shift)
     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
         torch.manual_seed(seed)
-        ranker = Ranker(config, loss=loss, frame_preprocessing=frame_preprocessing)
+        ranker = Ranker(network, loss=fit.loss, frame_preprocessing=frame_preprocessing)
         if spec.kind == "vector":
             mean, std = _feature_statistics(store, train_ids)
             ranker.net.set_statistics(np.stack([mean - std, mean + std]))  # exactly this mean and std
         ranker.to(device)
-        trainer = RankerTrainer(ranker, learning_rate, weight_decay, use_mixup, log_every)
+        trainer = RankerTrainer(ranker, fit.learning_rate, fit.weight_decay, fit.use_mixup, fit.log_every)
         checkpoint = None if checkpoint_path is None else Path(checkpoint_path)
-        state = load_fit_checkpoint(checkpoint, settings) if checkpoint is not None and info.is_main else None
+        state = load_fit_checkpoint(checkpoint, fit_record) if checkpoint is not None and info.is_main else None
         state = broadcast_object(state, info, "loading the checkpoint")
         first_step = 0
         if state is not None:
@@ -162,10 +139,10 @@ def fit_ranker_from_store(
             if recorded is not None:
                 steps.set_postfix(loss=f"{recorded[0]:.4f}", acc=f"{recorded[1]:.3f}")
             done = step + 1
-            if checkpoint is not None and done % checkpoint_every == 0 and done < n_steps:
+            if checkpoint is not None and done % fit.checkpoint_every == 0 and done < n_steps:
                 trainer.check_finite(done)  # on every rank (the same weights): never a diverged checkpoint
                 if info.is_main:
-                    save_fit_checkpoint(checkpoint, {"settings": settings, "step": done,
+                    save_fit_checkpoint(checkpoint, {"settings": fit_record, "step": done,
                                                      "history": trainer.history, "model": ranker.state_dict(),
                                                      "optimizer": trainer.optimizer.state_dict()})
         steps.close()
@@ -174,20 +151,20 @@ def fit_ranker_from_store(
         barrier(info)
     trainer.check_finite(n_steps)
     starts = None
-    if loss == "bt":
+    if fit.loss == "bt":
         starts = np.stack([store.gather(np.array([i, i]), np.array([0, store.trajectories[i].length - 1]))
                            if spec.goal else store.gather(np.array([i]), np.array([0]))[0] for i in train_ids])
     trainer.freeze(starts)
     history = trainer.history
     pairs = (n_steps - first_step) * batch_size
-    metrics: dict[str, Any] = {**settings, "history": history, "train_seconds": train_seconds,
+    metrics: dict[str, Any] = {**fit_record, "history": history, "train_seconds": train_seconds,
                                "pairs_per_second": pairs / max(train_seconds, 1e-9), "world_size": info.world_size,
                                "train_cpu_seconds": train_cpu_seconds,
                                "first_step": first_step, "workers": workers}
     if not info.is_main:
         return ranker, metrics
     rng = np.random.default_rng(seed)
-    chosen = sorted(rng.choice(train_ids, size=min(eval_trajectories, len(train_ids)), replace=False).tolist())
+    chosen = sorted(rng.choice(train_ids, size=min(fit.eval_trajectories, len(train_ids)), replace=False).tolist())
     metrics["train_eval_trajectories"] = len(chosen)
     metrics.update(evaluate_ranker(ranker, LazyTrajectories(store, chosen), prefix="train_", check=False))
     warn_if_constant(metrics)

@@ -6,8 +6,8 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from sb3_rank2reward.callbacks import FRESHNESS
+from sb3_rank2reward.checks import check_learning_rate
 from sb3_rank2reward.discriminator import check_grad_penalty, check_pu_prior
-from sb3_rank2reward.ranker import check_learning_rate
 from sb3_rank2reward.reward import METHODS, check_alpha, check_disc_logit_floor
 from sb3_rank2reward.training.learners import ALGOS, ON_POLICY_ALGOS
 from sb3_rank2reward.training.policy_eval import check_stop_success
