@@ -138,7 +138,17 @@ class DiscriminatorCallback(BaseCallback):
     for it: a new optimiser for D and new buffers beside the replay buffer.
 
     Example:
-        >>> model.learn(20_000, callback=DiscriminatorCallback(expert_states))  # doctest: +SKIP
+        >>> import gymnasium as gym
+        >>> from stable_baselines3 import SAC
+        >>> from sb3_rank2reward import Discriminator, Rank2RewardWrapper, fit_ranker
+        >>> from sb3_rank2reward.experts.pendulum import collect_pendulum_demos
+        >>> expert_states = collect_pendulum_demos(n_episodes=2)["states"]  # the scripted expert's
+        >>> ranker, _ = fit_ranker(expert_states, n_steps=20, progress_bar=False)
+        >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, Discriminator.like(ranker))
+        >>> callback = DiscriminatorCallback(expert_states, train_freq=100, gradient_steps=2, batch_size=64)
+        >>> model = SAC("MlpPolicy", env, learning_starts=100).learn(300, callback=callback)
+        >>> callback.n_updates
+        3
 
     :param expert: expert states (positives): trajectories as for ``fit_ranker``, or one array of frames
     :param train_freq: environment steps (summed over sub-environments) between updates

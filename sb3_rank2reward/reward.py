@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,18 +71,6 @@ class RewardTerms:
     reward: np.ndarray
     ranking_term: np.ndarray
     disc_term: np.ndarray
-
-    @property
-    def ranking(self) -> np.ndarray:
-        """Deprecated name of :attr:`ranking_term`."""
-        warnings.warn("RewardTerms.ranking is deprecated: use ranking_term", DeprecationWarning, stacklevel=2)
-        return self.ranking_term
-
-    @property
-    def disc(self) -> np.ndarray:
-        """Deprecated name of :attr:`disc_term` (``LearnedReward.disc`` is the network)."""
-        warnings.warn("RewardTerms.disc is deprecated: use disc_term", DeprecationWarning, stacklevel=2)
-        return self.disc_term
 
 
 class LearnedReward:

@@ -18,6 +18,7 @@ class CameraFrames:
     (``render_mode="rgb_array"``) and preprocesses the frame as the model's training frames were.
 
     Example:
+        >>> # skipped: needs a ranker fitted on video, and an env that renders
         >>> camera = CameraFrames.for_model(ranker)  # doctest: +SKIP
         >>> env = Rank2RewardWrapper(env, ranker, disc, reward_input_fn=camera,
         ...                          reward_input_space=camera.space(ranker))  # doctest: +SKIP

@@ -38,6 +38,10 @@ class FixedHorizon(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
     remedy of the ``imitation`` library (``seals``' absorb-after-done) and of DAC's absorbing states.
 
     Example:
+        >>> env = FixedHorizon(gym.make("MountainCarContinuous-v0"))  # terminates at the flag
+        >>> env.horizon
+        999
+        >>> # with a learned reward on top (skipped: needs gymnasium[mujoco] and a ranker of Hopper states):
         >>> env = Rank2RewardWrapper(FixedHorizon(gym.make("Hopper-v5")), ranker, disc)  # doctest: +SKIP
 
     :param env: the environment (its time limit, ``env.spec.max_episode_steps``, is the default horizon)
@@ -91,7 +95,9 @@ class TerminationBiasCheck(BaseCallback):
     :class:`FixedHorizon` (``sb3-r2r train --fixed-horizon``).
 
     Example:
-        >>> model.learn(50_000, callback=[DiscriminatorCallback(expert), TerminationBiasCheck()])  # doctest: +SKIP
+        >>> from stable_baselines3 import SAC
+        >>> model = SAC("MlpPolicy", "MountainCarContinuous-v0", learning_starts=100)
+        >>> model = model.learn(200, callback=TerminationBiasCheck())  # with DiscriminatorCallback, in a list
 
     :param verbose: 1 also prints the message
     """

@@ -63,8 +63,11 @@ class Rank2RewardWrapper(gym.Wrapper[ObsType, ActType, ObsType, ActType]):
         >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         >>> sorted(info)
         ['env_reward', 'r2r_disc', 'r2r_ranking', 'r2r_reward_input']
-        >>> model = SAC("MlpPolicy", env).learn(10_000, callback=DiscriminatorCallback(expert))  # doctest: +SKIP
-        >>> # a ranker fitted on videos, a policy acting from states:
+        >>> from stable_baselines3 import SAC
+        >>> from sb3_rank2reward import DiscriminatorCallback
+        >>> expert = [np.zeros((20, 3), np.float32)]  # expert states: D's positives
+        >>> model = SAC("MlpPolicy", env, learning_starts=100).learn(200, callback=DiscriminatorCallback(expert))
+        >>> # a ranker fitted on videos, a policy acting from states (skipped: needs a ranker of camera frames):
         >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1", render_mode="rgb_array"), video_ranker, disc,
         ...                          reward_input_fn="camera")  # doctest: +SKIP
 

@@ -64,7 +64,16 @@ class Rank2RewardZooWrapper(Rank2RewardWrapper):
     preprocessed as the ranker's training frames were.
 
     Example:
-        >>> env = Rank2RewardZooWrapper(gym.make("Pendulum-v1"), ranker_dir="runs/ranker")  # doctest: +SKIP
+        >>> import tempfile
+        >>> from sb3_rank2reward import fit_ranker
+        >>> runs = Path(tempfile.mkdtemp())
+        >>> ranker, _ = fit_ranker([np.linspace(-1, 1, 60, dtype=np.float32)[:, None] * [1, 1, 1]], n_steps=20,
+        ...                        progress_bar=False)
+        >>> _ = ranker.save(runs / "ranker")  # what sb3-r2r fit-ranker writes
+        >>> env = Rank2RewardZooWrapper(gym.make("Pendulum-v1"), ranker_dir=str(runs / "ranker"))
+        >>> obs, _ = env.reset(seed=0)
+        >>> sorted(env.step(env.action_space.sample())[-1])
+        ['env_reward', 'r2r_disc', 'r2r_ranking', 'r2r_reward_input']
 
     :param env: the environment (rl-zoo3 passes each sub-environment, already inside its ``Monitor``)
     :param ranker_dir: a directory written by :meth:`~sb3_rank2reward.reward_model.RewardModel.save` of a ranker;
@@ -110,7 +119,12 @@ class ZooDiscriminatorCallback(DiscriminatorCallback):
     reward's networks expect.
 
     Example:
-        >>> callback = ZooDiscriminatorCallback("runs/demos/train", train_freq=1000)  # doctest: +SKIP
+        >>> import tempfile
+        >>> demos = Path(tempfile.mkdtemp())
+        >>> np.save(demos / "episode_0.npy", np.zeros((20, 3), np.float32))  # expert states, one file each
+        >>> callback = ZooDiscriminatorCallback(str(demos), train_freq=1000)
+        >>> callback.train_freq
+        1000
 
     :param expert: the expert data: arrays or a folder of videos
     :param save_dir: where to save the discriminator when training ends (``None``: not saved); reload it with

@@ -147,3 +147,23 @@ def test_api_reference_covers_every_module(site):
             if (inspect.isclass(obj) or inspect.isfunction(obj)) and obj.__doc__ and f"{name}.{attr}" not in ids:
                 absent.append(f"{name}.{attr}")
     assert not absent, "public objects missing from the API reference:\n" + "\n".join(absent)
+
+
+def test_few_docstring_examples_are_skipped_and_each_says_why():
+    """At most 8 docstring examples skip (they need files, training or a renderer); a comment above each says why."""
+    import doctest
+
+    skipped = []
+    for name in public_module_names():
+        module = importlib.import_module(name)
+        for test in doctest.DocTestFinder().find(module, name):
+            if test.docstring is None:
+                continue
+            lines = test.docstring.splitlines()
+            for example in test.examples:
+                if example.options.get(doctest.SKIP):
+                    above = lines[max(0, example.lineno - 3):example.lineno]
+                    assert any("skipped:" in line for line in above), f"{test.name}: {example.source.strip()} " \
+                        "is skipped without a '# skipped: why' comment above it"
+                    skipped.append(f"{test.name}: {example.source.strip()}")
+    assert 0 < len(skipped) <= 8, skipped

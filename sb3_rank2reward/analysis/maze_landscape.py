@@ -76,8 +76,11 @@ def maze_landscapes(
     training).
 
     Example:
-        >>> maps = maze_landscapes(ranker, disc, alpha=1.0)  # doctest: +SKIP
-        >>> sorted(maps), maps["reward"].shape  # doctest: +SKIP
+        >>> from sb3_rank2reward.networks import NetworkConfig
+        >>> from sb3_rank2reward.spaces import InputSpec
+        >>> ranker = Ranker(NetworkConfig(InputSpec((2,), "vector"), hidden_sizes=(16,)))  # (fitted, usually)
+        >>> maps = maze_landscapes(ranker, Discriminator.like(ranker), alpha=1.0)
+        >>> sorted(maps), maps["reward"].shape
         (['disc', 'p_rf', 'reward'], (48, 48))
 
     :param ranker: the ranker, for ``"p_rf"`` (and ``"reward"``)
@@ -188,8 +191,11 @@ def landscape_figure(panels: Sequence[Panel], env: TwoWallMazeEnv | None = None,
     A figure of maze panels in a grid.
 
     Example:
-        >>> figure = landscape_figure([Panel("p_RF", maps["p_rf"], expert_paths=demos["states"])])  # doctest: +SKIP
-        >>> Path("landscape.png").write_bytes(figure_png(figure))  # doctest: +SKIP
+        >>> p_rf = np.linspace(0, 1, 48 * 48).reshape(48, 48)  # a map from maze_landscapes
+        >>> path = [np.array([[0.1, 0.1], [0.5, 0.5], [0.9, 0.9]])]  # an expert's states
+        >>> figure = landscape_figure([Panel("p_RF", p_rf, expert_paths=path)])
+        >>> figure_png(figure)[:4]
+        b'\x89PNG'
 
     :param panels: the panels, row by row
     :param env: the maze (the default layout if ``None``)

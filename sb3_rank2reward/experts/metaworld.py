@@ -203,10 +203,10 @@ class ExpertGoalFrames:
     rendered: about 1 ms per expert step on reach-v3.
 
     Example:
-        >>> env = make_metaworld_env("reach-v3", seed=0)  # doctest: +SKIP
-        >>> goals = ExpertGoalFrames("reach-v3")  # doctest: +SKIP
-        >>> obs, _ = env.reset()  # doctest: +SKIP
-        >>> goals(env).shape  # doctest: +SKIP
+        >>> env = make_metaworld_env("reach-v3", seed=0)
+        >>> goals = ExpertGoalFrames("reach-v3")
+        >>> obs, _ = env.reset()
+        >>> goals(env).shape
         (84, 84, 3)
 
     :param task: the Meta-World task

@@ -497,6 +497,7 @@ def train(config: TrainConfig, resume: bool = False) -> dict[str, Any]:
     and discriminator) and ``result.json``.
 
     Example:
+        >>> # skipped: needs a ranker directory (sb3-r2r fit-ranker) and minutes of training
         >>> train(TrainConfig(env="reach-v3", ranker="runs/ranker", out="runs/reach-r2r", steps=20_000))
         ... # doctest: +SKIP
 

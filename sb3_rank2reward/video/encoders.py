@@ -73,9 +73,13 @@ class FrozenEncoder:
     A pretrained image encoder that is never trained: always in eval mode, no gradients.
 
     Example:
-        >>> encoder = FrozenEncoder.from_file("r3m_like.ts", kind="torchscript",
-        ...                                   mean=(0.485, 0.456, 0.406), std=(0.229, 0.224, 0.225))  # doctest: +SKIP
-        >>> features = encoder(frames)  # (N, H, W, 3) uint8 -> (N, D) float32  # doctest: +SKIP
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "encoder.ts"  # a pretrained network, as a TorchScript file
+        >>> torch.jit.script(nn.Sequential(nn.Conv2d(3, 4, 8, stride=8), nn.Flatten())).save(str(path))
+        >>> encoder = FrozenEncoder.from_file(path, kind="torchscript",
+        ...                                   mean=(0.485, 0.456, 0.406), std=(0.229, 0.224, 0.225))
+        >>> encoder(np.zeros((2, 16, 16, 3), np.uint8)).shape  # (N, H, W, 3) uint8 -> (N, D) float32
+        (2, 16)
 
     :param module: the network, taking ``(N, 3, H, W)`` float images
     :param config: how it was built and how its input is normalised
