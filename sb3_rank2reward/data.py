@@ -15,7 +15,7 @@ import numpy as np
 from sb3_rank2reward.reward_model import RewardModel
 from sb3_rank2reward.serialization import read_json_object, unreadable_reason
 from sb3_rank2reward.spaces import InputSpec
-from sb3_rank2reward.video import Recording, natural_key, read_trajectories
+from sb3_rank2reward.video import DatasetSelection, Recording, natural_key, read_trajectories
 from sb3_rank2reward.video.memory import USABLE_SHARE, available_memory, gib
 from sb3_rank2reward.video.recording import HORIZON_FOLDER
 
@@ -252,16 +252,18 @@ def recorded_input(ranker_dir: str | os.PathLike) -> tuple[Path, int | None]:
         + "); pass --expert with the expert videos or arrays for the discriminator")
 
 
-def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = False) -> list[np.ndarray]:
+def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = False,
+                selection: DatasetSelection | None = None) -> list[np.ndarray]:
     """
     Expert trajectories for a discriminator, as ``model`` takes them: arrays as they are; videos decoded with the
     model's saved preprocessing and encoded by its frozen encoder, if it has one. Still ends are kept even where
     the preprocessing trims them for ranking (``trim_idle``): a still end is the expert holding the goal, the very
     state ``D`` must count as the expert's.
 
-    :param path: arrays (see :func:`load_trajectory_arrays`) or a folder of videos
+    :param path: arrays (see :func:`load_trajectory_arrays`), a folder of videos or a LeRobot dataset
     :param model: the network the trajectories are for (a ranker or a discriminator)
     :param skip_bad: videos only: warn about bad files and go on without them
+    :param selection: a LeRobot dataset's camera and episodes
     """
     path = Path(path)
     if not path.exists():
@@ -271,7 +273,7 @@ def read_expert(path: str | os.PathLike, model: RewardModel, skip_bad: bool = Fa
     preprocessing = replace(model.preprocessing, trim_idle=None)
     frame_shape, hint = expected_frame_shape(model)
     frames, _, _ = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=model.input_encoder,
-                                     frame_shape=frame_shape, frame_shape_hint=hint)
+                                     frame_shape=frame_shape, frame_shape_hint=hint, selection=selection)
     return frames
 
 
@@ -313,8 +315,8 @@ def discriminator_expert_path(ranker_dir: str | os.PathLike, expert: str | None 
     return path, expected
 
 
-def read_ranker_expert(ranker_dir: str | os.PathLike, ranker: RewardModel, expert: str | None = None
-                       ) -> tuple[list[np.ndarray], Path]:
+def read_ranker_expert(ranker_dir: str | os.PathLike, ranker: RewardModel, expert: str | None = None,
+                       selection: DatasetSelection | None = None) -> tuple[list[np.ndarray], Path]:
     """
     Expert trajectories for a discriminator beside a ranker (from :func:`discriminator_expert_path`), read as the
     ranker reads its input, still ends kept (:func:`read_expert`).
@@ -322,10 +324,17 @@ def read_ranker_expert(ranker_dir: str | os.PathLike, ranker: RewardModel, exper
     :param ranker_dir: the ranker's directory
     :param ranker: the loaded ranker (or the head of its split)
     :param expert: expert videos or arrays to use instead
+    :param selection: a LeRobot dataset ``expert``'s camera and episodes (default without ``expert``: those the
+        ranker was fitted on, as its ``metrics.json`` records them)
     :return: the trajectories, and the path they were read from
     """
     path, expected = discriminator_expert_path(ranker_dir, expert)
-    frames = read_expert(path, ranker)
+    if expert is None and selection is None:
+        metrics_file = Path(ranker_dir) / "metrics.json"
+        if metrics_file.is_file():
+            recorded = read_json_object(metrics_file, "a ranker's metrics").get("input_selection")
+            selection = DatasetSelection.from_json(recorded) if isinstance(recorded, dict) else None
+    frames = read_expert(path, ranker, selection=selection)
     if expected is not None and len(frames) != expected:
         warnings.warn(f"{path}: {len(frames)} expert trajectories, but the ranker was fitted on {expected}; pass "
                       "--expert if these are not the right ones", stacklevel=2)

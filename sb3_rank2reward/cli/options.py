@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from sb3_rank2reward.serialization import check_writable_folder
-from sb3_rank2reward.video import FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
+from sb3_rank2reward.video import DatasetSelection, FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
 from sb3_rank2reward.video.encoders import ENCODER_FILE
 from sb3_rank2reward.video.memory import with_default_size
 from sb3_rank2reward.video.recording import RECORDING_FILE
@@ -181,13 +181,30 @@ def add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
                        help="keep frames as stored, ignoring the display matrix (phone videos: rotation)")
 
 
+def add_dataset_options(parser: argparse.ArgumentParser) -> None:
+    """The options choosing what of a LeRobot dataset input is read (``--camera-key``, ``--episodes``)."""
+    group = parser.add_argument_group("LeRobot dataset input (a folder with meta/info.json)")
+    group.add_argument("--camera-key", default=None, metavar="KEY",
+                       help="the camera feature to read, such as observation.images.top (default: the dataset's "
+                       "only camera; with several, the command lists them)")
+    group.add_argument("--episodes", default=None, metavar="SPEC",
+                       help="the episodes to read: 0:40 (0 to 39), 3,5,9, 0:10,20:30, or a split of info.json "
+                       "such as train (default: all)")
+
+
+def dataset_selection(args: argparse.Namespace) -> DatasetSelection | None:
+    """What of a LeRobot dataset the options of :func:`add_dataset_options` select (``None``: none given)."""
+    selection = DatasetSelection(getattr(args, "camera_key", None), getattr(args, "episodes", None))
+    return None if selection.is_empty() else selection
+
+
 def preprocessing_from_args(args: argparse.Namespace, path: Path | None = None) -> FramePreprocessing:
     """The frame preprocessing of the options; with no ``--size`` (and no encoder), large frames get the default."""
     preprocessing = FramePreprocessing(every=args.every, fps=args.fps, crop=tuple(args.crop) if args.crop else None,
                                        size=None if args.size is None else (args.size, args.size), flip=args.flip,
                                        autorotate=not args.no_autorotate, trim_idle=args.trim_idle)
     if path is not None and not getattr(args, "encoder", None):
-        preprocessing, note = with_default_size(preprocessing, path)
+        preprocessing, note = with_default_size(preprocessing, path, dataset_selection(args))
         if note:
             print(f"note: {note}")
     return preprocessing
@@ -216,12 +233,13 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
                 encoder: FrozenEncoder | None = None, cache_dir: str | None = None,
                 training_batch: int | None = None, memory_limit: float | None = None,
                 reports: list[dict] | None = None, frame_shape: tuple[int, ...] | None = None,
-                frame_shape_hint: str = "") -> tuple[list[np.ndarray], list[str]]:
+                frame_shape_hint: str = "", selection: DatasetSelection | None = None
+                ) -> tuple[list[np.ndarray], list[str]]:
     """
-    Read a folder of videos for a command, printing warnings, skipped files and what was done to each video.
-    ``frame_shape`` and ``frame_shape_hint`` are :func:`read_trajectories`'.
+    Read a folder of videos (or a LeRobot dataset) for a command, printing warnings, skipped files and what was
+    done to each video. ``frame_shape``, ``frame_shape_hint`` and ``selection`` are :func:`read_trajectories`'.
 
-    :return: the trajectories and their source files
+    :return: the trajectories and their names (source files; for a dataset, file and episode)
     """
     if cache_dir and encoder is not None:
         check_writable_folder(cache_dir, "feature cache (--cache)")  # before any video is encoded
@@ -232,7 +250,8 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
         frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=encoder,
                                                       cache=cache, memory_limit=limit,
                                                       training_batch=training_batch, reports=reports,
-                                                      frame_shape=frame_shape, frame_shape_hint=frame_shape_hint)
+                                                      frame_shape=frame_shape, frame_shape_hint=frame_shape_hint,
+                                                      selection=selection)
     for warning in caught:  # every one, also repeats (one per bad file)
         sys.stderr.write(format_warning(warning.message, warning.category, warning.filename, warning.lineno))
     if problems:
@@ -244,4 +263,4 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
             done.append(f"trimmed {start} idle frames at the start, {end} at the end")
         if done:
             print(f"{report['name']}: {', '.join(done)}; {report['frames']} frames kept")
-    return frames, [str(s.path) for s in sources]
+    return frames, [s.name for s in sources]

@@ -13,8 +13,10 @@ from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_cu
 from sb3_rank2reward.cli.options import (
     EVAL_FILES,
     RANKER_DIR_FILES,
+    add_dataset_options,
     add_preprocessing_options,
     check_fit_options,
+    dataset_selection,
     encoder_from_args,
     preprocessing_from_args,
     read_videos,
@@ -62,7 +64,7 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
         encoder = encoder_from_args(args)
         trajectories, names = read_videos(path, preprocessing, args.skip_bad, encoder, args.cache,
                                            training_batch=args.batch_size, memory_limit=args.memory_limit,
-                                           reports=reports)
+                                           reports=reports, selection=dataset_selection(args))
         recording = Recording.find(path)
     trajectories, _ = as_trajectories(trajectories, names=names)  # all checked, each named by its file
     train_idx, val_idx = split_trajectories(len(trajectories), args.val_fraction, args.seed, names)
@@ -77,6 +79,8 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     metrics["input"] = os.path.relpath(path.resolve(), out.resolve())
     metrics["input_absolute"] = str(path.resolve())
     metrics["input_trajectories"] = len(trajectories)
+    if dataset_selection(args) is not None:  # what of the LeRobot dataset was read (train's --expert default)
+        metrics["input_selection"] = dataset_selection(args).to_json()  # type: ignore[union-attr]
     metrics["train_videos"] = [names[i] for i in train_idx]
     metrics["val_videos"] = [names[i] for i in val_idx]
     if reports:
@@ -138,7 +142,8 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
         preprocessing = ranker.preprocessing
         frame_shape, hint = expected_frame_shape(ranker)
         trajectories, names = read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache,
-                                          frame_shape=frame_shape, frame_shape_hint=hint)
+                                          frame_shape=frame_shape, frame_shape_hint=hint,
+                                          selection=dataset_selection(args))
     result = reward_curves(ranker, trajectories, names)
 
     def fill(folder: Path) -> None:
@@ -178,6 +183,7 @@ def add_fit_ranker_command(commands: argparse._SubParsersAction) -> None:
                      help="refuse a corpus whose decoded frames and training would need more than this (default: "
                      "80%% of the memory available)")
     add_preprocessing_options(fit)
+    add_dataset_options(fit)
     scale = fit.add_argument_group("frame store and torchrun (input a store from index-videos)")
     scale.add_argument("--workers", type=int, default=1, help="data-loader processes gathering pairs, per rank")
     scale.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
@@ -203,4 +209,5 @@ def add_eval_ranker_command(commands: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--out", help="output folder (default RANKER/eval)")
     evaluate.add_argument("--skip-bad", action="store_true")
     evaluate.add_argument("--cache", help="folder for cached encoder features (rankers with --encoder)")
+    add_dataset_options(evaluate)
     evaluate.set_defaults(run=cmd_eval_ranker)

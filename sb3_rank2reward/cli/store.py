@@ -11,7 +11,9 @@ from pathlib import Path
 from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
 from sb3_rank2reward.cli.options import (
     RANKER_DIR_FILES,
+    add_dataset_options,
     add_preprocessing_options,
+    dataset_selection,
     encoder_from_args,
     preprocessing_from_args,
     set_torch_threads,
@@ -53,7 +55,7 @@ def cmd_index_videos(args: argparse.Namespace) -> int:
     """``sb3-r2r index-videos``: decode and preprocess a corpus once into a store."""
     check_writable_folder(args.out, "frame store")  # before any video is decoded
     report = index_videos(args.videos, args.out, preprocessing_from_args(args), skip_bad=args.skip_bad,
-                          shard_mb=args.shard_mb)
+                          shard_mb=args.shard_mb, selection=dataset_selection(args))
     recording = Recording.find(args.videos)
     if recording is not None and not (Path(args.out) / RECORDING_FILE).exists():
         recording.save(args.out)  # the camera settings travel with the store, as with a video folder
@@ -140,4 +142,5 @@ def add_index_videos_command(commands: argparse._SubParsersAction) -> None:
     index.add_argument("--shard-mb", type=float, default=DEFAULT_SHARD_MB,
                        help="close a shard once it holds this many MiB (whole trajectories)")
     add_preprocessing_options(index)
+    add_dataset_options(index)
     index.set_defaults(run=cmd_index_videos)

@@ -22,6 +22,7 @@ from sb3_rank2reward.store.format import (
     shard_name,
     write_index,
 )
+from sb3_rank2reward.video.lerobot import DatasetSelection
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 from sb3_rank2reward.video.reader import read_trajectory
 from sb3_rank2reward.video.sources import VideoError, discover
@@ -93,6 +94,7 @@ def index_videos(
     skip_bad: bool = False,
     shard_mb: float = DEFAULT_SHARD_MB,
     progress: bool = True,
+    selection: DatasetSelection | None = None,
 ) -> IndexReport:
     """
     Decode and preprocess every trajectory under ``root`` into a store at ``out``, one trajectory in memory
@@ -102,12 +104,14 @@ def index_videos(
     shard, so an interrupted run loses at most the shard it was filling: running it again resumes, skipping
     the sources already stored. Running it again after adding videos adds them.
 
-    :param root: folder of videos and frame folders (see :func:`~sb3_rank2reward.video.discover`)
+    :param root: folder of videos and frame folders, or a LeRobot dataset (see
+        :func:`~sb3_rank2reward.video.discover`)
     :param out: the store folder
     :param preprocessing: applied to every frame; must match the store's if it exists
     :param skip_bad: warn and pass over bad files instead of stopping at the first one
     :param shard_mb: a shard is closed once it holds this many MiB (whole trajectories, so it may hold more)
     :param progress: print one line per shard written to stderr
+    :param selection: the camera and episodes of a LeRobot dataset ``root``
     :return: what this run did
     """
     if not shard_mb > 0:
@@ -115,7 +119,7 @@ def index_videos(
     preprocessing = preprocessing or FramePreprocessing()
     settings = preprocessing.to_json()
     out = Path(out)
-    sources, problems = discover(root)
+    sources, problems = discover(root, selection)
     if problems and not skip_bad:
         raise problems[0]
     report = IndexReport(skipped=[str(p) for p in problems])
@@ -135,7 +139,7 @@ def index_videos(
     for stale in out.glob(".shard-*.tmp"):  # the shard an interrupted run was writing
         stale.unlink()
     done = {t["source"] for t in index["trajectories"]} | {s["source"] for s in index["skipped"]}
-    todo = [s for s in sources if str(s.path) not in done]
+    todo = [s for s in sources if s.name not in done]
     index["complete"] = False
     write_index(out, index)
     limit = shard_mb * 2**20
@@ -165,17 +169,17 @@ def index_videos(
             if index["shape"] is None:
                 index["shape"] = list(frames.shape[1:])
             elif list(frames.shape[1:]) != index["shape"]:
-                raise VideoError(f"{source.path}: frames of shape {frames.shape[1:]}, but the store holds "
+                raise VideoError(f"{source.name}: frames of shape {frames.shape[1:]}, but the store holds "
                                  f"{tuple(index['shape'])}; pass --size to resize all")
         except VideoError as error:
             if not skip_bad:
                 raise
             report.skipped.append(str(error))
-            index["skipped"].append({"source": str(source.path), "error": str(error)})
+            index["skipped"].append({"source": source.name, "error": str(error)})
             continue
         row = sum(len(f) for f in pending)
         pending.append(frames)
-        pending_entries.append({"source": str(source.path), "shard": -1, "start": row, "length": len(frames)})
+        pending_entries.append({"source": source.name, "shard": -1, "start": row, "length": len(frames)})
         pending_bytes += frames.nbytes
         report.new_trajectories += 1
         report.new_frames += len(frames)

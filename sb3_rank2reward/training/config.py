@@ -12,6 +12,7 @@ from sb3_rank2reward.reward import METHODS, check_alpha, check_disc_logit_floor
 from sb3_rank2reward.training.learners import ALGOS, ON_POLICY_ALGOS
 from sb3_rank2reward.training.policy_eval import check_stop_success
 from sb3_rank2reward.trunk import DISC_INPUTS
+from sb3_rank2reward.video.lerobot import DatasetSelection
 
 VEC_ENVS = ("dummy", "subproc")
 
@@ -32,7 +33,11 @@ class TrainConfig:
     :param seed: seeds the learner, the discriminator and the environments
     :param n_envs: sub-environments
     :param alpha: weight of the discriminator term of ``rank2reward``
-    :param expert: expert videos or arrays for the discriminator's positives (default: the ranker's input)
+    :param expert: expert videos or arrays for the discriminator's positives, or a LeRobot dataset (default: the
+        ranker's input, with the camera and episodes it was fitted on)
+    :param expert_camera_key: a LeRobot dataset ``expert``'s camera (default: its only one)
+    :param expert_episodes: a LeRobot dataset ``expert``'s episodes, as ``fit-ranker --episodes`` takes them
+        (default: all)
     :param max_episode_steps: episode length (default: 150 for Meta-World, the env's own otherwise)
     :param eval_freq: environment steps between evaluations
     :param eval_episodes: episodes per evaluation
@@ -98,6 +103,8 @@ class TrainConfig:
     n_envs: int = 1
     alpha: float = 1.0
     expert: str | None = None
+    expert_camera_key: str | None = None
+    expert_episodes: str | None = None
     max_episode_steps: int | None = None
     eval_freq: int = 5000
     eval_episodes: int = 10
@@ -167,6 +174,11 @@ class TrainConfig:
                              f"{self.vec_env}")
         if self.method != "env" and self.ranker is None:
             raise ValueError(f"method {self.method!r} needs --ranker (a directory written by fit-ranker)")
+
+    def expert_selection(self) -> DatasetSelection | None:
+        """The camera and episodes of a LeRobot dataset ``expert`` (``None``: none chosen)."""
+        selection = DatasetSelection(self.expert_camera_key, self.expert_episodes)
+        return None if selection.is_empty() else selection
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> TrainConfig:

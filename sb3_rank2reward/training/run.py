@@ -313,7 +313,7 @@ class TrainingRun:
             return None, None
         config = self.config
         assert config.ranker is not None and self.ranker is not None  # a reward with D has a ranker
-        expert, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
+        expert, path = read_ranker_expert(config.ranker, self.ranker, config.expert, config.expert_selection())
         return expert, path.resolve()
 
     def _episode_steps(self) -> int | None:
@@ -336,7 +336,8 @@ class TrainingRun:
         try:
             if trajectories is None:  # ranking_only: without D its expert was not read (nor checked)
                 assert config.ranker is not None and self.ranker is not None  # a ranking term has a ranker
-                trajectories, path = read_ranker_expert(config.ranker, self.ranker, config.expert)
+                trajectories, path = read_ranker_expert(config.ranker, self.ranker, config.expert,
+                                                        config.expert_selection())
                 where = f"{path}: "
             returns = expert_ranking_returns(reward, trajectories, self._episode_steps())
             if not len(returns):

@@ -1,6 +1,7 @@
 """Video input: finding, sizing up and decoding trajectories, preprocessing frames, recording and writing videos."""
 
 from sb3_rank2reward.video.encoders import EncoderConfig, FeatureCache, FrozenEncoder
+from sb3_rank2reward.video.lerobot import DatasetSelection
 from sb3_rank2reward.video.memory import MemoryBudgetError
 from sb3_rank2reward.video.preprocess import FramePreprocessing
 from sb3_rank2reward.video.reader import read_trajectories, read_trajectory
@@ -9,6 +10,7 @@ from sb3_rank2reward.video.sources import TrajectorySource, VideoError, discover
 from sb3_rank2reward.video.writer import write_video
 
 __all__ = [
+    "DatasetSelection",
     "EncoderConfig",
     "FeatureCache",
     "FramePreprocessing",

@@ -215,13 +215,13 @@ class FeatureCache:
     def __init__(self, folder: str | os.PathLike) -> None:
         self.folder = Path(folder)
 
-    def _path(self, source: Path, preprocessing: dict, encoder: FrozenEncoder) -> Path:
+    def _path(self, source: Path, preprocessing: dict, encoder: FrozenEncoder, part: str) -> Path:
         stat = source.stat()
-        key = json.dumps([str(source.resolve()), stat.st_size, stat.st_mtime_ns, preprocessing, encoder.fingerprint],
-                         sort_keys=True)
+        named = [str(source.resolve()), stat.st_size, stat.st_mtime_ns, preprocessing, encoder.fingerprint]
+        key = json.dumps([*named, part] if part else named, sort_keys=True)  # the keys of whole files as they were
         return self.folder / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.npy"
 
-    def get(self, source: Path, preprocessing: dict, encoder: FrozenEncoder) -> np.ndarray | None:
+    def get(self, source: Path, preprocessing: dict, encoder: FrozenEncoder, part: str = "") -> np.ndarray | None:
         """
         The cached features of a file, or ``None`` if there are none for this file, preprocessing and encoder.
 
@@ -231,8 +231,9 @@ class FeatureCache:
         :param source: the video or frame folder
         :param preprocessing: the preprocessing's JSON data
         :param encoder: the encoder
+        :param part: which trajectory of the file (a LeRobot episode's :attr:`~.EpisodeSpan.key`; ``""``: all of it)
         """
-        path = self._path(source, preprocessing, encoder)
+        path = self._path(source, preprocessing, encoder, part)
         if not path.exists():
             return None
         try:
@@ -246,7 +247,8 @@ class FeatureCache:
                           UserWarning, stacklevel=2)
             return None
 
-    def put(self, source: Path, preprocessing: dict, encoder: FrozenEncoder, features: np.ndarray) -> None:
+    def put(self, source: Path, preprocessing: dict, encoder: FrozenEncoder, features: np.ndarray,
+            part: str = "") -> None:
         """
         Cache the features of a file.
 
@@ -254,8 +256,9 @@ class FeatureCache:
         :param preprocessing: the preprocessing's JSON data
         :param encoder: the encoder
         :param features: its features, shape ``(T, D)``
+        :param part: which trajectory of the file (see :meth:`get`)
         """
-        path = self._path(source, preprocessing, encoder)
+        path = self._path(source, preprocessing, encoder, part)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp.npy")
         np.save(tmp, features)

@@ -14,8 +14,9 @@ import av
 import imageio.v3 as iio
 import numpy as np
 
+from sb3_rank2reward.video.lerobot import DatasetSelection, iter_episode_images
 from sb3_rank2reward.video.preprocess import FramePreprocessing
-from sb3_rank2reward.video.sources import IMAGE_SUFFIXES, VideoError, discover
+from sb3_rank2reward.video.sources import IMAGE_SUFFIXES, TrajectorySource, VideoError, discover
 
 GIB = 1024**3
 USABLE_SHARE = 0.8  # of the available memory, the most a corpus (and training on it) may plan to use
@@ -51,15 +52,24 @@ def display_rotation(degrees: float | None) -> int:
     return round((degrees or 0) / 90.0) % 4 * 90
 
 
-def probe(path: Path, kind: str, autorotate: bool = True) -> SourceInfo:
+def probe(source: TrajectorySource, autorotate: bool = True) -> SourceInfo:
     """
-    Frame count, upright frame size and duration of a video file (``kind="video"``) or frame folder.
+    Frame count, upright frame size and duration of a video file, frame folder or LeRobot episode (from the
+    dataset's metadata).
 
-    :param path: the file or folder
-    :param kind: ``"video"`` or ``"frames"``
+    :param source: the trajectory
     :param autorotate: report the size as a player shows it (the display matrix applied)
     """
-    if kind == "frames":
+    path, episode = source.path, source.episode
+    if episode is not None and episode.width and episode.height:
+        return SourceInfo(episode.length, episode.width, episode.height, episode.length / episode.fps)
+    if episode is not None and source.kind == "lerobot-image":  # no shape in info.json: the first frame's
+        first = next(iter_episode_images(episode, every=episode.length + 1), None)
+        if first is None:
+            raise VideoError(f"{source.name}: no frames")
+        height, width = first.shape[:2]
+        return SourceInfo(episode.length, width, height, episode.length / episode.fps)
+    if source.kind == "frames":
         files = [p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")]
         try:
             shape = np.asarray(iio.imread(min(files))).shape
@@ -77,7 +87,9 @@ def probe(path: Path, kind: str, autorotate: bool = True) -> SourceInfo:
                 duration = float(stream.duration * stream.time_base)
             elif container.duration is not None:
                 duration = container.duration / 1e6
-            frames = stream.frames
+            frames = stream.frames if episode is None else episode.length
+            if episode is not None:
+                duration = episode.length / episode.fps
             rate = stream.average_rate or stream.guessed_rate
             if not frames and duration and rate:
                 frames = math.ceil(duration * float(rate))
@@ -252,21 +264,23 @@ def gib(n_bytes: float) -> str:
     return f"{n_bytes / GIB:.2f} GiB" if n_bytes < GIB else f"{n_bytes / GIB:.1f} GiB"
 
 
-def with_default_size(preprocessing: FramePreprocessing, path: str | Path) -> tuple[FramePreprocessing, str | None]:
+def with_default_size(preprocessing: FramePreprocessing, path: str | Path, selection: DatasetSelection | None = None
+                      ) -> tuple[FramePreprocessing, str | None]:
     """
     The preprocessing with a frame size added where none is given and the videos' frames are large (over
     :data:`LARGE_FRAME` pixels on a side, judged from the first readable video under ``path``).
 
     :param preprocessing: the preprocessing asked for
     :param path: the videos
+    :param selection: the camera and episodes of a LeRobot dataset ``path``
     :return: the preprocessing to use, and a note for the user when a size was added (else ``None``)
     """
     if preprocessing.size is not None:
         return preprocessing, None
     width = height = 0
-    for source in discover(path)[0]:  # the first readable one; the bad ones are reported when read
+    for source in discover(path, selection)[0]:  # the first readable one; the bad ones are reported when read
         try:
-            width, height = output_size(probe(source.path, source.kind, preprocessing.autorotate), preprocessing)
+            width, height = output_size(probe(source, preprocessing.autorotate), preprocessing)
             break
         except VideoError:
             continue

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -11,6 +12,7 @@ import imageio.v3 as iio
 import numpy as np
 
 from sb3_rank2reward.video.encoders import FeatureCache, FrozenEncoder
+from sb3_rank2reward.video.lerobot import DatasetSelection, EpisodeSpan, iter_episode_images
 from sb3_rank2reward.video.memory import (
     MemoryBudgetError,
     check_corpus_memory,
@@ -24,7 +26,7 @@ from sb3_rank2reward.video.trim import idle_ends
 
 
 def iter_video_frames(path: Path, every: int = 1, fps: float | None = None, autorotate: bool = True,
-                      report: dict | None = None) -> Iterator[np.ndarray]:
+                      report: dict | None = None, episode: EpisodeSpan | None = None) -> Iterator[np.ndarray]:
     """
     Decode a video with PyAV, one RGB ``(H, W, 3)`` uint8 frame at a time, keeping every n-th frame or
     resampling to ``fps``; raises :class:`VideoError` on corrupt and truncated files.
@@ -35,6 +37,9 @@ def iter_video_frames(path: Path, every: int = 1, fps: float | None = None, auto
     :param autorotate: turn each frame as the video's display matrix says (``VideoFrame.rotation``), so that it
         is upright as a player shows it
     :param report: if given, ``report["rotation"]`` is set to the counter-clockwise rotation applied, in degrees
+    :param episode: decode only this LeRobot episode: the frames whose presentation times lie in its
+        ``[start, end)`` (each within half a frame), seeking to the key frame before it; there must be exactly
+        ``episode.length`` of them
     """
     try:
         container = av.open(str(path))
@@ -47,8 +52,23 @@ def iter_video_frames(path: Path, every: int = 1, fps: float | None = None, auto
         stream.thread_type = "AUTO"
         expected = stream.frames  # from the container's index; 0 where the format does not say
         decoded, next_time = 0, 0.0
+        first, last = -math.inf, math.inf  # the presentation times kept, within half a frame
+        if episode is not None:
+            half = 0.5 / episode.fps
+            first, next_time = episode.start - half, episode.start
+            last = math.inf if episode.end is None else episode.end - half
+            if first > 0 and stream.time_base is not None:
+                container.seek(int(first / stream.time_base), stream=stream, backward=True, any_frame=False)
         try:
             for frame in container.decode(stream):
+                if episode is not None:
+                    if frame.time is None:
+                        raise VideoError(f"{path}: a frame without a timestamp, so episode {episode.index} cannot "
+                                         "be cut out")
+                    if frame.time < first:
+                        continue
+                    if frame.time >= last:
+                        break
                 index = decoded
                 decoded += 1
                 if fps is not None and frame.time is not None:
@@ -64,8 +84,13 @@ def iter_video_frames(path: Path, every: int = 1, fps: float | None = None, auto
                 yield np.rot90(image, rotation // 90) if rotation else image
         except av.error.FFmpegError as error:
             raise VideoError(f"{path}: corrupt after {decoded} frames ({error})") from error
+        if episode is not None:  # exactly its frames: none of the next episode's, none dropped
+            if decoded != episode.length:
+                until = "the file's end" if episode.end is None else f"{episode.end:.3f} s"
+                raise VideoError(f"{path}: episode {episode.index} has {decoded} frames from {episode.start:.3f} s "
+                                 f"to {until}, but its length is {episode.length}")
         # A truncated file whose index sits at the front decodes without an error, just with fewer frames.
-        if expected > 0 and decoded < expected:
+        elif expected > 0 and decoded < expected:
             raise VideoError(f"{path}: truncated, decoded {decoded} of the {expected} frames its index lists")
 
 
@@ -108,9 +133,12 @@ def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing 
     preprocessing = preprocessing or FramePreprocessing()
     report = {} if report is None else report
     report["rotation"] = 0
-    if source.kind == "video":
+    raw: Iterator[np.ndarray]
+    if source.kind in ("video", "lerobot-video"):
         raw = iter_video_frames(source.path, preprocessing.every, preprocessing.fps, preprocessing.autorotate,
-                                report)
+                                report, episode=source.episode)
+    elif source.kind == "lerobot-image" and source.episode is not None:
+        raw = iter_episode_images(source.episode, preprocessing.every)
     else:
         raw = iter_image_frames(source.path, preprocessing.every)
     try:
@@ -118,20 +146,20 @@ def read_trajectory(source: TrajectorySource, preprocessing: FramePreprocessing 
     except VideoError:
         raise
     except ValueError as error:
-        raise VideoError(f"{source.path}: {error}") from error
+        raise VideoError(f"{source.name}: {error}") from error
     if not frames:
-        raise VideoError(f"{source.path}: no frames")
+        raise VideoError(f"{source.name}: no frames")
     if len(frames) < 2:
-        raise VideoError(f"{source.path}: only one frame (after subsampling); a trajectory needs two to rank")
+        raise VideoError(f"{source.name}: only one frame (after subsampling); a trajectory needs two to rank")
     blank = [i for i, frame in enumerate(frames) if not frame.any()]
     if blank:
-        raise VideoError(f"{source.path}: frame {blank[0]} is blank (all black) - a truncated or damaged file "
+        raise VideoError(f"{source.name}: frame {blank[0]} is blank (all black) - a truncated or damaged file "
                          f"({len(blank)} blank frames in all)")
     if preprocessing.trim_idle is not None:
         try:
             start, end = idle_ends(frames, preprocessing.trim_idle)
         except ValueError as error:
-            raise VideoError(f"{source.path}: cannot trim idle ends, {error}") from error
+            raise VideoError(f"{source.name}: cannot trim idle ends, {error}") from error
         frames = frames[start : len(frames) - end]
         report["trimmed"] = [start, end]
     report["frames"] = len(frames)
@@ -149,9 +177,11 @@ def read_trajectories(
     reports: list[dict] | None = None,
     frame_shape: tuple[int, ...] | None = None,
     frame_shape_hint: str = "",
+    selection: DatasetSelection | None = None,
 ) -> tuple[list[np.ndarray], list[TrajectorySource], list[VideoError]]:
     """
-    Read every trajectory under ``root`` (see :func:`discover`), one at a time.
+    Read every trajectory under ``root`` (see :func:`discover`; each episode of a LeRobot dataset is one), one at
+    a time.
 
     Before anything is decoded, the size of the decoded corpus is estimated from the files' headers and checked
     against ``memory_limit``; a corpus that would not fit is refused with the numbers. With an ``encoder``,
@@ -169,11 +199,12 @@ def read_trajectories(
     :param frame_shape: without an encoder, the ``(height, width, channels)`` every frame must have after
         ``preprocessing`` (a fitted ranker's input, say); a video of another size is a bad file
     :param frame_shape_hint: appended to the message about such a video: what to do about it
+    :param selection: the camera and episodes of a LeRobot dataset ``root`` (see :func:`discover`)
     :return: the frame (or feature) arrays, their sources, and the problems passed over
     :raises MemoryBudgetError: the decoded corpus would not fit (a ``ValueError``)
     """
     preprocessing = preprocessing or FramePreprocessing()
-    sources, problems = discover(root)
+    sources, problems = discover(root, selection)
     if problems and not skip_bad:
         raise problems[0]
     # Headers only: the decoded size does not depend on the orientation, and finding the rotation means decoding
@@ -181,7 +212,7 @@ def read_trajectories(
     infos = []
     for source in list(sources):
         try:
-            infos.append(probe(source.path, source.kind, autorotate=False))
+            infos.append(probe(source, autorotate=False))
         except VideoError as error:
             if not skip_bad:
                 raise
@@ -195,7 +226,7 @@ def read_trajectories(
         if not preprocessing.autorotate:
             raise
         # the same verdict, with the frame sizes in the message as a player shows them
-        upright = [probe(source.path, source.kind, autorotate=True) for source in sources]
+        upright = [probe(source, autorotate=True) for source in sources]
         check_corpus_memory(root, estimate_corpus(upright, preprocessing, batch), memory_limit,
                             one_at_a_time=encoder is not None)
         raise
@@ -203,19 +234,20 @@ def read_trajectories(
     settings = preprocessing.to_json()
     for source in sources:
         report: dict = {"name": source.name}
+        part = "" if source.episode is None else source.episode.key
         try:
-            cached = None if cache is None or encoder is None else cache.get(source.path, settings, encoder)
+            cached = None if cache is None or encoder is None else cache.get(source.path, settings, encoder, part)
             if cached is not None:
                 frames.append(cached)
             elif encoder is not None:
                 features = encoder(read_trajectory(source, preprocessing, report))
                 if cache is not None:
-                    cache.put(source.path, settings, encoder, features)
+                    cache.put(source.path, settings, encoder, features, part)
                 frames.append(features)
             else:
                 trajectory = read_trajectory(source, preprocessing, report)
                 if frame_shape is not None and trajectory.shape[1:] != tuple(frame_shape):
-                    raise VideoError(f"{source.path}: frames of shape {trajectory.shape[1:]}, expected "
+                    raise VideoError(f"{source.name}: frames of shape {trajectory.shape[1:]}, expected "
                                      f"{tuple(frame_shape)}" + (f"; {frame_shape_hint}" if frame_shape_hint else ""))
                 frames.append(trajectory)
             kept.append(source)
@@ -234,6 +266,6 @@ def read_trajectories(
     if len(shapes) > 1:
         first = frames[0].shape[1:]
         odd = next(i for i, f in enumerate(frames) if f.shape[1:] != first)
-        raise VideoError(f"{kept[odd].path}: frames of shape {frames[odd].shape[1:]}, but {kept[0].path} has "
+        raise VideoError(f"{kept[odd].name}: frames of shape {frames[odd].shape[1:]}, but {kept[0].name} has "
                          f"{first}; resize all to one size (fit-ranker --size)")
     return frames, kept, problems
