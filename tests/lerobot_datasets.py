@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import av
@@ -118,7 +119,8 @@ def _data_table(episodes: list[tuple[int, np.ndarray]], start: int, fps: int, dt
 
 
 def write_dataset(root: Path, version: str = "v3.0", lengths: tuple[int, ...] = (12, 15, 10), fps: int = 10,
-                  size: int = 32, codec: str = "h264", dtype: str = "video", cameras: int = 1) -> Path:
+                  size: int = 32, codec: str = "h264", dtype: str = "video", cameras: int = 1,
+                  frames_of: Callable[[int, int, int, int], np.ndarray] = episode_frames) -> Path:
     """
     Write a LeRobot dataset of ``len(lengths)`` episodes at ``root``.
 
@@ -127,6 +129,7 @@ def write_dataset(root: Path, version: str = "v3.0", lengths: tuple[int, ...] = 
     :param codec: ``"h264"`` or ``"libsvtav1"`` (AV1)
     :param dtype: the cameras' feature dtype, ``"video"`` or ``"image"`` (frames inside the parquet files)
     :param cameras: how many cameras
+    :param frames_of: ``frames_of(episode, length, size, camera)``, the frames of one episode
     :return: ``root``
     """
     meta = root / "meta"
@@ -144,7 +147,7 @@ def write_dataset(root: Path, version: str = "v3.0", lengths: tuple[int, ...] = 
                     data_path=V21_DATA_PATH, video_path=V21_VIDEO_PATH if dtype == "video" else None)
     info["features"] = features(dtype, size, fps, codec, cameras)
     (meta / "info.json").write_text(json.dumps(info, indent=4))
-    frames = [[episode_frames(e, n, size, c) for e, n in enumerate(lengths)] for c in range(cameras)]
+    frames = [[frames_of(e, n, size, c) for e, n in enumerate(lengths)] for c in range(cameras)]
     rows: list[dict] = []
     start = 0
     writer = None

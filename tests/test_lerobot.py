@@ -13,6 +13,7 @@ from sb3_rank2reward.cli import main
 from sb3_rank2reward.data import read_ranker_expert
 from sb3_rank2reward.video import DatasetSelection, VideoError, discover, read_trajectory
 from tests.conftest import one_error
+from tests.doc_commands import commands_in_block, with_values
 from tests.lerobot_datasets import TOP, camera_key, frame_identity, write_dataset
 
 LENGTHS = (12, 15, 10, 11)
@@ -167,3 +168,17 @@ def test_a_dataset_written_by_lerobot_itself(tmp_path):
         index = source.episode.index
         assert [frame_identity(f) for f in read_trajectory(source)] == [(index, k) for k in
                                                                         range(source.episode.length)]
+
+
+def test_the_guide_s_lerobot_example_runs(tmp_path, monkeypatch, capsys):
+    guide = (Path(__file__).resolve().parents[1] / "docs" / "own-data.md").read_text()
+    commands = commands_in_block(guide, "lerobot")
+    assert [c[:2] for c in commands] == [["sb3-r2r", "fit-ranker"], ["sb3-r2r", "eval-ranker"]]
+    monkeypatch.chdir(tmp_path)
+    write_dataset(Path("data/so100_pick"), "v3.0", (12, 13, 12, 14, 12, 13), cameras=2)
+    smaller = {"--episodes": {"fit-ranker": "0:4", "eval-ranker": "4:6"}, "--steps": "20"}
+    for args in commands:
+        assert main([*with_values(args, smaller, args[1])[1:], *(["--batch-size", "8"] if args[1] == "fit-ranker"
+                                                                 else [])]) == 0
+    assert Path("rankers/so100_pick/val_curves.png").is_file()
+    assert json.loads(Path("rankers/so100_pick/eval/summary.json").read_text())["summary"]["n_videos"] == 2
