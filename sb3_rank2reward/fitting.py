@@ -22,7 +22,7 @@ from sb3_rank2reward.store.features import encode_store, features_path, load_sto
 from sb3_rank2reward.store.fit import fit_ranker_from_store
 from sb3_rank2reward.store.format import INDEX_FILE, FrameStore, LazyTrajectories, read_index
 from sb3_rank2reward.store.indexing import check_preprocessing
-from sb3_rank2reward.video import FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
+from sb3_rank2reward.video import DatasetSelection, FeatureCache, FramePreprocessing, FrozenEncoder, read_trajectories
 from sb3_rank2reward.video.encoders import ENCODER_FILE
 from sb3_rank2reward.video.memory import with_default_size
 from sb3_rank2reward.video.recording import HORIZON_FOLDER, RECORDING_FILE, Recording
@@ -108,14 +108,15 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
                 encoder: FrozenEncoder | None = None, cache_dir: str | None = None,
                 training_batch: int | None = None, memory_limit: float | None = None,
                 reports: list[dict] | None = None, frame_shape: tuple[int, ...] | None = None,
-                frame_shape_hint: str = "") -> tuple[list[np.ndarray], list[str]]:
+                frame_shape_hint: str = "", selection: DatasetSelection | None = None
+                ) -> tuple[list[np.ndarray], list[str]]:
     """
-    Read a folder of videos for a command, printing warnings (one ``warning:`` line each) and skipped files to
-    stderr, and what was done to each video to stdout. ``frame_shape`` and ``frame_shape_hint`` are
-    :func:`~sb3_rank2reward.video.read_trajectories`'.
+    Read a folder of videos (or a LeRobot dataset) for a command, printing warnings (one ``warning:`` line each)
+    and skipped files to stderr, and what was done to each video to stdout. ``frame_shape``,
+    ``frame_shape_hint`` and ``selection`` are :func:`~sb3_rank2reward.video.read_trajectories`'.
 
     :param memory_limit: refuse a corpus needing more than this many GiB (default: 80% of what is available)
-    :return: the trajectories and their source files
+    :return: the trajectories and their names (source files; for a dataset, file and episode)
     """
     if cache_dir and encoder is not None:
         check_writable_folder(cache_dir, "feature cache (--cache)")  # before any video is encoded
@@ -126,7 +127,8 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
         frames, sources, problems = read_trajectories(path, preprocessing, skip_bad=skip_bad, encoder=encoder,
                                                       cache=cache, memory_limit=limit,
                                                       training_batch=training_batch, reports=reports,
-                                                      frame_shape=frame_shape, frame_shape_hint=frame_shape_hint)
+                                                      frame_shape=frame_shape, frame_shape_hint=frame_shape_hint,
+                                                      selection=selection)
     for warning in caught:  # every one, also repeats (one per bad file)
         sys.stderr.write(warnings.formatwarning(warning.message, warning.category, warning.filename, warning.lineno))
     if problems:
@@ -138,7 +140,7 @@ def read_videos(path: Path, preprocessing: FramePreprocessing, skip_bad: bool,
             done.append(f"trimmed {start} idle frames at the start, {end} at the end")
         if done:
             print(f"{report['name']}: {', '.join(done)}; {report['frames']} frames kept")
-    return frames, [str(s.path) for s in sources]
+    return frames, [s.name for s in sources]
 
 
 def fit_ranker_run(
@@ -152,6 +154,7 @@ def fit_ranker_run(
     skip_bad: bool = False,
     cache: str | None = None,
     memory_limit: float | None = None,
+    selection: DatasetSelection | None = None,
     device: str = "auto",
     dist_timeout: float = 300.0,
     progress_bar: bool = True,
@@ -171,7 +174,8 @@ def fit_ranker_run(
         >>> sorted(p.name for p in run.wrote.iterdir())
         ['config.json', 'metrics.json', 'weights.pt']
 
-    :param input: a folder of videos or frame folders (nested), ``.npz`` / ``.npy`` arrays, or a frame store
+    :param input: a folder of videos or frame folders (nested), a LeRobot dataset, ``.npz`` / ``.npy`` arrays,
+        or a frame store
     :param out: the ranker directory to write (outside ``input``)
     :param config: how to fit, and the share held out (:class:`~sb3_rank2reward.fit_config.FitConfig`)
     :param preprocessing: videos: the frame preprocessing, saved with the ranker (default: none, frames over
@@ -182,6 +186,7 @@ def fit_ranker_run(
     :param cache: a folder caching the encoder's features, so that repeated fits skip encoding (videos)
     :param memory_limit: videos: refuse a corpus whose decoded frames and training need more than this many GiB
         (default: 80% of the memory available)
+    :param selection: a LeRobot dataset: the camera and episodes to read (default: its one camera, all episodes)
     :param device: a store's fit: ``auto`` (the GPU of ``LOCAL_RANK`` if there is one), ``cpu`` or ``cuda``
     :param dist_timeout: a data-parallel fit: seconds a rank waits for the others before stopping with an error
     :param progress_bar: show a progress bar
@@ -210,12 +215,12 @@ def fit_ranker_run(
     else:
         preprocessing = preprocessing or FramePreprocessing()
         if encoder is None:
-            preprocessing, note = with_default_size(preprocessing, path)
+            preprocessing, note = with_default_size(preprocessing, path, selection)
             if note:
                 print(f"note: {note}")
         trajectories, names = read_videos(path, preprocessing, skip_bad, encoder, cache,
                                           training_batch=config.batch_size, memory_limit=memory_limit,
-                                          reports=reports)
+                                          reports=reports, selection=selection)
         recording = Recording.find(path)
     trajectories, _ = as_trajectories(trajectories, names=names)  # all checked, each named by its file
     train_idx, val_idx = split_trajectories(len(trajectories), config.val_fraction, config.seed, names)
@@ -228,6 +233,8 @@ def fit_ranker_run(
     metrics["input"] = os.path.relpath(path.resolve(), out.resolve())
     metrics["input_absolute"] = str(path.resolve())
     metrics["input_trajectories"] = len(trajectories)
+    if selection is not None:  # what of the LeRobot dataset was read (train's --expert default)
+        metrics["input_selection"] = selection.to_json()
     metrics["train_videos"] = [names[i] for i in train_idx]
     metrics["val_videos"] = [names[i] for i in val_idx]
     if reports:

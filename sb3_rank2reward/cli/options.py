@@ -13,7 +13,7 @@ from typing import Any
 
 import torch
 
-from sb3_rank2reward.video import FramePreprocessing, FrozenEncoder
+from sb3_rank2reward.video import DatasetSelection, FramePreprocessing, FrozenEncoder
 
 _PARAM = re.compile(r"^\s*:param (\w+):\s*(.*)$")
 _FIELD = re.compile(r"^:\w+(\s+\w+)?:(\s|$)")  # :return:, :raises X: (not roles such as :class:`X`)
@@ -171,6 +171,23 @@ def add_preprocessing_options(parser: argparse.ArgumentParser) -> None:
                        "frame is below SHARE (0-1) of the video's largest change (try 0.1)")
     group.add_argument("--no-autorotate", action="store_true",
                        help="keep frames as stored, ignoring the display matrix (phone videos: rotation)")
+
+
+def add_dataset_options(parser: argparse.ArgumentParser) -> None:
+    """The options choosing what of a LeRobot dataset input is read (``--camera-key``, ``--episodes``)."""
+    group = parser.add_argument_group("LeRobot dataset input (a folder with meta/info.json)")
+    group.add_argument("--camera-key", default=None, metavar="KEY",
+                       help="the camera feature to read, such as observation.images.top (default: the dataset's "
+                       "only camera; with several, the command lists them)")
+    group.add_argument("--episodes", default=None, metavar="SPEC",
+                       help="the episodes to read: 0:40 (0 to 39), 3,5,9, 0:10,20:30, or a split of info.json "
+                       "such as train (default: all)")
+
+
+def dataset_selection(args: argparse.Namespace) -> DatasetSelection | None:
+    """What of a LeRobot dataset the options of :func:`add_dataset_options` select (``None``: none given)."""
+    selection = DatasetSelection(getattr(args, "camera_key", None), getattr(args, "episodes", None))
+    return None if selection.is_empty() else selection
 
 
 def preprocessing_from_args(args: argparse.Namespace) -> FramePreprocessing:

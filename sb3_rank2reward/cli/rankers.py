@@ -10,9 +10,11 @@ from pathlib import Path
 
 from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
 from sb3_rank2reward.cli.options import (
+    add_dataset_options,
     add_preprocessing_options,
     add_settings_options,
     check_fit_options,
+    dataset_selection,
     encoder_from_args,
     preprocessing_from_args,
     set_torch_threads,
@@ -38,8 +40,8 @@ def cmd_fit_ranker(args: argparse.Namespace) -> int:
     config = settings_from_args(FitConfig, args)  # before any data are read
     run = fit_ranker_run(args.input, args.out, config, preprocessing=preprocessing_from_args(args),
                          encoder=encoder_from_args(args), resume=args.resume, skip_bad=args.skip_bad,
-                         cache=args.cache, memory_limit=args.memory_limit, device=args.device,
-                         dist_timeout=args.dist_timeout)
+                         cache=args.cache, memory_limit=args.memory_limit, selection=dataset_selection(args),
+                         device=args.device, dist_timeout=args.dist_timeout)
     if run.wrote is not None:  # rank 0 of a data-parallel fit, or a fit alone
         print(json.dumps(run.summary, indent=2))
         print(f"wrote {run.wrote}")
@@ -63,7 +65,8 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
         preprocessing = ranker.preprocessing
         frame_shape, hint = expected_frame_shape(ranker)
         trajectories, names = read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache,
-                                          frame_shape=frame_shape, frame_shape_hint=hint)
+                                          frame_shape=frame_shape, frame_shape_hint=hint,
+                                          selection=dataset_selection(args))
     result = reward_curves(ranker, trajectories, names)
 
     def fill(folder: Path) -> None:
@@ -94,6 +97,7 @@ def add_fit_ranker_command(commands: argparse._SubParsersAction) -> None:
                      help="refuse a corpus whose decoded frames and training would need more than this (default: "
                      "80%% of the memory available)")
     add_preprocessing_options(fit)
+    add_dataset_options(fit)
     scale = groups[STORE_GROUP]
     scale.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                        help="where to train (auto: the GPU of LOCAL_RANK if there is one; NCCL then, else gloo)")
@@ -118,4 +122,5 @@ def add_eval_ranker_command(commands: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--out", help="output folder (default RANKER/eval)")
     evaluate.add_argument("--skip-bad", action="store_true")
     evaluate.add_argument("--cache", help="folder for cached encoder features (rankers with --encoder)")
+    add_dataset_options(evaluate)
     evaluate.set_defaults(run=cmd_eval_ranker)
