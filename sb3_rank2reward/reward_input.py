@@ -35,6 +35,8 @@ class CameraFrames:
         self.preprocessing = preprocessing
         self.encoder = encoder
         self.frame_size = frame_size
+        self.last_frame: np.ndarray | None = None
+        """The last preprocessed frame (before the encoder): what the reward saw, for reward videos."""
 
     @classmethod
     def for_model(cls, model: RewardModel) -> CameraFrames:
@@ -88,6 +90,7 @@ class CameraFrames:
         frame = self.preprocessing(frame)
         if self.frame_size is not None and (frame.shape[1], frame.shape[0]) != self.frame_size:
             raise ValueError(_size_mismatch(raw_width, raw_height, (frame.shape[1], frame.shape[0]), self.frame_size))
+        self.last_frame = frame
         return frame if self.encoder is None else self.encoder(frame[None])[0]
 
 

@@ -138,16 +138,19 @@ def check_replaceable(path: str | os.PathLike, names: Collection[str], what: str
     FileExistsError: ... holds notes.txt, which writing a ranker evaluation there would delete: ...
 
     :param path: where the new folder goes
-    :param names: the files an earlier ``what`` there may hold, relative to ``path``
+    :param names: the files an earlier ``what`` there may hold, relative to ``path``; a name ending in ``/``
+        (``"eval/videos/"``) is a folder whose files may all be replaced
     :param what: what is written there, for the message (``"ranker evaluation"``)
     """
     path = Path(path)
     _check_parents(path, what)
     if not path.exists():
         return
+    folders = tuple(name for name in names if name.endswith("/"))
     foreign = sorted({file.relative_to(path).parts[0] + ("/" if file.parent != path else "")
                       for file in path.rglob("*")
-                      if not file.is_dir() and file.relative_to(path).as_posix() not in names})
+                      if not file.is_dir() and file.relative_to(path).as_posix() not in names
+                      and not file.relative_to(path).as_posix().startswith(folders)})
     if foreign:
         listed = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
         raise FileExistsError(f"{path} holds {listed}, which writing a {what} there would delete: choose another "

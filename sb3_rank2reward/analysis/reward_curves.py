@@ -21,7 +21,8 @@ def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Seq
     correlation of ``p_RF`` with ``t / T``) and ``increasing`` (share of steps where the reward goes up);
     the summary gives their mean and standard deviation over trajectories. For goal-conditioned rankers each
     video is given its own last frame as goal, and ``goal_auc`` is the AUC of rewards with the true goal against
-    rewards with the goal of another video (counterfactual).
+    rewards with the goal of another video (counterfactual): the last frame of the next video, whose rewards are
+    kept per video as ``reward_other_goal`` (and its name as ``other_goal``).
 
     :param ranker: the ranker
     :param trajectories: frame arrays, preprocessed as the ranker expects
@@ -35,10 +36,12 @@ def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Seq
     for i, (name, frames) in enumerate(zip(names, trajectories, strict=True)):
         inputs = with_goal(frames) if goal else frames
         log_p = reward_fn(inputs, what=f"frames of {name}").reward
+        counterfactual = None
         if goal and len(trajectories) > 1:
             other = trajectories[(i + 1) % len(trajectories)][-1]
+            counterfactual = reward_fn(with_goal(frames, other)).reward
             true_goal.append(log_p)
-            other_goal.append(reward_fn(with_goal(frames, other)).reward)
+            other_goal.append(counterfactual)
         p = np.exp(log_p)
         t = np.arange(len(frames)) / max(len(frames) - 1, 1)
         per_video.append({
@@ -48,6 +51,8 @@ def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Seq
             "pearson_t": pearson(p, t),
             "increasing": float(np.mean(np.diff(log_p) > 0)),
             "reward": log_p.tolist(),
+            **({} if counterfactual is None else {"reward_other_goal": counterfactual.tolist(),
+                                                  "other_goal": str(names[(i + 1) % len(names)])}),
         })
     summary: dict[str, Any] = {"n_videos": len(per_video)}
     for key in ("voc", "pearson_t", "increasing"):

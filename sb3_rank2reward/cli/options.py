@@ -28,8 +28,8 @@ _FIELD = re.compile(r"^:\w+(\s+\w+)?:(\s|$)")  # :return:, :raises X: (not roles
 _ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]+\.)?([\w]+)`")  # :class:`~a.b.C` -> C
 
 
-EVAL_FILES = ("summary.json", "curves.png")
-"""What ``eval-ranker`` writes into its folder (by default ``RANKER/eval``)."""
+EVAL_FILES = ("summary.json", "curves.png", "videos/")
+"""What ``eval-ranker`` writes into its folder (by default ``RANKER/eval``); ``videos/`` with ``--video``."""
 RANKER_DIR_FILES = ("metrics.json", RECORDING_FILE, "val_curves.png", ENCODER_FILE,
                     *(f"eval/{name}" for name in EVAL_FILES))
 """What ``fit-ranker`` and ``eval-ranker`` write into a ranker directory besides its weights: a refit replaces

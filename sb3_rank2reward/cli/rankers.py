@@ -5,16 +5,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 from functools import partial
 from pathlib import Path
 
 from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
+from sb3_rank2reward.analysis.reward_video import VIDEO_FPS, write_ranker_videos
 from sb3_rank2reward.cli.options import (
     EVAL_FILES,
     RANKER_DIR_FILES,
     add_preprocessing_options,
     check_fit_options,
+    check_option,
     encoder_from_args,
     preprocessing_from_args,
     read_videos,
@@ -132,7 +135,15 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
     check_eval = partial(check_replaceable, names=EVAL_FILES, what="ranker evaluation")
     check_eval(out)
     check_not_a_recording_root(path, "test")
-    if is_array_input(path):
+    arrays = is_array_input(path)
+    if args.video:
+        check_option("--video-fps", args.video_fps, math.isfinite(args.video_fps) and args.video_fps > 0,
+                     "a positive number of frames per second")
+        if arrays and not (ranker.spec.kind == "image" and ranker.input_encoder is None):
+            raise ValueError(f"--video draws the frames beside their rewards: {path} holds arrays of "
+                             f"{'features' if ranker.input_encoder is not None else 'states'}, not frames; pass the "
+                             "videos instead")
+    if arrays:
         trajectories, names = load_named_trajectory_arrays(path)
     else:
         preprocessing = ranker.preprocessing
@@ -140,17 +151,25 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
         trajectories, names = read_videos(path, preprocessing, args.skip_bad, ranker.input_encoder, args.cache,
                                           frame_shape=frame_shape, frame_shape_hint=hint)
     result = reward_curves(ranker, trajectories, names)
+    frames = trajectories
+    if args.video and ranker.input_encoder is not None:  # the ranker read features: the videos' frames are shown
+        frames, frame_names = read_videos(path, ranker.preprocessing, args.skip_bad)
+        if frame_names != names:
+            raise ValueError(f"{path}: the videos changed while they were read: read them again")
 
     def fill(folder: Path) -> None:
         (folder / EVAL_FILES[0]).write_text(json.dumps(result, indent=2))
         (folder / EVAL_FILES[1]).write_bytes(plot_reward_curves(result, title=path.name))
+        if args.video:
+            write_ranker_videos(folder / EVAL_FILES[2], result, frames, fps=args.video_fps)
 
     write_directory_atomically(out, fill, check=check_eval)
     summary = result["summary"]
     print(f"{summary['n_videos']} videos: VOC {summary['voc_mean']:.3f} ± {summary['voc_std']:.3f}, "
           f"Pearson(p_RF, t/T) {summary['pearson_t_mean']:.3f}, increasing steps {summary['increasing_mean']:.2f}"
           + (f", goal AUC {summary['goal_auc']:.3f}" if "goal_auc" in summary else ""))
-    print(f"wrote {out}/summary.json and {out}/curves.png")
+    videos = f", and {len(frames)} reward videos in {out}/{EVAL_FILES[2]}" if args.video else ""
+    print(f"wrote {out}/summary.json and {out}/curves.png{videos}")
     return 0
 
 
@@ -203,4 +222,9 @@ def add_eval_ranker_command(commands: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--out", help="output folder (default RANKER/eval)")
     evaluate.add_argument("--skip-bad", action="store_true")
     evaluate.add_argument("--cache", help="folder for cached encoder features (rankers with --encoder)")
+    evaluate.add_argument("--video", action="store_true",
+                          help="also write, per video, OUT/videos/NAME.mp4: each frame beside its reward curve, a "
+                          "cursor at the frame (goal-conditioned rankers: and the curve under another video's goal)")
+    evaluate.add_argument("--video-fps", type=float, default=VIDEO_FPS,
+                          help="frames per second of those videos (default: %(default)s)")
     evaluate.set_defaults(run=cmd_eval_ranker)

@@ -24,7 +24,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     print(f"{config.env} {config.method} seed {config.seed}, {int(final['timesteps'])} steps: success at the final "
           f"step {final['success_final']:.2f}, at any step {final['success_any']:.2f}, true return "
           f"{final['true_return']:.1f}, learned return {final['learned_return']:.1f}")
-    print(f"wrote {config.out}/eval.csv, learning_curve.png, tb/, checkpoint/, final/ and result.json")
+    videos = " videos/," if config.video_rate is not None else ""
+    print(f"wrote {config.out}/eval.csv, learning_curve.png, tb/,{videos} checkpoint/, final/ and result.json")
     return 0
 
 

@@ -10,7 +10,7 @@ from sb3_rank2reward.discriminator import check_grad_penalty, check_pu_prior
 from sb3_rank2reward.ranker import check_learning_rate
 from sb3_rank2reward.reward import METHODS, check_alpha, check_disc_logit_floor
 from sb3_rank2reward.training.learners import ALGOS, ON_POLICY_ALGOS
-from sb3_rank2reward.training.policy_eval import check_stop_success
+from sb3_rank2reward.training.policy_eval import DEFAULT_VIDEO_EVERY, check_stop_success, check_video_every
 from sb3_rank2reward.trunk import DISC_INPUTS
 
 VEC_ENVS = ("dummy", "subproc")
@@ -83,6 +83,11 @@ class TrainConfig:
         :class:`~sb3_rank2reward.termination.FixedHorizon`. Without it, a warning is given when episodes end early
         while every reward is negative
     :param vec_env: ``"dummy"`` runs the sub-environments in this process, ``"subproc"`` one process each
+    :param video: record the first episode of every 5th evaluation, and of the final one, as a reward video
+        (``RUN_DIR/videos/step_<steps>.mp4``, and TensorBoard's ``eval/video`` where moviepy is installed): the
+        frame the reward sees beside the learned reward, its terms and the true reward, success shaded
+    :param video_every: a reward video at every this many evaluations (and the final one); giving it turns
+        videos on (default with ``video``: 5)
     :param overlap: off-policy learners with ``vec_env="subproc"``: the learner's gradient steps run while the
         sub-environments step (render and reward included), so that one run keeps two cores busy; the policy
         that acts is one update behind (see :func:`~sb3_rank2reward.overlap.overlapped`)
@@ -127,6 +132,15 @@ class TrainConfig:
     fixed_horizon: bool = False
     vec_env: str = field(default="dummy", metadata={"choices": VEC_ENVS})
     overlap: bool = False
+    video: bool = field(default=False, metadata={"group": "reward videos"})
+    video_every: int | None = field(default=None, metadata={"group": "reward videos"})
+
+    @property
+    def video_rate(self) -> int | None:
+        """Evaluations between reward videos (``None``: no videos)."""
+        if self.video_every is not None:
+            return self.video_every
+        return DEFAULT_VIDEO_EVERY if self.video else None
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -145,6 +159,7 @@ class TrainConfig:
                 raise ValueError(f"{name} must be at least 0, not {getattr(self, name)}")
         check_learning_rate(self.learning_rate)
         check_stop_success(self.stop_success)
+        check_video_every(self.video_every)
         check_alpha(self.alpha)
         if any(width <= 0 for width in self.net_arch):
             raise ValueError(f"net_arch's layer widths must be positive, not {self.net_arch}")

@@ -3,28 +3,164 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import io
+import json
 import math
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_rank2reward.analysis.reward_video import (
+    HEIGHT,
+    VIDEO_FPS,
+    VIDEO_PRESET,
+    Curve,
+    CurvePlot,
+    as_rgb_frames,
+    frame_width,
+    reward_video_frames,
+)
 from sb3_rank2reward.reward import LearnedReward
+from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.serialization import write_file_atomically
-from sb3_rank2reward.wrappers import ENV_REWARD_KEY, RANKING_KEY, Rank2RewardWrapper
+from sb3_rank2reward.video.writer import write_video_stream
+from sb3_rank2reward.wrappers import DISC_KEY, ENV_REWARD_KEY, RANKING_KEY, Rank2RewardWrapper
 
 EVAL_COLUMNS = ("timesteps", "success_final", "success_any", "true_return", "true_return_std", "learned_return",
                 "ranking_return", "disc_acc_expert", "disc_acc_policy", "episodes", "wall_seconds")
+VIDEO_DIR = "videos"
+"""The folder of a run's reward videos: ``step_<timesteps>.mp4``, with the curves' values in ``.json`` beside it."""
+DEFAULT_VIDEO_EVERY = 5
+"""``train --video``: a reward video at every this many evaluations (the rate whose cost the benchmark measures)."""
+_DISC_LABELS = {"rank2reward": "a*logit D", "gail": "D", "airl": "logit D", "vice": "log D"}
+
+
+class EpisodeRecording:
+    """
+    What one evaluation episode shows in its reward video: per step, the frame the reward sees (the preprocessed
+    camera frame of a camera reward, else the environment's render) of the step's next state, the learned reward,
+    its terms, the environment's reward and ``info["success"]``.
+
+    :param env: the evaluation env (its reward's terms, its camera; it must render for rewards of states)
+    """
+
+    def __init__(self, env: Rank2RewardWrapper) -> None:
+        self.env = env
+        self.frames: list[np.ndarray] = []
+        self.reward: list[float] = []
+        self.ranking_term: list[float] = []
+        self.disc_term: list[float] = []
+        self.env_reward: list[float] = []
+        self.success: list[bool] = []
+        self.has_success = False
+
+    def frame(self) -> np.ndarray:
+        """The frame the reward sees now (the camera's last one, else a render)."""
+        camera = self.env.reward_input_fn
+        if isinstance(camera, CameraFrames) and camera.last_frame is not None:
+            return camera.last_frame
+        frame = self.env.render()
+        if not isinstance(frame, np.ndarray):
+            raise ValueError("a reward video of a reward of states needs an env that renders (render_mode="
+                             f"'rgb_array'); render() returned {type(frame).__name__}")
+        return frame
+
+    def add(self, reward: float, info: dict[str, Any]) -> None:
+        """
+        Record one step, after it was taken.
+
+        :param reward: the step's learned reward
+        :param info: the step's ``info`` (with the wrapper's terms)
+        """
+        frame = as_rgb_frames(self.frame()[None])[0]
+        if frame.shape[0] > HEIGHT:  # kept at the video's height: a large render (Pendulum's 500x500) is not held
+            frame = cv2.resize(frame, (frame_width(*frame.shape[:2]), HEIGHT), interpolation=cv2.INTER_AREA)
+        self.frames.append(frame)
+        self.reward.append(float(reward))
+        self.ranking_term.append(float(info.get(RANKING_KEY, 0.0)))
+        self.disc_term.append(float(info.get(DISC_KEY, 0.0)))
+        self.env_reward.append(float(info[ENV_REWARD_KEY]))
+        self.has_success = self.has_success or "success" in info
+        self.success.append(bool(info.get("success", False)))
+
+    def curves(self) -> list[Curve]:
+        """The curves of the video: the learned reward (and, for ``rank2reward``, its two terms), the true reward."""
+        reward_fn = self.env.reward_fn
+        method = reward_fn.method
+        curves = [Curve("learned reward", np.array(self.reward))]
+        if method == "rank2reward":
+            weight = reward_fn.alpha
+            curves += [Curve("log p_RF", np.array(self.ranking_term)),
+                       Curve(_DISC_LABELS[method].replace("a*", f"{weight:g}*"), weight * np.array(self.disc_term))]
+        return [*curves, Curve("true reward", np.array(self.env_reward), panel=1)]
+
+    def to_json(self, timesteps: int) -> dict[str, Any]:
+        """
+        The values the video draws, per step (``success`` is ``None`` where the env reports none).
+
+        :param timesteps: the run's environment steps at this evaluation
+        """
+        return {"timesteps": timesteps, "method": self.env.reward_fn.method, "fps": VIDEO_FPS,
+                "steps": len(self.reward), "reward": self.reward, "ranking_term": self.ranking_term,
+                "disc_term": self.disc_term, "env_reward": self.env_reward,
+                "success": self.success if self.has_success else None}
+
+    def write(self, path: Path, timesteps: int, keep_frames: bool = False) -> np.ndarray | None:
+        """
+        Write the reward video to ``path`` (mp4) and its values to ``path`` with ``.json``, each atomically.
+
+        :param path: the video file
+        :param timesteps: the run's environment steps at this evaluation (in the title)
+        :param keep_frames: also return the video's frames, ``(T, H, W, 3)`` (for TensorBoard)
+        :return: the frames with ``keep_frames``, else ``None``
+        """
+        if not self.frames:
+            raise ValueError("the episode recorded no step")
+        frames = np.stack(self.frames)
+        success = np.array(self.success) if self.has_success else None
+        plot = CurvePlot(self.curves(), len(frames), marked=success,
+                         title=f"step {timesteps}" + (", success shaded" if success is not None else ""))
+        kept: list[np.ndarray] = []
+
+        def frames_kept() -> Any:
+            for frame in reward_video_frames(frames, plot):
+                if keep_frames:
+                    kept.append(frame.copy())
+                yield frame
+
+        write_video_stream(path, frames_kept(), VIDEO_FPS, preset=VIDEO_PRESET)
+        write_file_atomically(path.with_suffix(".json"), json.dumps(self.to_json(timesteps)))
+        return np.stack(kept) if keep_frames else None
+
+
+def video_path(folder: Path, timesteps: int) -> Path:
+    """
+    The reward video of the evaluation at ``timesteps``.
+
+    :param folder: the run's :data:`VIDEO_DIR`
+    :param timesteps: the run's environment steps at the evaluation
+    """
+    return folder / f"step_{timesteps:09d}.mp4"
+
+
+def can_log_video() -> bool:
+    """Whether TensorBoard can take videos: torch's video summary needs ``moviepy.editor`` (moviepy before 2.0)."""
+    try:
+        return importlib.util.find_spec("moviepy.editor") is not None
+    except ImportError:  # no moviepy at all
+        return False
 
 
 def evaluate_policy_success(
     predict: Callable[..., Any], env: Rank2RewardWrapper, n_episodes: int = 10, seed: int = 10_000,
-    deterministic: bool = True,
+    deterministic: bool = True, recording: EpisodeRecording | None = None,
 ) -> dict[str, float]:
     """
     Run ``n_episodes`` episodes and measure them.
@@ -39,6 +175,8 @@ def evaluate_policy_success(
     :param n_episodes: how many episodes
     :param seed: episode ``i`` starts from ``reset(seed=seed + i)``
     :param deterministic: act deterministically
+    :param recording: where the first episode's frames and rewards are recorded, for a reward video (``None``:
+        none)
     """
     finals, anys, true_returns, learned_returns, ranking_returns = [], [], [], [], []
     discrete = isinstance(env.action_space, spaces.Discrete)
@@ -51,6 +189,8 @@ def evaluate_policy_success(
             if discrete:  # predict gives a 0-d array, which a Discrete env may not take as its action
                 action = int(action)
             obs, reward, terminated, truncated, info = env.step(action)
+            if recording is not None and i == 0:
+                recording.add(float(reward), info)
             true_return += info[ENV_REWARD_KEY]
             learned_return += float(reward)
             ranking_return += info.get(RANKING_KEY, 0.0)
@@ -160,6 +300,11 @@ class SuccessEvalCallback(BaseCallback):
         trajectories), printed beside the policy's; ``None`` for a reward without a ranking term
     :param stop_success: end training at the first evaluation whose success at any step reaches this (``None``:
         never); :attr:`stopped_at` is then that evaluation's step
+    :param video_every: record the first episode of every this many evaluations (counted over the run) and of
+        the final one as a reward video (:class:`EpisodeRecording`), into ``video_dir`` and, where moviepy is
+        installed, TensorBoard (``eval/video``); ``None``: no videos
+    :param video_dir: where the videos go (needed with ``video_every``; videos already there are kept, those of
+        dropped rows removed)
     """
 
     def __init__(
@@ -173,11 +318,19 @@ class SuccessEvalCallback(BaseCallback):
         verbose: int = 0,
         expert_ranking_return: float | None = None,
         stop_success: float | None = None,
+        video_every: int | None = None,
+        video_dir: str | Path | None = None,
     ) -> None:
         super().__init__(verbose)
         if eval_freq <= 0 or n_episodes <= 0:
             raise ValueError(f"eval_freq and n_episodes must be positive, not {eval_freq} and {n_episodes}")
         check_stop_success(stop_success)
+        check_video_every(video_every)
+        if video_every is not None and video_dir is None:
+            raise ValueError("video_every needs a video_dir to write the videos to")
+        self.video_every = video_every
+        self.video_dir = None if video_dir is None else Path(video_dir)
+        self._tensorboard_video: bool | None = None  # decided at the first video
         self.stop_success = stop_success
         self.stopped_at: int | None = None
         self.eval_env = eval_env
@@ -197,6 +350,11 @@ class SuccessEvalCallback(BaseCallback):
         self.last_eval = int(self.rows[-1]["timesteps"]) if self.rows else 0
         if self.csv_path is not None:
             write_eval_csv(self.csv_path, self.rows)
+        if self.video_dir is not None and self.video_dir.is_dir():  # the videos of the dropped rows go with them
+            for path in self.video_dir.glob("step_*.*"):
+                step = path.stem.removeprefix("step_")
+                if step.isdigit() and int(step) > timesteps and path.suffix in (".mp4", ".json"):
+                    path.unlink()
 
     def _on_step(self) -> bool:
         return self.stopped_at is None  # False ends learn() at this step
@@ -205,11 +363,27 @@ class SuccessEvalCallback(BaseCallback):
         # at a rollout's end, after the discriminator callback (placed first) has updated D: the learned return
         # is that of the reward the next gradient steps train on
         if self.num_timesteps - self.last_eval >= self.eval_freq:
-            self.evaluate()
+            self.evaluate(final=self.num_timesteps >= self.model._total_timesteps)
 
-    def evaluate(self) -> dict[str, Any]:
-        """Evaluate now and record the row."""
-        result = evaluate_policy_success(self.model.predict, self.eval_env, self.n_episodes, seed=self.seed)
+    def records_video(self, final: bool = False) -> bool:
+        """
+        Whether the next evaluation records a reward video: every ``video_every``-th of the run, and the final one.
+
+        :param final: the next evaluation is the run's last
+        """
+        return self.video_every is not None and (final or (len(self.rows) + 1) % self.video_every == 0)
+
+    def evaluate(self, final: bool = False) -> dict[str, Any]:
+        """
+        Evaluate now and record the row (and the reward video, when :meth:`records_video`).
+
+        :param final: this evaluation is the run's last (it records a video whenever videos are on)
+        """
+        recording = EpisodeRecording(self.eval_env) if self.records_video(final) else None
+        result = evaluate_policy_success(self.model.predict, self.eval_env, self.n_episodes, seed=self.seed,
+                                         recording=recording)
+        if recording is not None:
+            self._write_video(recording)
         previous = self.rows[-1]["wall_seconds"] if self.rows else 0.0
         stats = self.disc_stats() if self.disc_stats is not None else {}
         row = {"timesteps": float(self.num_timesteps), **result,
@@ -233,6 +407,31 @@ class SuccessEvalCallback(BaseCallback):
             if self.stopped_at is not None:
                 print(f"[eval] success at any step reached {self.stop_success}: training stops here", flush=True)
         return row
+
+    def _write_video(self, recording: EpisodeRecording) -> None:
+        assert self.video_dir is not None  # checked in __init__
+        if self._tensorboard_video is None:
+            self._tensorboard_video = can_log_video()
+            if not self._tensorboard_video and self.verbose:
+                print(f"note: TensorBoard gets no reward videos (its video summary needs moviepy.editor, of moviepy "
+                      f"before 2.0): they are written to {self.video_dir} only", flush=True)
+        path = video_path(self.video_dir, self.num_timesteps)
+        frames = recording.write(path, self.num_timesteps, keep_frames=self._tensorboard_video)
+        if frames is not None:
+            import torch
+            from stable_baselines3.common.logger import Video
+
+            # half size: TensorBoard's writer encodes it once more, as a GIF; (1, T, C, H, W), as add_video takes it
+            video = torch.from_numpy(np.ascontiguousarray(frames[:, ::2, ::2])).permute(0, 3, 1, 2)[None]
+            self.logger.record("eval/video", Video(video, VIDEO_FPS), exclude=("stdout", "log", "json", "csv"))
+        if self.verbose:
+            print(f"[eval] reward video of the first episode: {path}", flush=True)
+
+
+def check_video_every(value: int | None, name: str = "video_every") -> None:
+    """Refuse a number of evaluations between reward videos below 1 (``None``: no videos)."""
+    if value is not None and not (isinstance(value, int) and value >= 1):
+        raise ValueError(f"{name} must be at least 1 (a video at every this many evaluations), not {value!r}")
 
 
 def plot_learning_curve(rows: list[dict[str, float]], title: str = "",

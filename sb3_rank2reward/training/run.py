@@ -47,7 +47,12 @@ from sb3_rank2reward.training.checkpoint import (
 from sb3_rank2reward.training.config import TrainConfig
 from sb3_rank2reward.training.envs import expert_goal_images, make_task_env, rendered_frame_size, wrap_reward
 from sb3_rank2reward.training.learners import ON_POLICY_ALGOS, learner_class
-from sb3_rank2reward.training.policy_eval import SuccessEvalCallback, expert_ranking_returns, plot_learning_curve
+from sb3_rank2reward.training.policy_eval import (
+    VIDEO_DIR,
+    SuccessEvalCallback,
+    expert_ranking_returns,
+    plot_learning_curve,
+)
 from sb3_rank2reward.training.workers import CheckedSubprocVecEnv
 from sb3_rank2reward.trunk import can_split, split_ranker
 from sb3_rank2reward.video import Recording
@@ -62,9 +67,10 @@ FINAL_DIR = "final"
 EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never overlap with training ones
 # settings that may change between an interrupted run and its resumption
 # out: the folder may move; disc_input: a checkpoint's D of other inputs is refused on loading (_load_model)
-# disc_freshness: the same rewards either way; stop_success: when to stop, not what is learned
+# disc_freshness: the same rewards either way; stop_success: when to stop, not what is learned; video,
+# video_every: what is shown of the evaluations, not what is learned
 RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "disc_input", "disc_freshness",
-                     "stop_success"}
+                     "stop_success", "video", "video_every"}
 
 
 SHORT_EXPERT = 0.8  # warn when D's expert trajectories are shorter than this share of an episode
@@ -175,7 +181,9 @@ class TrainingRun:
         try:  # a run that fails to start closes what it opened and leaves its --out as it was
             self.env.seed(config.seed)
             # the evaluation env computes the same reward, with the same D: in this process, it is the one trained
-            self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=render,
+            # reward videos of a reward of states show the env's render: the evaluation env renders then
+            eval_render = render or config.video_rate is not None
+            self.eval_env = wrap_reward(make_task_env(config.env, seed=EVAL_SEED + config.seed, render=eval_render,
                                                       recording=self.recording, max_episode_steps=steps),
                                         self.reward, config.fixed_horizon, steps, goal_fn=eval_goals)
             if render:
@@ -438,7 +446,8 @@ class TrainingRun:
         evaluation = SuccessEvalCallback(self.eval_env, eval_freq=config.eval_freq, n_episodes=config.eval_episodes,
                                          csv_path=self.out / EVAL_FILE, disc_stats=stats,
                                          seed=EVAL_SEED, expert_ranking_return=self._expert_ranking_mean(),
-                                         stop_success=config.stop_success, verbose=config.verbose)
+                                         stop_success=config.stop_success, verbose=config.verbose,
+                                         video_every=config.video_rate, video_dir=self.out / VIDEO_DIR)
         evaluation.keep_rows_until(self.model.num_timesteps)
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
                                      after_save=lambda _: self._write_progress(evaluation.rows),
@@ -456,7 +465,7 @@ class TrainingRun:
                 callback.on_training_start({}, {})
         stopped = evaluation.stopped_at is not None  # stopped by stop_success: that evaluation is the final one
         if not stopped and (not evaluation.rows or evaluation.rows[-1]["timesteps"] < self.model.num_timesteps):
-            evaluation.evaluate()  # the final policy is always evaluated
+            evaluation.evaluate(final=True)  # the final policy is always evaluated
         if remaining > 0:  # else the checkpoint it resumed from is the model as it is
             checkpoint.save()
         self._write_progress(evaluation.rows)
@@ -494,7 +503,7 @@ def train(config: TrainConfig, resume: bool = False) -> dict[str, Any]:
 
     Writes into ``config.out``: ``config.json``, ``eval.csv`` (one row per evaluation), ``learning_curve.png``,
     TensorBoard logs (``tb/``), ``checkpoint/`` (replaced every ``checkpoint_freq`` steps), ``final/`` (model zip
-    and discriminator) and ``result.json``.
+    and discriminator) and ``result.json``; with ``video`` or ``video_every``, reward videos in ``videos/``.
 
     Example:
         >>> train(TrainConfig(env="reach-v3", ranker="runs/ranker", out="runs/reach-r2r", steps=20_000))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from fractions import Fraction
 from pathlib import Path
 
@@ -59,3 +60,45 @@ def _write_rotated(path: Path, frames: np.ndarray, fps: float, rotation: int) ->
                 container.mux(packet)
         for packet in stream.encode():
             container.mux(packet)
+
+
+def write_video_stream(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float = 20.0,
+                       preset: str = "veryfast") -> Path:
+    """
+    Write ``(H, W, 3)`` uint8 frames, given one at a time, as an H.264 mp4 (or mkv/mov), encoding each as it
+    comes, so that a long video is never held in memory; to a temporary name first, as :func:`write_video`.
+
+    :param path: the video file (.mp4, .mkv or .mov)
+    :param frames: the frames, all of one even width and height
+    :param fps: frames per second
+    :param preset: x264's speed preset (``"ultrafast"`` ... ``"veryslow"``)
+    :return: ``path``
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".mp4", ".mkv", ".mov"):
+        raise ValueError(f"{path}: write_video_stream writes .mp4, .mkv or .mov files")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        n = 0
+        with av.open(str(tmp), "w", format="matroska" if suffix == ".mkv" else suffix.lstrip(".")) as container:
+            stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001),
+                                          options={"preset": preset})
+            for frame in frames:
+                if not (frame.ndim == 3 and frame.shape[-1] == 3 and frame.dtype == np.uint8):
+                    raise ValueError(f"{path}: frames must be (H, W, 3) uint8, got {frame.shape} {frame.dtype}")
+                if n == 0:
+                    stream.width, stream.height, stream.pix_fmt = frame.shape[1], frame.shape[0], "yuv420p"
+                for packet in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")):
+                    container.mux(packet)
+                n += 1
+            if n == 0:
+                raise ValueError(f"{path}: no frames to write")
+            for packet in stream.encode():
+                container.mux(packet)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
