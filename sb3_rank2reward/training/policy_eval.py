@@ -363,23 +363,19 @@ class SuccessEvalCallback(BaseCallback):
         # at a rollout's end, after the discriminator callback (placed first) has updated D: the learned return
         # is that of the reward the next gradient steps train on
         if self.num_timesteps - self.last_eval >= self.eval_freq:
-            self.evaluate(final=self.num_timesteps >= self.model._total_timesteps)
+            self.evaluate()
 
-    def records_video(self, final: bool = False) -> bool:
+    def records_video(self) -> bool:
         """
-        Whether the next evaluation records a reward video: every ``video_every``-th of the run, and the final one.
-
-        :param final: the next evaluation is the run's last
+        Whether an evaluation now records a reward video: every ``video_every``-th of the run, and the final one
+        (at or past the steps ``learn`` was asked for).
         """
+        final = self.num_timesteps >= getattr(self.model, "_total_timesteps", 0)
         return self.video_every is not None and (final or (len(self.rows) + 1) % self.video_every == 0)
 
-    def evaluate(self, final: bool = False) -> dict[str, Any]:
-        """
-        Evaluate now and record the row (and the reward video, when :meth:`records_video`).
-
-        :param final: this evaluation is the run's last (it records a video whenever videos are on)
-        """
-        recording = EpisodeRecording(self.eval_env) if self.records_video(final) else None
+    def evaluate(self) -> dict[str, Any]:
+        """Evaluate now and record the row (and the reward video, when :meth:`records_video`)."""
+        recording = EpisodeRecording(self.eval_env) if self.records_video() else None
         result = evaluate_policy_success(self.model.predict, self.eval_env, self.n_episodes, seed=self.seed,
                                          recording=recording)
         if recording is not None:

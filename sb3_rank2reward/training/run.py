@@ -465,7 +465,7 @@ class TrainingRun:
                 callback.on_training_start({}, {})
         stopped = evaluation.stopped_at is not None  # stopped by stop_success: that evaluation is the final one
         if not stopped and (not evaluation.rows or evaluation.rows[-1]["timesteps"] < self.model.num_timesteps):
-            evaluation.evaluate(final=True)  # the final policy is always evaluated
+            evaluation.evaluate()  # the final policy is always evaluated
         if remaining > 0:  # else the checkpoint it resumed from is the model as it is
             checkpoint.save()
         self._write_progress(evaluation.rows)
