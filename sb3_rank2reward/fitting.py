@@ -28,8 +28,8 @@ from sb3_rank2reward.video.memory import with_default_size
 from sb3_rank2reward.video.recording import HORIZON_FOLDER, RECORDING_FILE, Recording
 from sb3_rank2reward.video.sources import VIDEO_SUFFIXES
 
-EVAL_FILES = ("summary.json", "curves.png")
-"""What ``eval-ranker`` writes into its folder (by default ``RANKER/eval``)."""
+EVAL_FILES = ("summary.json", "curves.png", "videos/")
+"""What ``eval-ranker`` writes into its folder (by default ``RANKER/eval``); ``videos/`` with ``--video``."""
 RANKER_DIR_FILES = ("metrics.json", RECORDING_FILE, "val_curves.png", ENCODER_FILE,
                     *(f"eval/{name}" for name in EVAL_FILES))
 """What ``fit-ranker`` and ``eval-ranker`` write into a ranker directory besides its weights: a refit replaces
