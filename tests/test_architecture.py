@@ -101,3 +101,13 @@ def test_no_module_of_the_package_imports_the_cli():
 def test_a_cycle_is_found_when_there_is_one():
     assert find_cycle({"a": {"b": []}, "b": {"c": []}, "c": {"a": []}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b": []}, "b": {}}) is None
+
+
+def test_every_folder_of_the_package_says_what_lives_there_and_what_may_import_it():
+    for init in sorted(PACKAGE.glob("*/__init__.py")):
+        doc = ast.get_docstring(ast.parse(init.read_text())) or ""
+        assert doc, f"{init}: no docstring saying what lives there"
+        says_importers = "imported by" in doc.lower() or "nothing in the package imports" in doc.lower()
+        assert says_importers, f"{init.parent.name}/: its docstring does not say what may import it"
+    folders = {p.parent.name for p in PACKAGE.glob("*/*.py")} - {"__pycache__"}
+    assert folders == {p.parent.name for p in PACKAGE.glob("*/__init__.py")}, "a folder without __init__.py"

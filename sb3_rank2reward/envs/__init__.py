@@ -3,6 +3,8 @@ Small environments for examples and benchmarks, registered with gymnasium on imp
 
 ``gym.make("sb3_rank2reward.envs:sb3_rank2reward/TwoWallMaze-v0")`` works without importing this package first:
 gymnasium 1.x imports the module named before the colon, then looks the id after it up in its registry.
+
+Layer: environments. Imports nothing of the package; imported by the experts, analysis, training and the CLI.
 """
 
 import gymnasium as gym

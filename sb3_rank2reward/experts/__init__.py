@@ -1,4 +1,8 @@
-"""Scripted experts that make demonstration trajectories for tests, examples and the demo."""
+"""
+Scripted experts that make demonstration trajectories for tests, examples and the demo.
+
+Layer: environments and experts. Imports only ``envs``; imported by ``demo``, training and the CLI.
+"""
 
 from sb3_rank2reward.experts.maze import MazeExpert, collect_maze_demos
 from sb3_rank2reward.experts.pendulum import PendulumExpert, collect_pendulum_demos

@@ -1,4 +1,10 @@
-"""``sb3-r2r train``: environments with the learned reward, evaluation with success rates, checkpoints."""
+"""
+``sb3-r2r train``: its settings (``TrainConfig``), the learners, environments with the learned reward,
+evaluation with success rates, reward videos of evaluation episodes, checkpoints.
+
+Layer: applications. Imports every layer below (the reward, the SB3 glue, environments, experts, analysis);
+imported by the CLI only.
+"""
 
 from sb3_rank2reward.training.config import TrainConfig
 from sb3_rank2reward.training.learners import ALGOS

@@ -1,4 +1,10 @@
-"""Video input: finding, sizing up and decoding trajectories, preprocessing frames, recording and writing videos."""
+"""
+Video input: finding, sizing up and decoding trajectories (loose files, frame folders, LeRobot datasets),
+preprocessing frames, frozen encoders, recording and writing videos.
+
+Layer: video I/O. Imports only the primitives (``spaces``, ``networks``, ``serialization``) and knows nothing
+of rewards; imported by the reward models and every layer above them.
+"""
 
 from sb3_rank2reward.video.encoders import EncoderConfig, FeatureCache, FrozenEncoder
 from sb3_rank2reward.video.lerobot import DatasetSelection
