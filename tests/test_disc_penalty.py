@@ -73,7 +73,7 @@ def test_a_penalty_is_refused_for_a_discriminator_with_a_cnn_of_its_own():
 def test_a_bad_penalty_weight_is_one_error_line(tmp_path, capsys):
     err = one_error(capsys, ["train", "--env", "Pendulum-v1", "--out", str(tmp_path / "run"), "--ranker", str(tmp_path),
                              "--disc-grad-penalty", "-1"])
-    assert "disc_grad_penalty must be a finite number of at least 0, not -1.0" in err
+    assert "--disc-grad-penalty must be a finite number of at least 0, not -1.0" in err
     assert not (tmp_path / "run").exists()
 
 

@@ -98,5 +98,5 @@ def test_pu_is_refused_with_mixup_and_for_a_goal_conditioned_d():
 def test_a_bad_prior_is_one_error_line(tmp_path, capsys):
     err = one_error(capsys, ["train", "--env", "Pendulum-v1", "--out", str(tmp_path / "run"), "--ranker", str(tmp_path),
                              "--disc-pu-prior", "1.5"])
-    assert "disc_pu_prior must be a number in [0, 1), not 1.5" in err
+    assert "--disc-pu-prior must be a number in [0, 1), not 1.5" in err
     assert not (tmp_path / "run").exists()

@@ -610,4 +610,4 @@ def test_disc_hidden_sizes_shape_the_discriminator_trained_and_saved(state_ranke
     assert Discriminator.load(out / "final" / "disc").config.hidden_sizes == (16, 8)
     assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(tmp_path / "bad"),
                  "--disc-hidden-sizes", "0"]) == 2
-    assert "disc_hidden_sizes must list positive layer widths" in capsys.readouterr().err
+    assert "--disc-hidden-sizes must list positive layer widths" in capsys.readouterr().err
