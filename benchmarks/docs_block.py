@@ -7,9 +7,10 @@ from pathlib import Path
 from typing import Any
 
 BENCHMARKS_PAGE = Path("docs/benchmarks.md")
+FINDINGS_PAGE = Path("docs/findings.md")  # the grid's findings: blocks moved off the benchmarks page are kept there
 
 
-def write_docs_block(start: str, end: str, block: str, heading: str, page: Path = BENCHMARKS_PAGE) -> None:
+def write_docs_block(start: str, end: str, block: str, heading: str, page: Path | None = None) -> None:
     """
     Replace what lies between the markers ``start`` and ``end`` of ``page`` with ``block``; where the markers are
     not there yet, append a section titled ``heading`` holding them.
@@ -18,8 +19,12 @@ def write_docs_block(start: str, end: str, block: str, heading: str, page: Path 
     :param end: the closing marker
     :param block: the new text between them
     :param heading: a Markdown heading line for a new section
-    :param page: the docs page (relative to the repository root, where the scripts are run from)
+    :param page: the docs page (relative to the repository root, where the scripts are run from); by default the
+        benchmarks page, or the findings page where the block lies there
     """
+    if page is None:
+        page = next((p for p in (BENCHMARKS_PAGE, FINDINGS_PAGE) if p.is_file() and start in p.read_text()),
+                    BENCHMARKS_PAGE)
     text = page.read_text()
     marked = f"{start}\n{block}\n{end}"
     if start in text:

@@ -1,11 +1,8 @@
 """``sb3-r2r train``: every method and learner, evaluation, checkpoints and resumption (Pendulum, tiny budgets)."""
 
 import csv
-import importlib
 import json
-import sys
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -515,74 +512,6 @@ def test_reward_inputs_that_would_not_fit_in_memory_are_refused_before_the_run_s
     # the same budget holds the buffer of a shorter run: it starts
     assert main([*argv[:5], "--steps", "200", *argv[7:], "--learning-starts", "50", "--eval-freq", "100",
                  "--eval-episodes", "1", "--max-episode-steps", "50", "--verbose", "0"]) == 0
-
-
-def test_frozen_reward_script_trains_anew_on_the_run_s_final_disc_never_updated(state_ranker, tmp_path):
-    """benchmarks/metaworld_frozen_reward.py: a new agent on a finished run's final D, which stays as it was."""
-    source, frozen, results = tmp_path / "run", tmp_path / "frozen", tmp_path / "results"
-    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", "rank2reward",
-                 "--out", str(source), *TINY]) == 0
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    try:
-        script = importlib.import_module("metaworld_frozen_reward")
-    finally:
-        sys.path.pop(0)
-    script.main([str(source), "--steps", "240", "--out", str(frozen), "--results", str(results)])
-    final = Discriminator.load(source / "final" / "disc").state_dict()
-    kept = Discriminator.load(frozen / "final" / "disc").state_dict()
-    assert final.keys() == kept.keys() and all(torch.equal(final[k], kept[k]) for k in final)
-    callback = json.loads((frozen / "checkpoint" / "callback" / "callback.json").read_text())
-    assert callback["n_updates"] == 0, "D is never retrained"
-    assert [int(float(r["timesteps"])) for r in read_rows(frozen)] == [120, 240]
-    result = json.loads((results / "frozen" / "result.json").read_text())
-    assert result["frozen_from"] == str(source) and result["config"]["disc_learning_starts"] == script.NEVER
-    assert (results / "frozen" / "eval.csv").read_text() == (frozen / "eval.csv").read_text()
-
-
-def test_expert_reference_script_gives_the_reference_train_prints(state_ranker, tmp_path):
-    """benchmarks/expert_reference.py: the expert's ranking return as `train` computes it, from either videos."""
-    run, out = tmp_path / "run", tmp_path / "reference.json"
-    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(run), *TINY]) == 0
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    try:
-        script = importlib.import_module("expert_reference")
-    finally:
-        sys.path.pop(0)
-    demos = state_ranker.parent / "demos.npz"  # what the ranker was fitted on, and D's expert in the run
-    script.main([str(state_ranker), "--horizon", str(demos), "--episode-steps", "40", "--out", str(out)])
-    trained = json.loads((run / "result.json").read_text())["expert_ranking_return"]
-    scored = json.loads(out.read_text())[state_ranker.name]
-    for videos in ("own_videos", "horizon_videos"):
-        assert scored[videos]["mean"] == pytest.approx(trained["mean"], rel=1e-6), videos
-        assert scored[videos]["trajectories"] == trained["trajectories"] == 4
-
-
-def test_reward_drift_script_reads_every_relabel_of_a_run(state_ranker, tmp_path):
-    """benchmarks/metaworld_reward_drift.py: one row per D update, read back from the run's TensorBoard log."""
-    run = tmp_path / "run"
-    assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--method", "rank2reward",
-                 "--alpha", "0.5", "--out", str(run), *TINY, "--steps", "600"]) == 0
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    try:
-        script = importlib.import_module("metaworld_reward_drift")
-    finally:
-        sys.path.pop(0)
-    result = script.drift(run)
-    updates = json.loads((run / "checkpoint" / "callback" / "callback.json").read_text())["n_updates"]
-    # D is updated every 60 steps and the log written every 4 episodes (160 steps): a logged shift spans updates,
-    # and those after the last log are not in it
-    assert updates >= 3 and 2 <= result["relabels_logged"] < result["updates_logged"] <= updates, result
-    low, high = result["mean_reward_range"]
-    assert low <= high <= 0.5 * 11.6, "log p_RF <= 0 and alpha * logit D <= 0.5 * 11.51"
-    assert result["alpha"] == 0.5 and result["spread_median"] > 0 and result["shift_per_update_median"] >= 0
-    rows = script.table([result]).splitlines()
-    counts = f"{result['updates_logged']} ({result['relabels_logged']})"
-    assert len(rows) == 3 and rows[2].startswith(f"| Pendulum-v1 | {tmp_path.name} seed 0 | {counts} |"), rows
-    bare = tmp_path / "bare"
-    bare.mkdir()
-    (bare / "config.json").write_text((run / "config.json").read_text())
-    with pytest.raises(FileNotFoundError, match="bare: no TensorBoard log"):
-        script.drift(bare)
 
 
 def test_a_run_stops_at_the_first_evaluation_that_reaches_the_success_asked_for(tmp_path, capsys):

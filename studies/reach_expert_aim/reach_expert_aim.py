@@ -7,24 +7,30 @@ For each task, aim and action noise (0, and the grid's `+noise` std 0.5), 10 epi
 task variations: the closest and the final distance, and the share of steps after step 75 (where the expert has
 arrived) within 5 cm, which is what D's expert videos to the horizon show as expert states.
 
-    python benchmarks/reach_expert_aim.py   # about a minute; writes results/reach_expert_aim.json and the docs table
+    python studies/reach_expert_aim/reach_expert_aim.py   # about a minute; writes reach_expert_aim.json
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import warnings
 from pathlib import Path
 
 import numpy as np
-from docs_block import write_result
 
 from sb3_rank2reward.envs.metaworld import make_metaworld_env
 from sb3_rank2reward.experts.metaworld import EXPERT_AIMS, FINGERTIP_TASKS, aimed_expert
 
 SUCCESS_RADIUS = 0.05  # m, Meta-World's reach success
 ARRIVED = 75  # steps: the expert arrives in 30-90 (first success at 31-86 steps)
-START, END = "<!-- reach-expert-aim:start -->", "<!-- reach-expert-aim:end -->"
+
+
+def write_result(out: Path, result: dict, table: str) -> None:
+    """Write the result file and print its table (a study writes no docs page)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(table)
 
 
 def measure(task: str, aim: str, noise: float, episodes: int, steps: int, seed: int) -> dict:
@@ -67,13 +73,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--steps", type=int, default=150, help="the grid's RL episode length")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/reach_expert_aim.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/reach_expert_aim/reach_expert_aim.json"))
     args = parser.parse_args()
     warnings.filterwarnings("ignore", module="gymnasium")  # Meta-World's observation-space warnings
     rows = [measure(task, aim, noise, args.episodes, args.steps, args.seed)
             for task in FINGERTIP_TASKS for aim in EXPERT_AIMS for noise in (0.0, 0.5)]
-    write_result(args.out, {"success_radius_m": SUCCESS_RADIUS, "arrived_step": ARRIVED, "rows": rows}, table(rows),
-                 START, END, "### Where reach's scripted expert puts its fingertips")
+    write_result(args.out, {"success_radius_m": SUCCESS_RADIUS, "arrived_step": ARRIVED, "rows": rows},
+                 table(rows))
 
 
 if __name__ == "__main__":

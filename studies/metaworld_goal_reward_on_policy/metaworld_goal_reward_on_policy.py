@@ -14,7 +14,8 @@ are compared: if they are higher where the expert ends (at the goal) than where 
 points at the goal and the policy has not found it; if not, the reward itself does not ask for the last
 centimetres.
 
-    python benchmarks/metaworld_goal_reward_on_policy.py RUN [RUN ...]   # writes benchmarks/results/...json
+    python studies/metaworld_goal_reward_on_policy/metaworld_goal_reward_on_policy.py RUN [RUN ...]
+        # writes its json beside it
 """
 
 from __future__ import annotations
@@ -151,12 +152,13 @@ if __name__ == "__main__":
     parser.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.5], help="action noise std per pass")
     parser.add_argument("--expert-after", type=int, metavar="STEP",
                         help="instead: the policy acts to STEP, then the scripted expert (see above)")
-    parser.add_argument("--out", type=Path, help="default: benchmarks/results/metaworld_goal_reward_on_policy.json, "
+    parser.add_argument("--out", type=Path, help="default: studies/metaworld_goal_reward_on_policy/"
+                        "metaworld_goal_reward_on_policy.json, "
                         "or ..._expert_after.json with --expert-after")
     args = parser.parse_args()
     torch.set_num_threads(1)
     name = "metaworld_goal_reward_on_policy" + ("_expert_after" if args.expert_after is not None else "")
-    args.out = args.out or Path(f"benchmarks/results/{name}.json")
+    args.out = args.out or Path(f"studies/metaworld_goal_reward_on_policy/{name}.json")
     results = ([expert_takes_over(run, args.episodes, args.expert_after) for run in args.runs]
                if args.expert_after is not None else
                [reward_on_policy(run, args.episodes, noise) for run in args.runs for noise in args.noise])

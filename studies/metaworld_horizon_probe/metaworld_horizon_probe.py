@@ -8,7 +8,7 @@ run's expert videos and once with videos recorded to the RL horizon, and compare
 states where the button is pressed (Meta-World's success test: button to goal within 0.02 along y) with its
 logit on the rest.
 
-    python benchmarks/metaworld_horizon_probe.py RUN [RUN ...] --horizon-expert VIDEOS/train
+    python studies/metaworld_horizon_probe/metaworld_horizon_probe.py RUN [RUN ...] --horizon-expert VIDEOS/train
 """
 
 from __future__ import annotations
@@ -16,11 +16,15 @@ from __future__ import annotations
 import argparse
 import json
 import pickle
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
-from metaworld_disc_probe import train_fresh
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "metaworld_disc_probe"))  # the study it builds on
+
+from metaworld_disc_probe import train_fresh  # type: ignore[import-not-found, unused-ignore]
 
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.buffers import n_stored
@@ -80,11 +84,11 @@ if __name__ == "__main__":
     parser.add_argument("--horizon-expert", type=Path, required=True,
                         help="expert videos recorded to the RL horizon (record-demos --steps-after-success 150)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the fresh discriminators")
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_horizon_probe.json"))
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "metaworld_horizon_probe.json")
     args = parser.parse_args()
     torch.set_num_threads(1)
     results = [probe(run, args.horizon_expert, args.seed) for run in args.runs]
-    command = "python benchmarks/metaworld_horizon_probe.py " + " ".join(str(r) for r in args.runs) + \
+    command = "python studies/metaworld_horizon_probe/metaworld_horizon_probe.py " + " ".join(map(str, args.runs)) + \
         f" --horizon-expert {args.horizon_expert}"
     tmp = args.out.with_suffix(".tmp")
     tmp.write_text(json.dumps({"command": command, "results": results}, indent=1))

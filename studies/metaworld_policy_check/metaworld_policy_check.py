@@ -8,7 +8,7 @@ fingertips to goal on reach, button or handle to its goal), at the end and at it
 ranking return is above the expert's while it fails the task has found states the ranker scores higher than the
 demonstrations' own: the spurious optimum that `D` is there to remove.
 
-    python benchmarks/metaworld_policy_check.py RUN [RUN ...]   # writes benchmarks/results/metaworld_policy_check.json
+    python studies/metaworld_policy_check/metaworld_policy_check.py RUN [RUN ...]   # writes metaworld_policy_check.json
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("runs", nargs="+", type=Path, help="run directories of `sb3-r2r train` (with final/)")
     parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_policy_check.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/metaworld_policy_check/metaworld_policy_check.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     results = [episodes(run, args.episodes) for run in args.runs]

@@ -4,7 +4,7 @@ parameters on the CPU), ``foreach`` and ``fused``. SAC as `train` builds it for 
 action, 256x256 networks, batch 256), one torch thread, on a buffer of random transitions; the variants run
 in turn, twice each, so that a change in the machine's load shows as a spread.
 
-    python benchmarks/sac_optimizer.py --out benchmarks/results/sac_optimizer.json
+    python studies/sac_optimizer/sac_optimizer.py --out studies/sac_optimizer/sac_optimizer.json
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--steps", type=int, default=500, help="gradient steps per measurement")
     parser.add_argument("--rounds", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/sac_optimizer.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/sac_optimizer/sac_optimizer.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     times: dict[str, list[float]] = {name: [] for name in VARIANTS}

@@ -5,7 +5,8 @@ in the environment `sb3-r2r train` builds (live camera frames through the ranker
 object positions drawn at each reset). No RL: it separates "the reward is wrong" from "RL needs more steps".
 The results file keeps the rows of tasks not run in this call, so tasks can be checked one call at a time.
 
-    python benchmarks/metaworld_reward_check.py --tasks reach-v3 drawer-open-v3 push-v3 button-press-v3
+    python studies/metaworld_reward_check/metaworld_reward_check.py \
+        --tasks reach-v3 drawer-open-v3 push-v3 button-press-v3
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ if __name__ == "__main__":
         env.close()
         del env
         gc.collect()  # an old rendering context collected later would blank the next env's frames
-    out = Path("benchmarks/results/metaworld_reward_check.json")
+    out = Path("studies/metaworld_reward_check/metaworld_reward_check.json")
     kept = [r for r in json.loads(out.read_text()) if r["task"] not in args.tasks] if out.exists() else []
     tmp = out.with_name(f".{out.name}.tmp")
     tmp.write_text(json.dumps(kept + rows, indent=2))

@@ -18,7 +18,8 @@ goal-conditioned D here, with no RL: expert frames with their own video's goal a
 another video's goal (the counterfactual negatives a run's D also gets), and probes it; ``--disc-input trunk``
 makes that D an MLP on the ranker's trunk features of frame and goal, as ``train`` does by default.
 
-    python benchmarks/metaworld_goal_probe.py --task reach-v3 --ranker RANKER --disc RUN/final/disc --episodes 12
+    python studies/metaworld_goal_probe/metaworld_goal_probe.py --task reach-v3 --ranker RANKER \
+        --disc RUN/final/disc --episodes 12
 """
 
 from __future__ import annotations
@@ -87,7 +88,7 @@ if __name__ == "__main__":
     parser.add_argument("--ranker", type=Path, required=True)
     parser.add_argument("--disc", type=Path, help="a trained D (a run's final/disc); without it, the ranking term only")
     parser.add_argument("--episodes", type=int, default=12)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_goal_probe.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/metaworld_goal_probe/metaworld_goal_probe.json"))
     parser.add_argument("--save-frames", type=Path, help="write the first pair's frames here (.npz)")
     parser.add_argument("--fit-disc", type=Path, metavar="VIDEOS",
                         help="goal-conditioned rankers: train D on these expert videos' counterfactual goals")

@@ -7,7 +7,7 @@ after its first success (the ranker's videos), or to the 150-step horizon (D's v
 --horizon`). The check: the shadow starts where the task env starts, and its goal image equals the frame of the
 task env driven by the expert the same number of steps; and the milliseconds per episode.
 
-    python benchmarks/metaworld_goal_frames.py --task reach-v3 --episodes 10
+    python studies/metaworld_goal_frames/metaworld_goal_frames.py --task reach-v3 --episodes 10
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--task", default="reach-v3")
     parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_goal_frames.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/metaworld_goal_frames/metaworld_goal_frames.json"))
     args = parser.parse_args()
     env = make_task_env(args.task, seed=5, render=True, max_episode_steps=300)
     expert = expert_policy(args.task)

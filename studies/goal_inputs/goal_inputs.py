@@ -14,32 +14,41 @@ one process with one torch thread:
 
 Each relabel is timed `--repeats` times, the two ways in turn; the rewards of the two must be equal.
 
-    python benchmarks/goal_inputs.py --ranker ~/sb3-r2r-runs/rankers/reach-v3-goal-bce \
+    python studies/goal_inputs/goal_inputs.py --ranker ~/sb3-r2r-runs/rankers/reach-v3-goal-bce \
         --expert ~/sb3-r2r-runs/videos/reach-v3-horizon/train
 
-Writes benchmarks/results/goal_inputs.json and its table into docs/benchmarks.md.
+Writes studies/goal_inputs/goal_inputs.json and prints its table.
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-from docs_block import write_result
 from stable_baselines3.common.buffers import ReplayBuffer
-from step_cost import add_run_options, config, synthetic_inputs
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))  # step_cost, a suite script
+
+from step_cost import add_run_options, config, synthetic_inputs  # type: ignore[import-not-found, unused-ignore]
 
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.buffers import RankingCache, relabel
 from sb3_rank2reward.training.run import TrainingRun
 
-MARK_START, MARK_END = "<!-- goal-inputs:start -->", "<!-- goal-inputs:end -->"
+
+def write_result(out: Path, result: dict, table: str) -> None:
+    """Write the result file and print its table (a study writes no docs page)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(table)
 
 
 def measure(args: argparse.Namespace, disc_input: str, sizes: list[int]) -> dict:
@@ -109,7 +118,7 @@ def main() -> None:
     parser.add_argument("--frames-sizes", type=int, nargs="*", default=[65_000],
                         help="for D with its own CNN (--disc-input frames); none to skip")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/goal_inputs.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/goal_inputs/goal_inputs.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     if not Ranker.load(args.ranker).spec.goal:
@@ -119,7 +128,7 @@ def main() -> None:
     if args.frames_sizes:
         result["disc_input"]["frames"] = measure(args, "frames", args.frames_sizes)
     result.update(load_average_before=before, load_average_after=os.getloadavg(), torch_threads=1)
-    write_result(args.out, result, markdown(result), MARK_START, MARK_END, "### The cost of a goal-conditioned step")
+    write_result(args.out, result, markdown(result))
 
 
 if __name__ == "__main__":

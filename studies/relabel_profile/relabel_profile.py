@@ -4,7 +4,7 @@ thread, split into the float16 -> float32 conversion, the first layer (3136 x 25
 rest, in seconds per 1M states; and the GFLOPS torch reaches on the first layer. Random weights and features:
 the cost is that of the shapes. Says whether a relabel is bound by compute (the first layer) or by memory.
 
-    python benchmarks/relabel_profile.py   # writes benchmarks/results/relabel_profile.json
+    python studies/relabel_profile/relabel_profile.py   # writes studies/relabel_profile/relabel_profile.json
 """
 
 from __future__ import annotations
@@ -12,14 +12,23 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
-from step_cost import timed
 
 FEATURES, HIDDEN = 3136, 256  # the ranker trunk's conv map at 84x84 (64 x 7 x 7); D's hidden layers
 
+
+def timed(fn: Callable[[], object], repeats: int) -> float:
+    """Mean seconds of one call (as benchmarks/step_cost.py times)."""
+    fn()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - start) / repeats
 
 def cpu_name() -> str:
     for line in Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else []:
@@ -32,7 +41,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--states", type=int, default=65_536, help="states per timed batch")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/relabel_profile.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/relabel_profile/relabel_profile.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)

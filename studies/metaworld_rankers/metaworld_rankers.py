@@ -3,7 +3,7 @@ The grid's rankers at a glance: for each ranker under ROOT/rankers, how it was r
 what fit-ranker measured (metrics.json: VOC on training and held-out videos, progress of the first and last
 frames), with the lengths of its training videos.
 
-    python benchmarks/metaworld_rankers.py --root ~/sb3-r2r-runs   # writes benchmarks/results/metaworld_rankers.json
+    python studies/metaworld_rankers/metaworld_rankers.py --root ~/sb3-r2r-runs   # writes metaworld_rankers.json
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ KEPT = ("n_trajectories", "n_frames", "n_steps", "train_voc_mean", "val_voc_mean
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--root", type=Path, default=Path.home() / "sb3-r2r-runs")
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_rankers.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/metaworld_rankers/metaworld_rankers.json"))
     args = parser.parse_args()
     rows = {}
     for metrics_file in sorted((args.root / "rankers").glob("*/metrics.json")):

@@ -6,7 +6,7 @@ mean jumps by a large part of its spread at every D update asks the critic to ch
 as it can learn it; the ratio, not the raw size, is what tells rank2reward's `logit D` (in about [-11.5, 11.5])
 and gail's `D` (in [0, 1]) apart.
 
-    python benchmarks/metaworld_reward_drift.py RUN [RUN ...]   # writes benchmarks/results/metaworld_reward_drift.json
+    python studies/metaworld_reward_drift/metaworld_reward_drift.py RUN [RUN ...]   # writes metaworld_reward_drift.json
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def table(results: list[dict]) -> str:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("runs", nargs="+", type=Path, help="run directories of `sb3-r2r train` (with tb/)")
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_reward_drift.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/metaworld_reward_drift/metaworld_reward_drift.json"))
     args = parser.parse_args()
     results = [drift(run) for run in args.runs]
     print(table(results))

@@ -6,7 +6,7 @@ batch it is scored in (2000 states, scored alone, 7 at a time and 668 at a time)
 of the state alone, or stored rewards stop being the current reward. Random weights and features: the speeds
 and the rounding are those of the shapes.
 
-    python benchmarks/relabel_bfloat16.py   # writes benchmarks/results/relabel_bfloat16.json
+    python studies/relabel_bfloat16/relabel_bfloat16.py   # writes studies/relabel_bfloat16/relabel_bfloat16.json
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def seconds_per_million(score: Callable[[torch.Tensor], torch.Tensor], x: torch.
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--states", type=int, default=65536)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/relabel_bfloat16.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/relabel_bfloat16/relabel_bfloat16.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)

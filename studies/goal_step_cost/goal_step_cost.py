@@ -9,28 +9,44 @@ for a ranker fitted with `fit-ranker --goal last-frame`; each episode gets its g
 2. per step: the seconds of one D update (20 gradient steps) and the bytes kept beside the buffer per transition;
 3. seconds of one full relabel of buffers of 10k and 65k transitions (the grid's budget), 300k for trunk.
 
-    python benchmarks/goal_step_cost.py --ranker ~/sb3-r2r-runs/rankers/reach-v3-goal-bce \
+    python studies/goal_step_cost/goal_step_cost.py --ranker ~/sb3-r2r-runs/rankers/reach-v3-goal-bce \
         --expert ~/sb3-r2r-runs/videos/reach-v3-horizon/train
 
-Writes benchmarks/results/goal_step_cost.json and its table into docs/benchmarks.md.
+Writes studies/goal_step_cost/goal_step_cost.json and prints its table.
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
 import os
+import sys
 import tempfile
 from pathlib import Path
 
 import torch
-from docs_block import write_result
-from step_cost import _train_disc_only, add_run_options, config, relabel_seconds, throughput, timed
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))  # step_cost, a suite script
+
+from step_cost import (  # type: ignore[import-not-found, unused-ignore]
+    _train_disc_only,
+    add_run_options,
+    config,
+    relabel_seconds,
+    throughput,
+    timed,
+)
 
 from sb3_rank2reward import Ranker
 from sb3_rank2reward.training.run import TrainingRun
 
-MARK_START, MARK_END = "<!-- goal-step-cost:start -->", "<!-- goal-step-cost:end -->"
+
+def write_result(out: Path, result: dict, table: str) -> None:
+    """Write the result file and print its table (a study writes no docs page)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(table)
 
 
 def update_cost(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
@@ -77,7 +93,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     add_run_options(parser, "a goal-conditioned reach-v3 ranker (84x84 corner2)",
                     "D's expert videos (e.g. recorded to the horizon)")
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/goal_step_cost.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/goal_step_cost/goal_step_cost.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     if not Ranker.load(args.ranker).spec.goal:
@@ -92,7 +108,7 @@ def main() -> None:
     result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", [10_000, 65_000, 300_000]),
                                  "frames": relabel_seconds(args, "frames", [10_000, 65_000])}
     result["load_average_after"] = os.getloadavg()
-    write_result(args.out, result, markdown(result), MARK_START, MARK_END, "### The cost of a goal-conditioned step")
+    write_result(args.out, result, markdown(result))
 
 
 if __name__ == "__main__":

@@ -9,9 +9,10 @@ thread, with the DDP options taken from the environment:
   STEPS      training steps (150)
 
 Run it alone or under torchrun; rank 0 prints one JSON line. The runs of 2026-12-15, alternating, with every
-other job paused, are in benchmarks/results/ddp_variants.txt.
+other job paused, are in studies/ddp_variants/ddp_variants.txt.
 
-    STORE=/tmp/store BATCH=96 HOOK=fp16 python -m torch.distributed.run --nproc-per-node 2 benchmarks/ddp_variants.py
+    STORE=/tmp/store BATCH=96 HOOK=fp16 python -m torch.distributed.run --nproc-per-node 2 \
+        studies/ddp_variants/ddp_variants.py
 """
 
 from __future__ import annotations

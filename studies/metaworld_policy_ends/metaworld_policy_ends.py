@@ -5,7 +5,7 @@ has final positions that follow the goals (a high correlation, a small distance)
 reach out to the same place every time has final positions that stay put whatever the goal (the distance is
 then close to that of a fixed point: the mean final position, scored against every goal).
 
-    python benchmarks/metaworld_policy_ends.py RUN [RUN ...]   # writes benchmarks/results/metaworld_policy_ends.json
+    python studies/metaworld_policy_ends/metaworld_policy_ends.py RUN [RUN ...]   # writes metaworld_policy_ends.json
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("runs", type=Path, nargs="+", help="run folders of `sb3-r2r train` (with final/model.zip)")
     parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_policy_ends.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/metaworld_policy_ends/metaworld_policy_ends.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows = [policy_ends(run, args.episodes) for run in args.runs]

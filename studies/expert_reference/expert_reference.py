@@ -4,8 +4,8 @@ over each ranker's own videos (which end about 10 steps after success, held at t
 150 steps) and over the same episodes recorded to the horizon (`record-demos`' `horizon/` videos, D's default).
 Says how much the reference depends on which videos it is taken from.
 
-    python benchmarks/expert_reference.py ~/sb3-r2r-runs/rankers/button-press-v3-bce \
-        --horizon ~/sb3-r2r-runs/videos/button-press-v3-horizon/train   # -> benchmarks/results/expert_reference.json
+    python studies/expert_reference/expert_reference.py ~/sb3-r2r-runs/rankers/button-press-v3-bce \
+        --horizon ~/sb3-r2r-runs/videos/button-press-v3-horizon/train   # -> expert_reference.json
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("ranker", type=Path, help="a fitted ranker's directory")
     parser.add_argument("--horizon", help="the same episodes recorded to the horizon (record-demos' horizon/train)")
     parser.add_argument("--episode-steps", type=int, default=DEFAULT_EPISODE_STEPS)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/expert_reference.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/expert_reference/expert_reference.json"))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     ranker = Ranker.load(args.ranker)

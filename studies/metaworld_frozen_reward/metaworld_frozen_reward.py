@@ -7,10 +7,10 @@ every 2000 steps. This script trains a new SAC agent on that run's ranker and fi
 reward does not move), with the run's other settings, and evaluates it as the grid does. If it reaches the goal
 where the run did not, the moving reward is what held the learner back; if it does not either, the reward itself.
 
-    python benchmarks/metaworld_frozen_reward.py RUN --steps 30000 --out ~/sb3-r2r-runs/frozen/NAME
+    python studies/metaworld_frozen_reward/metaworld_frozen_reward.py RUN --steps 30000 --out ~/sb3-r2r-runs/frozen/NAME
 
 Writes the new run's folder (eval.csv, result.json, ...) at --out, and a copy of its result and evaluations at
-benchmarks/results/metaworld_frozen_reward/NAME/.
+studies/metaworld_frozen_reward/runs/NAME/.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("run", type=Path, help="a finished run of `sb3-r2r train` (its config.json and final/disc)")
     parser.add_argument("--steps", type=int, default=30_000)
     parser.add_argument("--out", type=Path, required=True, help="the new run's folder (resumed if it exists)")
-    parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld_frozen_reward"))
+    parser.add_argument("--results", type=Path, default=Path("studies/metaworld_frozen_reward/runs"))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     final_disc = Discriminator.load(args.run / "final" / "disc")

@@ -18,8 +18,8 @@ object to goal), and on the held-out expert videos:
 A D whose term is flat or unrelated to the task on policy states leaves `rank2reward` with its ranking term
 alone, however accurate D is. The ranking term's own correlation is shown beside it.
 
-    python benchmarks/metaworld_disc_probe.py RUN [RUN ...] [--windows N ...] [--grad-penalties W ...]
-        [--pu-priors P ...] [--only-new]   # adds to benchmarks/results/metaworld_disc_probe.json
+    python studies/metaworld_disc_probe/metaworld_disc_probe.py RUN [RUN ...] [--windows N ...] [--grad-penalties W ...]
+        [--pu-priors P ...] [--only-new]   # adds to studies/metaworld_disc_probe/metaworld_disc_probe.json
 """
 
 from __future__ import annotations
@@ -176,7 +176,7 @@ if __name__ == "__main__":
     parser.add_argument("--only-new", action="store_true",
                         help="of the Ds probed by default, only the run's own and the plain one (the entries of a run "
                              "probed before are kept, the new Ds added to them)")
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/metaworld_disc_probe.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/metaworld_disc_probe/metaworld_disc_probe.json"))
     parser.add_argument("--grad-penalties", nargs="*", type=float, default=[],
                         help="also fresh Ds trained with a gradient penalty of weight W, for each W")
     args = parser.parse_args()
@@ -187,7 +187,8 @@ if __name__ == "__main__":
     windows = f" --windows {' '.join(map(str, args.windows))}" if args.windows else ""
     penalties = f" --grad-penalties {' '.join(f'{w:g}' for w in args.grad_penalties)}" if args.grad_penalties else ""
     priors = f" --pu-priors {' '.join(f'{p:g}' for p in args.pu_priors)}" if args.pu_priors else ""
-    commands.append("python benchmarks/metaworld_disc_probe.py " + " ".join(str(r) for r in args.runs) + windows
+    commands.append("python studies/metaworld_disc_probe/metaworld_disc_probe.py "
+                    + " ".join(str(r) for r in args.runs) + windows
                     + penalties + priors + (" --only-new" if args.only_new else ""))
     results = {entry["run"]: entry for entry in kept["results"]}
     for run in args.runs:
