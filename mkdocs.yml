@@ -103,6 +103,7 @@ nav:
   - FAQ: faq.md
   - Deviations from the paper: deviations.md
   - Benchmarks: benchmarks.md
+  - "Findings: the runs behind the benchmarks": findings.md
   - Architecture: architecture.md
   - Changelog and stability: changelog.md
   - API reference: api/index.md
