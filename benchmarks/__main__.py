@@ -13,6 +13,7 @@ investigations are in studies/, not here.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import subprocess
 import sys
@@ -72,7 +73,8 @@ def run(benchmarks: list[Benchmark]) -> int:
         command = bench.command.replace(f"{PY} ", f"{shlex.quote(sys.executable)} ", 1)
         print(f"== {bench.name}: {bench.command}", flush=True)
         start = time.perf_counter()
-        code = subprocess.run(command, shell=True).returncode
+        # PYTHON: the interpreter grid_in_background.sh runs the grid with
+        code = subprocess.run(command, shell=True, env={**os.environ, "PYTHON": sys.executable}).returncode
         print(f"== {bench.name}: exit {code} after {time.perf_counter() - start:.0f} s, wrote {bench.result}",
               flush=True)
         if code:

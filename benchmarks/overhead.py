@@ -62,6 +62,7 @@ if __name__ == "__main__":
     parser.add_argument("--relabel-size", type=int, default=1_000_000)
     parser.add_argument("--relabel-only", action="store_true", help="skip the SAC measurement")
     parser.add_argument("--out", default="benchmarks/results/overhead.json", help="result file (JSON)")
+    parser.add_argument("--ranker-steps", type=int, default=500, help=argparse.SUPPRESS)  # a smoke run's size
     args = parser.parse_args()
     result: dict = {"command": "python benchmarks/overhead.py " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k in ("steps", "repeats", "train_freq")),
@@ -70,7 +71,7 @@ if __name__ == "__main__":
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}")
 
     demos = collect_pendulum_demos(20, seed=1000)
-    ranker = fit_ranker(demos["states"], n_steps=500, progress_bar=False)[0]
+    ranker = fit_ranker(demos["states"], n_steps=args.ranker_steps, progress_bar=False)[0]
     plain, wrapped = [], []
     for _ in range(0 if args.relabel_only else args.repeats):
         plain.append(steps_per_second(gym.make("Pendulum-v1"), args.steps))

@@ -22,10 +22,10 @@ import torch
 from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
 
 
-def run_cell(cell: tuple[str, int, int, str, float]) -> dict:
-    method, seed, steps, ranker_loss, alpha = cell
+def run_cell(cell: tuple[str, int, int, str, float, dict]) -> dict:
+    method, seed, steps, ranker_loss, alpha, sizes = cell
     torch.set_num_threads(1)  # one process per core is faster than two threads per process here
-    result = train_pendulum(method, seed=seed, steps=steps, ranker_loss=ranker_loss, alpha=alpha)
+    result = train_pendulum(method, seed=seed, steps=steps, ranker_loss=ranker_loss, alpha=alpha, **sizes)
     return {**result_row(result, REFERENCE), "ranker_loss": ranker_loss, "alpha": alpha}
 
 
@@ -40,9 +40,16 @@ if __name__ == "__main__":
     parser.add_argument("--alpha", nargs="+", type=float, default=[1.0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/pendulum_learning.json"))
+    # sizes for a smoke run (tests/test_benchmarks.py); the defaults are the learning check's
+    parser.add_argument("--demos", type=int, default=20, help=argparse.SUPPRESS)
+    parser.add_argument("--ranker-steps", type=int, default=3000, help=argparse.SUPPRESS)
+    parser.add_argument("--eval-episodes", type=int, default=10, help=argparse.SUPPRESS)
+    parser.add_argument("--disc-train-freq", type=int, default=1000, help=argparse.SUPPRESS)
     args = parser.parse_args()
 
-    cells = [(m, s, args.steps, loss, alpha) for m in args.methods for loss in args.ranker_loss
+    sizes = {"n_demos": args.demos, "ranker_steps": args.ranker_steps, "n_eval_episodes": args.eval_episodes,
+             "disc_train_freq": args.disc_train_freq}
+    cells = [(m, s, args.steps, loss, alpha, sizes) for m in args.methods for loss in args.ranker_loss
              for alpha in args.alpha for s in args.seeds]
     start = time.perf_counter()
     with mp.get_context("spawn").Pool(args.workers) as pool:

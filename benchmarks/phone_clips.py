@@ -38,7 +38,7 @@ import sys
 sys.path.insert(0, sys.argv[2])
 from phone_clips import phone_clip
 from sb3_rank2reward.video import write_video
-write_video(sys.argv[1], phone_clip(150, 30, int(sys.argv[3])), fps=30, rotation=90)
+write_video(sys.argv[1], phone_clip(int(sys.argv[4]), int(sys.argv[4]) // 5, int(sys.argv[3])), fps=30, rotation=90)
 """
 
 
@@ -69,16 +69,19 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--out", default="benchmarks/results/phone_clips.json")
     parser.add_argument("--steps", type=int, default=20)
+    # a smoke run's size (tests/test_benchmarks.py): frames per clip, a fifth of them still at each end
+    parser.add_argument("--clip-frames", type=int, default=150, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    results: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "clips": "3 x 150 frames, "
-                     "1080x1920 portrait at 30 fps, rotated 90 degrees, 30 still frames at each end",
+    results: dict = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "clips": f"3 x {args.clip_frames} "
+                     "frames, 1080x1920 portrait at 30 fps, rotated 90 degrees, "
+                     f"{args.clip_frames // 5} still frames at each end",
                      "load_average_at_start": os.getloadavg()}
     with tempfile.TemporaryDirectory() as tmp:
         clips = Path(tmp) / "clips"
         start = time.perf_counter()
         for i in range(3):  # each in its own process, so that this one stays small
             subprocess.run([sys.executable, "-c", WRITE, str(clips / f"clip_{i}.mp4"), str(Path(__file__).parent),
-                            str(100 * i)], check=True)
+                            str(100 * i), str(args.clip_frames)], check=True)
         print(f"wrote 3 clips in {time.perf_counter() - start:.0f} s")
         common = ["fit-ranker", str(clips), "--steps", str(args.steps), "--threads", "1", "--val-fraction", "0"]
         results["no_size"] = run([*common, "--out", str(Path(tmp) / "r1")])

@@ -32,6 +32,7 @@ if __name__ == "__main__":
     parser.add_argument("--camera", default="corner2")
     parser.add_argument("--other-camera", default="corner3")
     parser.add_argument("--root", type=Path, default=Path("runs/reward_quality"))
+    parser.add_argument("--other-episodes", type=int, default=10, help=argparse.SUPPRESS)  # a smoke run's size
     args = parser.parse_args()
 
     rows = []
@@ -41,7 +42,8 @@ if __name__ == "__main__":
             run(["record-demos", "--env", task, "--episodes", str(args.episodes), "--camera", args.camera,
                  "--horizon", "0", "--out", str(videos)])
         if not (other / "train").exists():  # all 10 for testing: none is trained on
-            run(["record-demos", "--env", task, "--episodes", "10", "--test-fraction", "0", "--seed", "5000",
+            run(["record-demos", "--env", task, "--episodes", str(args.other_episodes), "--test-fraction", "0",
+                 "--seed", "5000",
                  "--camera", args.other_camera, "--horizon", "0", "--out", str(other)])
         ranker = args.root / "rankers" / f"{task}-{args.loss}"
         start = time.perf_counter()

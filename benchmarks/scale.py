@@ -293,11 +293,11 @@ def bench_ddp(scratch: Path, steps: int, n_frames: int = 40_000, repeats: int = 
 
 
 # ---------------------------------------------------------------- voc
-def bench_voc(scratch: Path, steps: int, root: Path) -> dict:
+def bench_voc(scratch: Path, steps: int, root: Path, episodes: int = 40) -> dict:
     videos = root / "videos" / "reach-v3"
     cli = [sys.executable, "-m", "sb3_rank2reward.cli"]
     if not (videos / "test").exists():
-        subprocess.run([*cli, "record-demos", "--env", "reach-v3", "--episodes", "40", "--camera", "corner2",
+        subprocess.run([*cli, "record-demos", "--env", "reach-v3", "--episodes", str(episodes), "--camera", "corner2",
                         "--horizon", "0", "--out", str(videos)], env=ENV, check=True)
     store = root / "store" / "reach-v3"
     subprocess.run([*cli, "index-videos", str(videos / "train"), "--out", str(store)], env=ENV, check=True)
@@ -338,14 +338,19 @@ if __name__ == "__main__":
     parser.add_argument("--voc-steps", type=int, default=1000)
     parser.add_argument("--root", type=Path, default=Path("runs/scale"), help="reach-v3 videos, store and rankers")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/scale.json"))
+    # sizes for a smoke run (tests/test_benchmarks.py); the defaults are the benchmark's
+    for option, default in (("--format-frames", 40_000), ("--format-reads", 20_000), ("--index-videos", 60),
+                            ("--index-frames", 100), ("--ddp-frames", 40_000), ("--voc-episodes", 40)):
+        parser.add_argument(option, type=int, default=default, help=argparse.SUPPRESS)
     args = parser.parse_args()
     args.scratch.mkdir(parents=True, exist_ok=True)
     results = json.loads(args.out.read_text()) if args.out.exists() else {}
     results["machine"] = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
-    parts = {"format": lambda: bench_format(args.scratch), "index": lambda: bench_index(args.scratch),
+    parts = {"format": lambda: bench_format(args.scratch, args.format_frames, args.format_reads),
+             "index": lambda: bench_index(args.scratch, args.index_videos, args.index_frames),
              "rss": lambda: bench_rss(args.scratch, args.rss_sizes, args.rss_steps),
-             "ddp": lambda: bench_ddp(args.scratch, args.ddp_steps, repeats=args.ddp_repeats),
-             "voc": lambda: bench_voc(args.scratch, args.voc_steps, args.root)}
+             "ddp": lambda: bench_ddp(args.scratch, args.ddp_steps, args.ddp_frames, repeats=args.ddp_repeats),
+             "voc": lambda: bench_voc(args.scratch, args.voc_steps, args.root, args.voc_episodes)}
     for name in args.only:
         print(f"== {name}  ({uptime()})", flush=True)
         part = parts[name]()

@@ -63,6 +63,10 @@ from sb3_rank2reward.training.run import TrainingRun
 TASK = "reach-v3"
 BATCH = 256  # SAC's batch: the transitions scored per gradient step at sample time
 SAMPLED_REPEATS = 200
+# how often each part of a step is timed, and the steps that fill the buffer before the breakdown's SAC and D
+# updates; --smoke (a CI run of every part, tests/test_benchmarks.py) makes them small
+REPEATS = {"part": 200, "sac": 100, "disc": 3, "sampled": SAMPLED_REPEATS, "fill": 1500}
+SMOKE_CONFIG: dict[str, int] = {}  # --smoke: small batches for the runs' learner and D
 STEP_COST_HEADING = "## Cost of a camera-reward step"
 MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"
 
@@ -81,7 +85,7 @@ def config(args: argparse.Namespace, out: str, method: str, disc_input: str = "t
                        expert=None if method == "env" else str(args.expert), method=method, disc_input=disc_input,
                        algo=algo, steps=args.steps, seed=0, eval_freq=10**9, checkpoint_freq=10**9,
                        learning_starts=args.learning_starts, verbose=0, disc_hidden_sizes=disc_hidden_sizes,
-                       vec_env="subproc" if overlap else "dummy", overlap=overlap)
+                       vec_env="subproc" if overlap else "dummy", overlap=overlap, **SMOKE_CONFIG)
 
 
 class LearningStartTimer(BaseCallback):
@@ -149,11 +153,11 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
             reward_fn = run.reward
             task_env = env.env.env  # Monitor -> Rank2RewardWrapper -> the task env
             assert isinstance(task_env, UprightRender)  # a Meta-World task's env, without fixed_horizon
-            render_ms = 1e3 * timed(task_env.render, 200)
+            render_ms = 1e3 * timed(task_env.render, REPEATS["part"])
             flags = inner.mujoco_renderer._get_viewer("rgb_array").scn.flags
             frame_without = task_env.render()
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 1  # what the frame costs with MuJoCo's reflection pass
-            render_reflection_ms = 1e3 * timed(task_env.render, 200)
+            render_reflection_ms = 1e3 * timed(task_env.render, REPEATS["part"])
             reflection_change = float(np.abs(task_env.render().astype(np.float32) - frame_without).mean())
             flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             frame = task_env.render()
@@ -163,15 +167,15 @@ def breakdown(args: argparse.Namespace, disc_input: str) -> dict[str, float]:
                 x = camera.preprocessing(frame)
                 reward_fn((x if camera.encoder is None else camera.encoder(x[None])[0])[None])
 
-            reward_ms = 1e3 * timed(reward_of_frame, 200)
-            env_step_ms = 1e3 * timed(lambda: inner.step(inner.action_space.sample()), 200)
+            reward_ms = 1e3 * timed(reward_of_frame, REPEATS["part"])
+            env_step_ms = 1e3 * timed(lambda: inner.step(inner.action_space.sample()), REPEATS["part"])
             model = run.model
             assert isinstance(model, SAC)  # train's default learner
             disc_callback = run._disc_callback()
             assert disc_callback is not None  # rank2reward trains D
-            model.learn(1500, callback=disc_callback)  # fills the buffer past learning_starts, one D update
-            sac_ms = 1e3 * timed(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), 100)
-            update_s = timed(lambda: _train_disc_only(disc_callback), 3)
+            model.learn(REPEATS["fill"], callback=disc_callback)  # fills the buffer past learning_starts, one D update
+            sac_ms = 1e3 * timed(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), REPEATS["sac"])
+            update_s = timed(lambda: _train_disc_only(disc_callback), REPEATS["disc"])
         finally:
             run.close()
             del run
@@ -239,9 +243,9 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int],
         result[str(n)] = time.perf_counter() - start
         print(f"  relabel {disc_input} {n}: {result[str(n)]:.2f} s", flush=True)
         if sampled is not None:  # a fresh draw per call, as each gradient step draws its own batch
-            batches = iter([np.unique(rng.integers(0, n, size=BATCH)) for _ in range(SAMPLED_REPEATS + 1)])
+            batches = iter([np.unique(rng.integers(0, n, size=BATCH)) for _ in range(REPEATS["sampled"] + 1)])
             score = partial(score_slots, buffer, reward_fn, reward_inputs=side, ranking=ranking)
-            sampled[str(n)] = 1000 * timed(lambda: score(next(batches)), SAMPLED_REPEATS)  # noqa: B023
+            sampled[str(n)] = 1000 * timed(lambda: score(next(batches)), REPEATS["sampled"])  # noqa: B023
             print(f"  scored at sample time {disc_input} {n}: {sampled[str(n)]:.2f} ms a batch", flush=True)
         del buffer, side, ranking
         gc.collect()
@@ -340,8 +344,12 @@ def main() -> None:
                         help="only measure the throughput runs again (all of them, the baseline included), into the "
                         "existing --out file")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/step_cost.json"))
+    parser.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)  # every part, timed twice
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.smoke:
+        REPEATS.update(part=2, sac=2, disc=1, sampled=2, fill=args.learning_starts + 10)
+        SMOKE_CONFIG.update(batch_size=16, disc_batch_size=8, disc_gradient_steps=2)
     if args.only_trunk_throughput:  # a worker of --concurrent
         print(json.dumps(throughput(args, "rank2reward", "trunk")))
         return

@@ -88,6 +88,7 @@ def train_pendulum(
     disc_train_freq: int = 1000,
     n_eval_episodes: int = 10,
     verbose: int = 0,
+    ranker_steps: int = 3000,
 ) -> PendulumResult:
     """
     Train SAC on Pendulum with a reward learned from expert demos, then measure its true return.
@@ -101,10 +102,11 @@ def train_pendulum(
     :param disc_train_freq: environment steps between discriminator updates
     :param n_eval_episodes: evaluation episodes
     :param verbose: SAC's verbosity
+    :param ranker_steps: training steps of the ranker
     """
     start = time.perf_counter()
     torch.manual_seed(seed)
-    ranker, expert_states = pendulum_ranker(n_demos, seed=seed, loss=ranker_loss)
+    ranker, expert_states = pendulum_ranker(n_demos, n_steps=ranker_steps, seed=seed, loss=ranker_loss)
     disc = Discriminator.like(ranker, seed=seed)
     env = Rank2RewardWrapper(gym.make(ENV_ID), ranker, disc, method=method, alpha=alpha)
     # small networks: Pendulum needs no more, and SAC's gradient step is what costs time here

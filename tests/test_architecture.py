@@ -101,3 +101,46 @@ def test_no_module_of_the_package_imports_the_cli():
 def test_a_cycle_is_found_when_there_is_one():
     assert find_cycle({"a": {"b": []}, "b": {"c": []}, "c": {"a": []}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b": []}, "b": {}}) is None
+
+
+REPO = PACKAGE.parent
+STUDIES = REPO / "studies"
+
+
+def _top_level_imports(path: Path) -> list[tuple[str, int]]:
+    """The top-level names a file imports (``a`` of ``import a.b`` and ``from a.b import c``), anywhere in it."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found += [(alias.name.split(".")[0], node.lineno) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.append((node.module.split(".")[0], node.lineno))
+    return found
+
+
+def test_neither_the_package_nor_the_maintained_benchmarks_import_a_study():
+    """A study (studies/<name>/) is a one-off: nothing the package or the suite needs may depend on it."""
+    studies = {"studies"} | {p.stem for p in STUDIES.glob("*/*.py")}
+    assert len(studies) > 10, "the studies' scripts were not found"
+    importers = []
+    for path in [*sorted(PACKAGE.rglob("*.py")), *sorted((REPO / "benchmarks").glob("*.py"))]:
+        text = path.read_text()
+        importers += [f"{path.relative_to(REPO)}:{line} imports {name}" for name, line in _top_level_imports(path)
+                      if name in studies]
+        if "studies" in text and "sys.path" in text:  # a study's folder put on the path
+            importers += [f"{path.relative_to(REPO)} puts studies/ on sys.path"
+                          for line in text.splitlines() if "sys.path" in line and "studies" in line]
+    assert importers == []
+
+
+def test_each_study_has_its_question_answer_command_and_commit_and_is_in_the_index():
+    index = (STUDIES / "README.md").read_text()
+    missing = []
+    for folder in sorted(p for p in STUDIES.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
+        readme = folder / "README.md"
+        text = readme.read_text() if readme.is_file() else ""
+        missing += [f"{folder.name}: {part}" for part in ("**Question.**", "**Answer.**", "**Command**", "commit")
+                    if part not in text]
+        if f"]({folder.name}/README.md)" not in index:
+            missing.append(f"{folder.name}: not in studies/README.md")
+    assert missing == []

@@ -49,7 +49,8 @@ def _html(path: Path) -> str:
 
 
 def test_strict_build(site):
-    for page in ("index", "method", "guide", "video", "zoo", "cli", "faq", "deviations", "benchmarks", "api"):
+    for page in ("index", "method", "guide", "video", "zoo", "cli", "faq", "deviations", "benchmarks", "findings",
+                 "api"):
         _html(site / page / "index.html" if page != "index" else site / "index.html")
     method = _html(site / "method" / "index.html")
     assert '<pre class="mermaid">' in method, "the data-flow diagram is not rendered as a mermaid block"

@@ -1,0 +1,169 @@
+"""
+The maintained benchmarks (``benchmarks/``, ``python -m benchmarks --list``) at a tiny size, so that none of them
+rots: each script runs in a fresh process into ``tmp_path`` and writes its result file with the keys its docs
+table is made from. The sizes are far too small for the numbers to mean anything, and the committed result files
+and docs are never touched (a script that rewrites a docs block runs in a folder holding a copy of the docs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
+       "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+
+def run(script: str, *args: str, cwd: Path, limit_gib: float | None = None, timeout: int = 900) -> str:
+    """Run ``benchmarks/<script>`` with ``args`` from ``cwd``; :return: its output (it must exit 0)."""
+
+    def limit() -> None:  # an address-space limit, which the package's memory checks read
+        if limit_gib is not None:
+            resource.setrlimit(resource.RLIMIT_AS, (int(limit_gib * 2**30),) * 2)
+
+    done = subprocess.run([sys.executable, str(BENCH / script), *args], cwd=cwd, env=ENV, capture_output=True,
+                          text=True, timeout=timeout, preexec_fn=limit)
+    output = done.stdout + done.stderr
+    assert done.returncode == 0, f"{script} {' '.join(args)} failed:\n{output[-4000:]}"
+    return output
+
+
+@pytest.fixture
+def docs_copy(tmp_path: Path) -> Path:
+    """A folder holding copies of the docs pages and README that the scripts rewrite blocks of."""
+    (tmp_path / "docs" / "images").mkdir(parents=True)
+    for page in ("docs/benchmarks.md", "docs/findings.md", "docs/maze.md", "README.md"):
+        shutil.copy(ROOT / page, tmp_path / page)
+    return tmp_path
+
+
+def test_the_suite_lists_every_maintained_script_its_result_file_and_docs_block():
+    from benchmarks.__main__ import SUITE, table
+
+    scripts = {p.name for p in BENCH.glob("*.py")} - {"__main__.py", "docs_block.py"}
+    named = {word.removeprefix("benchmarks/") for b in SUITE for word in b.command.split()}
+    named.add("metaworld_grid.py")  # run by grid_in_background.sh
+    assert scripts <= named, f"benchmarks/ holds scripts the suite does not run: {sorted(scripts - named)}"
+    for bench in SUITE:
+        committed = bench.result.split()[-1].rstrip(")")
+        assert (ROOT / committed).is_file(), f"{bench.name}: {committed} is not committed"
+    page = (ROOT / "docs" / "benchmarks.md").read_text()
+    for block in ("step-cost", "metaworld-budgets", "metaworld-grid-steps65000-at65000"):
+        assert f"<!-- {block}:start -->" in page and f"<!-- {block}:end -->" in page, block
+    assert "<!-- claims-table:start -->" in (ROOT / "README.md").read_text()
+    listed = subprocess.run([sys.executable, "-m", "benchmarks", "--list"], cwd=ROOT, env=ENV, capture_output=True,
+                            text=True, timeout=60)
+    assert listed.returncode == 0 and listed.stdout.strip() == table()
+    assert all(f"| {b.name} |" in listed.stdout for b in SUITE)
+
+
+def test_learning_check(tmp_path):
+    out = tmp_path / "learning.json"
+    run("pendulum_learning.py", "--methods", "rank2reward", "--seeds", "0", "--steps", "150", "--workers", "1",
+        "--demos", "2", "--ranker-steps", "5", "--eval-episodes", "1", "--disc-train-freq", "100",
+        "--out", str(out), cwd=tmp_path)
+    result = json.loads(out.read_text())
+    assert set(result["reference"]) == {"random", "expert"}
+    (row,) = result["rows"]
+    assert row["method"] == "rank2reward" and {"mean_return", "gap_closed", "ranker_loss", "alpha"} <= set(row)
+
+
+def test_overhead(tmp_path):
+    out = tmp_path / "overhead.json"
+    run("overhead.py", "--steps", "120", "--repeats", "1", "--train-freq", "100", "--relabel-size", "1000",
+        "--ranker-steps", "5", "--out", str(out), cwd=tmp_path)
+    result = json.loads(out.read_text())
+    assert {"plain", "rank2reward", "ratio"} <= set(result["sac_steps_per_second"])
+    assert [(r["n_envs"], r["ranking_cached"]) for r in result["relabel"]] == [(1, True), (4, True), (1, False),
+                                                                              (4, False)]
+    assert all(r["best_seconds_of_3"] > 0 for r in result["relabel"])
+
+
+def test_video_io(tmp_path):
+    out = tmp_path / "video_io.json"
+    run("video_io.py", "--videos", "3", "--frames", "8", "--decode-videos", "2", "--fit-steps", "2",
+        "--out", str(out), cwd=tmp_path)
+    result = json.loads(out.read_text())
+    assert {"pyav_frames_per_second", "reader_frames_per_second", "ratio_best"} <= set(result)
+    assert result["fit"]["frames"] == 24 and result["fit"]["peak_rss_bytes"] > 0
+
+
+def test_phone_clips(tmp_path):
+    """Under a 6 GiB address-space limit, so that `--size 1080` is refused on any machine, as it was here."""
+    out = tmp_path / "phone_clips.json"
+    run("phone_clips.py", "--steps", "1", "--clip-frames", "10", "--out", str(out), cwd=tmp_path, limit_gib=6)
+    result = json.loads(out.read_text())
+    for case in ("no_size", "no_size_trimmed"):
+        assert result[case]["exit_code"] == 0 and result[case]["peak_rss_gib"] > 0, result[case]
+    assert result["size_1080"]["exit_code"] != 0 and "--size" in result["size_1080"]["error"]
+
+
+def test_reward_quality_and_the_step_cost_on_its_ranker(docs_copy):
+    """Both need Meta-World's camera; the step cost takes the ranker and videos reward_quality.py makes."""
+    pytest.importorskip("metaworld")
+    root = docs_copy / "reward_quality"
+    run("reward_quality.py", "--tasks", "reach-v3", "--episodes", "6", "--other-episodes", "2", "--steps", "2",
+        "--root", str(root), cwd=docs_copy)
+    (row,) = json.loads((root / "results-bce.json").read_text())
+    assert row["task"] == "reach-v3" and {"voc_mean", "voc_std", "pearson_t_mean"} <= set(row["test"])
+    assert row["corner3"]["n_videos"] == 2
+    out = docs_copy / "step_cost.json"
+    run("step_cost.py", "--ranker", str(root / "rankers" / "reach-v3-bce"), "--expert",
+        str(root / "videos" / "reach-v3" / "train"), "--steps", "30", "--learning-starts", "10",
+        "--relabel-sizes", "300", "--frames-relabel-sizes", "300", "--smoke", "--out", str(out), cwd=docs_copy)
+    result = json.loads(out.read_text())
+    assert len(result["throughput"]) == 7 and set(result["breakdown"]) == {"trunk", "frames"}
+    assert set(result["relabel_seconds"]) == {"trunk", "trunk_narrow", "frames"} and "300" in result["sampled_ms"]
+    page = (docs_copy / "docs" / "benchmarks.md").read_text()
+    assert "reach-v3, 30 SAC steps each" in page, "the step-cost block of the docs' copy is rewritten"
+
+
+@pytest.mark.parametrize("parts", [("format", "index", "rss"), ("ddp", "voc")], ids=["store", "ddp-voc"])
+def test_scale(tmp_path, parts):
+    if "voc" in parts:
+        pytest.importorskip("metaworld")  # the reward-quality part records reach-v3 videos
+    out = tmp_path / "scale.json"
+    run("scale.py", "--only", *parts, "--scratch", str(tmp_path / "scratch"), "--root", str(tmp_path / "root"),
+        "--out", str(out), "--format-frames", "400", "--format-reads", "300", "--index-videos", "2",
+        "--index-frames", "8", "--rss-sizes", "400", "--rss-steps", "2", "--ddp-frames", "400", "--ddp-steps", "2",
+        "--ddp-repeats", "1", "--voc-episodes", "6", "--voc-steps", "2", cwd=tmp_path)
+    result = json.loads(out.read_text())
+    assert set(parts) <= set(result)
+    if "format" in parts:  # zarr is compared where it is installed (ZARR_PATH); the store and a memory map always
+        assert all("frames_per_s" in result["format"]["methods"][how] for how in ("pread", "mmap")), result["format"]
+        assert "peak_rss_tree_gib" in result["rss"]["rows"][0] and result["index"]
+    else:
+        assert result["ddp"] and "voc_difference" in result["voc"]
+
+
+def test_maze(tmp_path):
+    out, figure = tmp_path / "maze.json", tmp_path / "maze.png"
+    run("maze.py", "--methods", "rank2reward", "--seeds", "0", "--steps", "150", "--demos", "2", "--ranker-steps",
+        "5", "--eval-episodes", "1", "--disc-freq", "100", "--out", str(out), "--figure", str(figure),
+        "--work-dir", str(tmp_path / "work"), cwd=tmp_path)
+    result = json.loads(out.read_text())
+    assert {"config", "runs", "summary"} <= set(result) and figure.stat().st_size > 1000
+
+
+def test_grid_budgets_and_a_report_from_the_committed_cells(docs_copy):
+    """The grid's own tests are tests/test_grid_script.py; here its two quick commands, on a copy of the cells."""
+    results = docs_copy / "results" / "metaworld"
+    shutil.copytree(ROOT / "benchmarks" / "results" / "metaworld", results)
+    common = ["--root", str(docs_copy / "root"), "--results", str(results)]
+    run("metaworld_grid.py", "--budgets", *common, cwd=docs_copy)
+    budgets = json.loads((results.parent / "metaworld_budgets.json").read_text())
+    assert budgets, "the calibration's table of each task's budget"
+    run("metaworld_grid.py", "--report", "--steps", "65000", "--tasks", "reach-v3", "--methods", "env",
+        "rank2reward+horizon", "gail+horizon", *common, cwd=docs_copy)
+    report = json.loads((results.parent / "metaworld_steps65000_at65000.json").read_text())
+    assert report["budget"] == 65000 and report["cells"]
+    assert "<!-- metaworld-budgets:start -->" in (docs_copy / "docs" / "benchmarks.md").read_text()
