@@ -66,7 +66,7 @@ SAMPLED_REPEATS = 200
 # how often each part of a step is timed, and the steps that fill the buffer before the breakdown's SAC and D
 # updates; --smoke (a CI run of every part, tests/test_benchmarks.py) makes them small
 REPEATS = {"part": 200, "sac": 100, "disc": 3, "sampled": SAMPLED_REPEATS, "fill": 1500}
-SMOKE_CONFIG: dict[str, int] = {}  # --smoke: small batches for the runs' learner and D
+SMOKE_CONFIG: dict[str, Any] = {}  # --smoke: small batches for the runs' learner and D
 STEP_COST_HEADING = "## Cost of a camera-reward step"
 MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"
 
