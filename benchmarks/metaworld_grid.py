@@ -54,7 +54,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from docs_block import write_docs_block
+from docs_block import BENCHMARKS_PAGE, write_docs_block
 
 import sb3_rank2reward
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS as EPISODE_STEPS  # Meta-World episodes in `train`
@@ -486,7 +486,9 @@ def report(args: argparse.Namespace, write: bool = True) -> None:
     claimed = {m for _, _, variants, oracle in CLAIMS for m in (f"rank2reward+{variants}", f"gail+{variants}", oracle)}
     if (args.steps == budget == CLAIMS_BUDGET and {task for task, *_ in CLAIMS} <= set(args.tasks)
             and claimed <= set(args.methods)):  # the whole grid's report, not a piece's
-        write_docs_block(*CLAIMS_MARKS, claims_table(results), "## Where the learning claims stand", README)
+        table = claims_table(results)
+        write_docs_block(*CLAIMS_MARKS, table, "## Where the learning claims stand", README)
+        write_docs_block(*CLAIMS_MARKS, table, "### 65000 steps: Rank2Reward against GAIL", BENCHMARKS_PAGE)
 
 
 def missing_row(task: str, method: str, horizon_ran: bool) -> str | None:

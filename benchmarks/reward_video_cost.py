@@ -98,6 +98,7 @@ if __name__ == "__main__":
     parser.add_argument("--eval-freq", type=int, default=500, help="evaluation (and video) period of those runs")
     parser.add_argument("--eval-episodes", type=int, default=2, help="episodes per evaluation of those runs")
     parser.add_argument("--out", default="benchmarks/results/reward_video_cost.json")
+    parser.add_argument("--episodes", type=int, default=DEFAULTS.eval_episodes, help=argparse.SUPPRESS)  # CI: tiny
     args = parser.parse_args()
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
@@ -108,7 +109,7 @@ if __name__ == "__main__":
                      "--val-fraction", "0"]) == 0
         ranker = Ranker.load(folder / "ranker")
         reward = LearnedReward(ranker, Discriminator.like(ranker, seed=0), method="rank2reward")
-        evaluation = per_evaluation(reward, DEFAULTS.eval_episodes, args.repeats, folder)
+        evaluation = per_evaluation(reward, args.episodes, args.repeats, folder)
         base, with_video, base_cpu, with_video_cpu = [], [], [], []
         for _ in range(args.repeats):
             wall, cpu = run_seconds(folder / "ranker", folder, args.steps, args.eval_freq, args.eval_episodes, None)
@@ -124,18 +125,18 @@ if __name__ == "__main__":
     # the run's time between two videos at the default rate: DEFAULT_VIDEO_EVERY evaluation periods of the default
     # eval_freq, from the baseline runs' seconds per training step (their evaluations taken out) plus the default
     # evaluations themselves
-    episode_s = evaluation["evaluation_s"]["median"] / DEFAULTS.eval_episodes
+    episode_s = evaluation["evaluation_s"]["median"] / args.episodes
     train_step_s = (float(np.median(base)) - n_evaluations * args.eval_episodes * episode_s) / args.steps
     period_s = DEFAULT_VIDEO_EVERY * (DEFAULTS.eval_freq * train_step_s + DEFAULTS.eval_episodes * episode_s)
     cost_s = evaluation["video_cost_s"]["median"]
     # the same in CPU seconds (robust to the machine's load): what a run pays between two videos, and per video
-    episode_cpu = evaluation["evaluation_cpu_s"]["median"] / DEFAULTS.eval_episodes
+    episode_cpu = evaluation["evaluation_cpu_s"]["median"] / args.episodes
     train_step_cpu = (float(np.median(base_cpu)) - n_evaluations * args.eval_episodes * episode_cpu) / args.steps
     period_cpu = DEFAULT_VIDEO_EVERY * (DEFAULTS.eval_freq * train_step_cpu + DEFAULTS.eval_episodes * episode_cpu)
     cost_cpu = evaluation["video_cost_cpu_s"]["median"]
     result = {
         "command": "python benchmarks/reward_video_cost.py " + " ".join(
-            f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
+            f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in ("out", "episodes")),
         "env": ENV, "algo": "sac", "method": "rank2reward", "threads": 1,
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "load_average": os.getloadavg()},
         "per_evaluation": evaluation,
