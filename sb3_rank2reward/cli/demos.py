@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import shutil
@@ -14,6 +15,7 @@ import torch
 
 from sb3_rank2reward.cli.options import check_option
 from sb3_rank2reward.demo import reference_returns, result_row, train_pendulum
+from sb3_rank2reward.envs.camera import CameraJitter, ViewSampler, parse_offset
 from sb3_rank2reward.envs.metaworld import DEFAULT_EPISODE_STEPS, DEFAULT_FRAME_SIZE
 from sb3_rank2reward.experts import collect_pendulum_demos
 from sb3_rank2reward.experts.metaworld import EXPERT_AIMS, check_expert_aim
@@ -52,6 +54,8 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
     """``sb3-r2r record-demos``: scripted expert videos (and states)."""
     out = Path(args.out)
     _check_recording_options(args, out)
+    n_test = round(args.test_fraction * args.episodes)
+    viewpoints = _viewpoints(args, n_train=args.episodes - n_test)
     if args.env == "pendulum":
         if args.fixed_variation is not None:
             raise ValueError("--fixed-variation: Meta-World tasks only, not pendulum")
@@ -61,6 +65,8 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
             raise ValueError("--steps-after-success: Meta-World tasks only, not pendulum")
         if args.horizon is not None:
             raise ValueError("--horizon: Meta-World tasks only, not pendulum (its videos run the whole episode)")
+        if viewpoints is not None:
+            raise ValueError("--camera-jitter, --camera-offset and --views: Meta-World tasks only, not pendulum")
         recording = Recording(env="Pendulum-v1", frame_size=args.size)
         demos = collect_pendulum_demos(args.episodes, seed=args.seed, render=True)
         resize = FramePreprocessing(size=(args.size, args.size))
@@ -75,19 +81,35 @@ def cmd_record_demos(args: argparse.Namespace) -> int:
                                         steps_after_success=(10 if args.steps_after_success is None
                                                              else args.steps_after_success),
                                         fixed_variation=args.fixed_variation, action_noise=args.action_noise,
-                                        horizon=horizon, aim=args.expert_aim)
+                                        horizon=horizon, aim=args.expert_aim, viewpoints=viewpoints)
+        jitter = None if viewpoints is None else (
+            viewpoints.jitter.to_json() if viewpoints.jitter else {"fixed_offset": viewpoints.fixed_offset})
         recording = Recording(env=args.env, camera=args.camera, frame_size=args.size,
                               fixed_variation=args.fixed_variation,
                               expert_action_noise=args.action_noise or None, horizon=horizon or None,
-                              expert_aim=None if args.expert_aim == "wrist" else args.expert_aim)
-    n_test = round(args.test_fraction * args.episodes)
+                              expert_aim=None if args.expert_aim == "wrist" else args.expert_aim,
+                              camera_jitter=jitter, views=None if args.views == 1 else args.views)
     _write_episodes(episodes, out, recording, args.env, n_train=args.episodes - n_test, fps=args.video_fps,
                     save_states=args.save_states)
-    print(f"wrote {args.episodes - n_test} train and {n_test} test videos of {args.env} to {out}")
+    views = f" ({args.views} views of each episode)" if args.views > 1 else ""
+    print(f"wrote {args.episodes - n_test} train and {n_test} test episodes{views} of {args.env} to {out}")
     if recording.horizon:
         print(f"wrote the same episodes run on to {recording.horizon} steps, the discriminator's expert videos, to "
               f"{out / HORIZON_FOLDER} (train uses them by default)")
     return 0
+
+
+def _viewpoints(args: argparse.Namespace, n_train: int) -> ViewSampler | None:
+    """The viewpoints of ``--camera-jitter``, ``--camera-offset``, ``--held-out-azimuth`` and ``--views``
+    (``None``: every episode from ``--camera`` itself)."""
+    if args.held_out_azimuth is not None and args.camera_jitter is None:
+        raise ValueError("--held-out-azimuth: needs --camera-jitter (it holds a band of the jitter's azimuths out)")
+    if args.camera_jitter is None and args.camera_offset is None and args.views == 1:
+        return None
+    jitter = None if args.camera_jitter is None else CameraJitter.parse(
+        args.camera_jitter, None if args.held_out_azimuth is None else tuple(args.held_out_azimuth))
+    offset = None if args.camera_offset is None else parse_offset(args.camera_offset)
+    return ViewSampler(jitter, offset, views=args.views, seed=args.seed, n_train=n_train)
 
 
 def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
@@ -117,10 +139,11 @@ def _check_recording_options(args: argparse.Namespace, out: Path) -> None:
         raise FileExistsError(f"--out {out} holds a recording already ({RECORDING_FILE}): record into a new folder, "
                               "or remove this one")
     _check_env(args.env)
+    check_option("--views", args.views, args.views >= 1, "at least 1")
     n_train = args.episodes - round(args.test_fraction * args.episodes)
     horizon = args.env != "pendulum" and args.horizon != 0  # Meta-World writes horizon/ unless --horizon 0
     _refuse_taken([out / file for file in _recording_files(args.env, args.episodes, n_train, horizon,
-                                                            args.save_states)])
+                                                            args.save_states, args.views)])
 
 
 def _check_env(env: str) -> None:
@@ -143,15 +166,24 @@ def _episode_folders(i: int, n_train: int, horizon: bool) -> list[Path]:
     return [Path(split), *([Path(HORIZON_FOLDER) / split] if horizon else [])]
 
 
-def _episode_files(name: str, i: int, save_states: bool) -> list[str]:
-    """The file names of episode ``i`` of a recording named ``name``: its video, and its states if saved."""
-    return [f"{name}_{i:04d}.mp4", *([f"{name}_{i:04d}.states.npy"] if save_states else [])]
+def _video_files(name: str, i: int, views: int) -> list[str]:
+    """The video files of episode ``i`` of a recording named ``name``: one, or one per view
+    (``NAME_IIII.viewV.mp4``, views of one episode sharing its name)."""
+    if views == 1:
+        return [f"{name}_{i:04d}.mp4"]
+    return [f"{name}_{i:04d}.view{v}.mp4" for v in range(views)]
 
 
-def _recording_files(name: str, n_episodes: int, n_train: int, horizon: bool, save_states: bool) -> list[Path]:
+def _episode_files(name: str, i: int, save_states: bool, views: int = 1) -> list[str]:
+    """The file names of episode ``i`` of a recording named ``name``: its videos, and its states if saved."""
+    return [*_video_files(name, i, views), *([f"{name}_{i:04d}.states.npy"] if save_states else [])]
+
+
+def _recording_files(name: str, n_episodes: int, n_train: int, horizon: bool, save_states: bool,
+                     views: int = 1) -> list[Path]:
     """Every episode file a recording writes, relative to its ``--out`` (``recording.json`` aside)."""
     return [folder / file for i in range(n_episodes) for folder in _episode_folders(i, n_train, horizon)
-            for file in _episode_files(name, i, save_states)]
+            for file in _episode_files(name, i, save_states, views)]
 
 
 def _refuse_taken(files: list[Path]) -> None:
@@ -168,7 +200,8 @@ def _write_episodes(episodes: Iterable[dict], out: Path, recording: Recording, n
     Write each episode as it comes (only one is held in memory) into a folder beside ``out``, and move the files
     into ``out`` once all are written: a recording that fails or is stopped leaves nothing in ``out``.
 
-    :param episodes: dicts with ``frames``, ``states`` and, for Meta-World, ``ranker_frames``
+    :param episodes: dicts with ``frames``, ``states`` and, for Meta-World, ``ranker_frames`` (and ``views`` and
+        ``poses`` where filmed from other viewpoints: their poses go into ``recording.json``)
     :param out: the recording's folder (``train``, ``test``, ``horizon`` and ``recording.json`` go in it)
     :param recording: how the videos were made (its ``horizon`` decides whether ``horizon/`` is written)
     :param name: the file names' prefix
@@ -178,15 +211,22 @@ def _write_episodes(episodes: Iterable[dict], out: Path, recording: Recording, n
     """
     partial = out.with_name(f".{out.name}.partial")
     shutil.rmtree(partial, ignore_errors=True)
+    poses: dict[str, dict] = {}
     try:
         for i, episode in enumerate(episodes):
             end = episode.get("ranker_frames", len(episode["frames"]))
+            views = episode.get("views", [episode["frames"]])
+            videos = _video_files(name, i, len(views))
+            poses.update({video: pose.to_json() for video, pose in zip(videos, episode.get("poses", []),
+                                                                        strict=False)})
             for folder in _episode_folders(i, n_train, bool(recording.horizon)):
                 stop = len(episode["frames"]) if folder.parts[0] == HORIZON_FOLDER else end
-                video, *states = _episode_files(name, i, save_states)
-                write_video(partial / folder / video, episode["frames"][:stop], fps=fps)
-                if states:
-                    np.save(partial / folder / states[0], episode["states"][:stop])
+                for video, frames in zip(videos, views, strict=True):
+                    write_video(partial / folder / video, frames[:stop], fps=fps)
+                if save_states:
+                    np.save(partial / folder / f"{name}_{i:04d}.states.npy", episode["states"][:stop])
+        if poses:
+            recording = dataclasses.replace(recording, camera_poses=poses)
         recording.save(partial)  # how to render live frames like these: read by fit-ranker, kept with the ranker
         moves = [(file, out / file.relative_to(partial)) for file in sorted(partial.rglob("*")) if file.is_file()]
         _refuse_taken([target for _, target in moves])  # again, before any file moves: all of it goes in, or none
@@ -240,6 +280,21 @@ def add_record_demos_command(commands: argparse._SubParsersAction) -> None:
                         "expert moves its wrist there, and its fingertips, which success measures, stop 4.5 cm from "
                         "the goal, just inside the 5 cm success needs; `fingertips` brings them to the goal "
                         "(default: wrist)")
+    view = record.add_argument_group("viewpoints (Meta-World's fixed world cameras: corner, corner2, ...)")
+    view.add_argument("--camera-jitter", nargs="?", const="", metavar="RANGES",
+                      help="film each episode from a random viewpoint around --camera, drawn per episode from the "
+                      "seed: 'azimuth=30,elevation=20,distance=0.3,lookat=0.1' (the defaults, any subset): degrees, "
+                      "degrees, a fraction of the distance to the look-at point, metres on the table. The expert's "
+                      "episodes are those of a recording without it; each video's pose goes into recording.json")
+    view.add_argument("--held-out-azimuth", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                      help="with --camera-jitter: azimuth offsets in [LOW, HIGH] degrees film only the test "
+                      "episodes, never the training ones (a range of viewpoints held out)")
+    view.add_argument("--camera-offset", metavar="OFFSET",
+                      help="film every episode from one viewpoint moved from --camera, e.g. "
+                      "'azimuth=25,elevation=-5,distance=0.1,lookat=0.02:-0.03' (a pose held out for testing)")
+    view.add_argument("--views", type=int, default=1, metavar="N",
+                      help="with --camera-jitter: film each episode from N random viewpoints at once, one video each "
+                      "(NAME_IIII.viewV.mp4): the pairs fit-ranker --tcn-weight pulls together (default: 1)")
     record.add_argument("--video-fps", type=float, default=20.0)
     record.add_argument("--save-states", action="store_true", help="also save each episode's states (.npy)")
     record.set_defaults(run=cmd_record_demos)

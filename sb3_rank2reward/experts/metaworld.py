@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sb3_rank2reward.envs.camera import CameraPose, ViewSampler, named_camera_pose, set_camera_pose
 from sb3_rank2reward.envs.metaworld import DEFAULT_CAMERA, DEFAULT_FRAME_SIZE, make_metaworld_env
 
 EXPERT_AIMS = ("wrist", "fingertips")  # where the scripted expert of a reach task puts the goal
@@ -95,6 +96,7 @@ def iter_metaworld_demos(
     action_noise: float = 0.0,
     horizon: int = 0,
     aim: str = "wrist",
+    viewpoints: ViewSampler | None = None,
 ) -> Iterator[dict]:
     """
     Record successful scripted-expert episodes one at a time, as they are made: frames (correctly oriented) and
@@ -122,9 +124,13 @@ def iter_metaworld_demos(
         [-1, 1]; the sum is clipped to that range), seeded by ``seed``; 0: the expert as scripted
     :param horizon: run each successful episode on to at least this many steps (0: end it with the ranker's video)
     :param aim: ``"wrist"``: Meta-World's expert; ``"fingertips"``: on reach tasks, :class:`FingertipExpert`
+    :param viewpoints: film each episode from the viewpoints these draw (``camera`` moved; several at once with
+        more than one view) instead of from ``camera`` itself. Only where the episode is filmed from changes:
+        its states and actions are those of a recording without them
     :return: yields one dict per episode with ``frames`` ``(T, size, size, 3)`` uint8, ``states`` ``(T, 39)``,
         ``success_step`` and ``ranker_frames``, the length of the ranker's video (``frames[:ranker_frames]``;
-        ``T`` itself without a ``horizon``)
+        ``T`` itself without a ``horizon``); with ``viewpoints``, also ``views``, the frames of each view
+        (``frames`` is the first), and ``poses``, their :class:`~sb3_rank2reward.envs.camera.CameraPose`
     """
     if not np.isfinite(action_noise) or action_noise < 0:
         raise ValueError(f"action_noise must be a finite number >= 0, got {action_noise}")
@@ -141,13 +147,17 @@ def iter_metaworld_demos(
     policy = aimed_expert(task, env, aim)
     assert isinstance(env.action_space, gym.spaces.Box)  # Meta-World's actions: a Box, [-1, 1] per dimension
     low, high = env.action_space.low, env.action_space.high
+    base_env: Any = env.unwrapped  # a SawyerXYZEnv: model and data are not on gym.Env
+    base_pose = named_camera_pose(base_env.model, base_env.data, camera) if viewpoints is not None else None
     recorded = 0
+
     try:
         for _ in range(max_attempts or 3 * n_episodes):
             if recorded == n_episodes:
                 break
+            poses = [] if viewpoints is None or base_pose is None else viewpoints.poses(recorded, base_pose)
             obs, _ = env.reset()
-            frames: list[Any] = [env.render()]
+            frames: list[Any] = [_render_views(env, poses)]
             states, success_step, ranker_steps = [obs], None, max_steps
             for step in range(max(max_steps, horizon)):
                 action = policy.get_action(obs)
@@ -155,7 +165,7 @@ def iter_metaworld_demos(
                     noise = (rng if step < ranker_steps else rng_past_end).normal(0.0, action_noise, action.shape)
                     action = np.clip(action + noise, low, high)
                 obs, _, terminated, truncated, info = env.step(action)
-                frames.append(env.render())
+                frames.append(_render_views(env, poses))
                 states.append(obs)
                 if success_step is None and info["success"]:
                     success_step = step + 1
@@ -169,8 +179,10 @@ def iter_metaworld_demos(
             if success_step is None:
                 continue
             recorded += 1
-            yield {"frames": np.stack(frames), "states": np.stack(states).astype(np.float32),
-                   "success_step": success_step, "ranker_frames": min(ranker_steps + 1, len(frames))}
+            views = [np.stack([step[v] for step in frames]) for v in range(len(frames[0]))]
+            yield {"frames": views[0], "states": np.stack(states).astype(np.float32),
+                   "success_step": success_step, "ranker_frames": min(ranker_steps + 1, len(frames)),
+                   **({"views": views, "poses": poses} if poses else {})}
     finally:
         env.close()
         del env
@@ -179,6 +191,24 @@ def iter_metaworld_demos(
         raise ValueError(f"{task}: only {recorded} of {n_episodes} expert episodes succeeded within {max_steps} "
                          f"steps ({max_attempts or 3 * n_episodes} tried); allow more steps (--max-steps) or less "
                          "action noise (--action-noise)")
+
+
+def _render_views(env: gym.Env, poses: list[CameraPose]) -> list[np.ndarray]:
+    """
+    The frames of every view, the named camera moved to each pose in turn (its own frame alone without poses);
+    the env is not stepped.
+
+    :param env: a Meta-World task env
+    :param poses: the viewpoints
+    """
+    if not poses:
+        return [np.asarray(env.render())]
+    base: Any = env.unwrapped  # a SawyerXYZEnv: model and data are not on gym.Env
+    frames = []
+    for pose in poses:
+        set_camera_pose(base.model, base.data, pose)
+        frames.append(np.asarray(env.render()))
+    return frames
 
 
 def record_metaworld_demos(task: str, n_episodes: int, **kwargs: Any) -> list[dict]:

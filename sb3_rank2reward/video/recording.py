@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import Any
 
 from sb3_rank2reward.serialization import write_file_atomically
 
@@ -32,6 +33,13 @@ class Recording:
     :param expert_aim: Meta-World reach tasks: ``"fingertips"`` where the scripted expert aimed its fingertips at
         the goal (record-demos' ``--expert-aim``; ``train`` makes goal images with the same expert); ``None``:
         Meta-World's own expert, which aims its wrist
+    :param camera_jitter: the ranges the viewpoints were drawn from (record-demos' ``--camera-jitter``; see
+        :class:`~sb3_rank2reward.envs.camera.CameraJitter`), or the fixed offset (``--camera-offset``, under
+        ``"fixed_offset"``); ``None``: every video from ``camera`` itself
+    :param views: how many viewpoints filmed each episode at once (record-demos' ``--views``; each view's video
+        is ``NAME_IIII.viewV.mp4``); ``None``: one
+    :param camera_poses: the viewpoint of each video, by file name (``NAME_IIII.mp4``), as
+        :meth:`~sb3_rank2reward.envs.camera.CameraPose.to_json` gives it; ``None``: all from ``camera`` itself
     """
 
     env: str
@@ -41,6 +49,38 @@ class Recording:
     expert_action_noise: float | None = None
     horizon: int | None = None
     expert_aim: str | None = None
+    camera_jitter: dict[str, Any] | None = None
+    views: int | None = None
+    camera_poses: dict[str, dict[str, Any]] | None = None
+
+    def cameras(self) -> set[str]:
+        """The named cameras the videos were filmed from, moved or not (none for a recording without camera)."""
+        named = {str(pose["camera"]) for pose in (self.camera_poses or {}).values()}
+        return named or ({self.camera} if self.camera else set())
+
+    def unseen_camera(self, camera: str | None) -> str | None:
+        """
+        Why a reward rendered from ``camera`` may not transfer: it is not one the videos were filmed from (a
+        sentence); ``None`` where it is, or where either is unknown.
+
+        :param camera: the reward's camera during RL
+        """
+        cameras = self.cameras()
+        if camera is None or not cameras or camera in cameras:
+            return None
+        moved = ", moved per episode" if self.camera_jitter else ""
+        return (f"the reward's camera {camera} is not one the ranker's videos were recorded from "
+                f"({', '.join(sorted(cameras))}{moved}): its reward may not transfer (docs/video.md, "
+                "\"Cameras and viewpoints\")")
+
+    def viewpoint(self, video: str | Path) -> str | None:
+        """
+        The viewpoint label of one of the videos (``None``: the recording has no poses, or not this video's).
+
+        :param video: the video's path or file name
+        """
+        pose = (self.camera_poses or {}).get(Path(video).name)
+        return None if pose is None else str(pose.get("label", pose["camera"]))
 
     def to_json(self) -> dict:
         """The fields as a JSON-serialisable dict."""
