@@ -10,6 +10,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from sb3_rank2reward.checks import check_learning_rate, check_non_negative_int, check_positive_int
+from sb3_rank2reward.networks import check_augmentation
 
 RANKING_LOSSES = ("bce", "bt")
 GOALS = (None, "last-frame")
@@ -36,6 +37,12 @@ class FitConfig:
     :param weight_decay: Adam's weight decay
     :param hidden_sizes: hidden layers of the ranker's head
     :param random_shift: images only: random-shift augmentation, in pixels (default: 4 for images, 0 for vectors)
+    :param color_jitter: images only: colour-jitter augmentation, the largest relative change of brightness,
+        contrast and saturation (0.3: factors from 0.7 to 1.3); 0, the default, is none
+    :param rotation: images only: rotation augmentation, the largest angle in degrees; 0, the default, is none
+    :param tcn_weight: images filmed from several viewpoints at once (``record-demos --views``): the weight of a
+        time-contrastive term (TCN) pulling the trunk's features of one moment seen from two views together
+        and pushing those of other moments apart (InfoNCE); 0, the default, is none
     :param use_mixup: mix examples (in the head's input space) with ``lam ~ Beta(1, 1)``
     :param goal: ``last-frame`` conditions the ranker on each video's last frame (the paper's Ego4D setting);
         none by default
@@ -57,6 +64,9 @@ class FitConfig:
     weight_decay: float = 1e-4
     hidden_sizes: tuple[int, ...] = (256, 256)
     random_shift: int | None = None
+    color_jitter: float = 0.0
+    rotation: float = 0.0
+    tcn_weight: float = 0.0
     use_mixup: bool = field(default=True, metadata={"flag": "--no-mixup", "help": "do not mix examples"})
     goal: str | None = field(default=None, metadata={"choices": GOALS[1:]})  # the option's: None is no option
     seed: int = 0
@@ -79,6 +89,9 @@ class FitConfig:
         if self.random_shift is not None:
             check_non_negative_int(self.random_shift, "random_shift")
         check_learning_rate(self.learning_rate)
+        check_augmentation(self.color_jitter, self.rotation)
+        if not (math.isfinite(self.tcn_weight) and self.tcn_weight >= 0):
+            raise ValueError(f"tcn_weight must be at least 0, not {self.tcn_weight}")
         if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay must be at least 0, not {self.weight_decay}")
         if not self.hidden_sizes or any(isinstance(w, bool) or not isinstance(w, numbers.Integral) or w <= 0
@@ -104,7 +117,22 @@ class FitConfig:
         return {"loss": self.loss, "use_mixup": self.use_mixup, "n_steps": self.n_steps,
                 "batch_size": self.batch_size, "learning_rate": self.learning_rate,
                 "weight_decay": self.weight_decay, "hidden_sizes": list(self.hidden_sizes),
-                "random_shift": self.random_shift, "goal": self.goal, "seed": self.seed}
+                "random_shift": self.random_shift, "goal": self.goal, "seed": self.seed,
+                # the viewpoint settings only where used: a fit without them records what it recorded before
+                **{name: getattr(self, name) for name in ("color_jitter", "rotation", "tcn_weight")
+                   if getattr(self, name)}}
+
+    def augmentations(self, kind: str) -> dict[str, Any]:
+        """
+        The augmentations of a network fitted with these settings (``NetworkConfig``'s fields).
+
+        :param kind: the input's kind, ``"image"`` or ``"vector"``: the random shift is 4 pixels for images
+            unless set, and vectors take no colour jitter or rotation
+        """
+        if kind != "image" and (self.color_jitter or self.rotation):
+            raise ValueError(f"color_jitter and rotation augment images, not {kind} states")
+        shift = self.random_shift if self.random_shift is not None else (4 if kind == "image" else 0)
+        return {"random_shift": shift, "color_jitter": self.color_jitter, "rotation": self.rotation}
 
 
 def fit_config(config: FitConfig | None, changes: dict[str, Any]) -> FitConfig:

@@ -16,7 +16,7 @@ from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_cu
 from sb3_rank2reward.data import as_trajectories, is_array_input, load_named_trajectory_arrays, split_trajectories
 from sb3_rank2reward.distributed import DistInfo, init_distributed, launched_by_torchrun, shutdown
 from sb3_rank2reward.fit_config import FitConfig
-from sb3_rank2reward.ranker import Ranker, fit_ranker
+from sb3_rank2reward.ranker import Ranker, fit_ranker, view_groups
 from sb3_rank2reward.serialization import check_model_dir_replaceable, check_writable_folder
 from sb3_rank2reward.store.features import encode_store, features_path, load_store_encoder
 from sb3_rank2reward.store.fit import fit_ranker_from_store
@@ -227,7 +227,7 @@ def fit_ranker_run(
     ranker, metrics = fit_ranker(
         [trajectories[i] for i in train_idx], config, val_trajectories=[trajectories[i] for i in val_idx] or None,
         frame_preprocessing=None if preprocessing is None else preprocessing.to_json(), checkpoint_path=checkpoint,
-        progress_bar=progress_bar)
+        progress_bar=progress_bar, view_groups=view_groups([names[i] for i in train_idx]))
     ranker.input_encoder = encoder
     # the training input, relative to the ranker directory (so that the two can move together), and as it was
     metrics["input"] = os.path.relpath(path.resolve(), out.resolve())

@@ -38,6 +38,10 @@ class NetworkConfig:
     :param cnn_features: size of the feature vector the CNN produces (images only)
     :param random_shift: images only: in training mode, shift each image by up to this many pixels
         (replicate-pad, then random crop, as in DrQ); 0 turns it off
+    :param color_jitter: images only: in training mode, scale each image's brightness, contrast and saturation
+        by factors drawn from ``[1 - color_jitter, 1 + color_jitter]``; 0 turns it off
+    :param rotation: images only: in training mode, rotate each image by an angle drawn from
+        ``[-rotation, rotation]`` degrees (edges repeated); 0 turns it off
     :param feature_clip: vectors only: standardised features are clipped to ``[-feature_clip, feature_clip]``;
         ``None`` passes them through unclipped (e.g. a head split off an image network, which must compute
         exactly what it computed before)
@@ -50,8 +54,13 @@ class NetworkConfig:
     random_shift: int = 0
     feature_clip: float | None = FEATURE_CLIP
     extra: dict[str, Any] = field(default_factory=dict)
+    color_jitter: float = 0.0
+    rotation: float = 0.0
 
     def __post_init__(self) -> None:
+        check_augmentation(self.color_jitter, self.rotation)
+        if self.spec.kind != "image" and (self.color_jitter or self.rotation):
+            raise ValueError(f"color_jitter and rotation augment images, not {self.spec.kind} states")
         # refused before any weight is allocated: a config.json from elsewhere may ask for anything
         for name in ("hidden_sizes", "cnn_channels"):
             for width in getattr(self, name):
@@ -92,6 +101,8 @@ class NetworkConfig:
             "random_shift": self.random_shift,
             "feature_clip": self.feature_clip,
             "extra": self.extra,
+            **({"color_jitter": self.color_jitter} if self.color_jitter else {}),  # older readers: absent is 0
+            **({"rotation": self.rotation} if self.rotation else {}),
         }
 
     @classmethod
@@ -105,7 +116,22 @@ class NetworkConfig:
             random_shift=int(data.get("random_shift", 0)),
             feature_clip=data.get("feature_clip", FEATURE_CLIP),
             extra=dict(data.get("extra", {})),
+            color_jitter=float(data.get("color_jitter", 0.0)),
+            rotation=float(data.get("rotation", 0.0)),
         )
+
+
+def check_augmentation(color_jitter: float, rotation: float) -> None:
+    """
+    Refuse augmentation strengths no image can take.
+
+    :param color_jitter: the largest relative change of brightness, contrast and saturation, in ``[0, 1)``
+    :param rotation: the largest rotation, degrees, in ``[0, 180]``
+    """
+    if not 0 <= color_jitter < 1:  # NaN fails too
+        raise ValueError(f"color_jitter must lie in [0, 1), not {color_jitter}")
+    if not 0 <= rotation <= 180:
+        raise ValueError(f"rotation must lie in [0, 180] degrees, not {rotation}")
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:
@@ -134,6 +160,36 @@ def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
     return padded[torch.arange(n)[:, None, None, None], torch.arange(c)[None, :, None, None], rows, cols]
 
 
+def color_jitter(images: torch.Tensor, strength: float) -> torch.Tensor:
+    """
+    Scale each image's brightness, contrast and saturation by random factors in ``[1 - strength, 1 + strength]``.
+
+    :param images: float images in [0, 1], ``(N, C, H, W)``
+    :param strength: the largest relative change
+    """
+    n = images.shape[0]
+    brightness, contrast, saturation = (1 + strength * (2 * torch.rand(3, n, 1, 1, 1) - 1)).to(images.device)
+    images = images * brightness
+    mean = images.mean(dim=(1, 2, 3), keepdim=True)
+    images = (images - mean) * contrast + mean
+    gray = images.mean(dim=1, keepdim=True)
+    return ((images - gray) * saturation + gray).clamp(0.0, 1.0)
+
+
+def random_rotation(images: torch.Tensor, degrees: float) -> torch.Tensor:
+    """
+    Rotate each image about its centre by a random angle in ``[-degrees, degrees]`` (edge pixels repeated).
+
+    :param images: float images ``(N, C, H, W)``
+    :param degrees: the largest angle
+    """
+    angle = torch.deg2rad(degrees * (2 * torch.rand(images.shape[0]) - 1)).to(images.device)
+    cos, sin, zero = torch.cos(angle), torch.sin(angle), torch.zeros_like(angle)
+    theta = torch.stack([torch.stack([cos, -sin, zero], 1), torch.stack([sin, cos, zero], 1)], 1)
+    grid = F.affine_grid(theta, list(images.shape), align_corners=False)
+    return F.grid_sample(images, grid, padding_mode="border", align_corners=False)
+
+
 def conv_layout(height: int, width: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """The kernel sizes and strides of :class:`ImageEncoder`'s convolutions for frames of this size."""
     if min(height, width) < 36:  # small frames: a gentler first layer keeps a spatial map
@@ -149,11 +205,14 @@ class ImageEncoder(nn.Module):
     :param channels: output channels of the three convolutions
     :param features: size of the output feature vector
     :param shift: random-shift augmentation in training mode (pixels; 0 for none)
+    :param jitter: colour-jitter augmentation in training mode (see :func:`color_jitter`; 0 for none)
+    :param rotation: rotation augmentation in training mode (degrees; 0 for none)
     """
 
-    def __init__(self, spec: InputSpec, channels: tuple[int, ...], features: int, shift: int = 0) -> None:
+    def __init__(self, spec: InputSpec, channels: tuple[int, ...], features: int, shift: int = 0,
+                 jitter: float = 0.0, rotation: float = 0.0) -> None:
         super().__init__()
-        self.shift = shift
+        self.shift, self.jitter, self.rotation = shift, jitter, rotation
         self.channels_last = spec.layout == "hwc"
         n_channels, height, width = spec.channels_first_shape
         kernels, strides = conv_layout(height, width)
@@ -175,6 +234,10 @@ class ImageEncoder(nn.Module):
         if self.channels_last:
             images = images.permute(0, 3, 1, 2)
         images = images.float() / 255.0
+        if self.training and self.jitter > 0:
+            images = color_jitter(images, self.jitter)
+        if self.training and self.rotation > 0:
+            images = random_rotation(images, self.rotation)
         if self.training and self.shift > 0:
             images = random_shift(images, self.shift)
         return self.linear(self.convs(images))
@@ -225,7 +288,8 @@ class ScoreNetwork(nn.Module):
         self.config = config
         spec = config.spec
         if spec.kind == "image":
-            self.encoder: nn.Module = ImageEncoder(spec, config.cnn_channels, config.cnn_features, config.random_shift)
+            self.encoder: nn.Module = ImageEncoder(spec, config.cnn_channels, config.cnn_features, config.random_shift,
+                                                   config.color_jitter, config.rotation)
             n_features = config.cnn_features
         else:
             self.encoder = VectorEncoder(spec, config.feature_clip)

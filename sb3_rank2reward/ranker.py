@@ -166,23 +166,104 @@ def ranking_loss(
     return loss, correct
 
 
+TCN_TEMPERATURE = 0.1
+"""The temperature of the time-contrastive term's InfoNCE, over cosine similarities of trunk features."""
+
+
+def time_contrastive_loss(ranker: Ranker, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+    """
+    TCN's multi-view term as InfoNCE: the trunk features of row ``i`` of ``first`` and ``second`` (one moment of
+    one episode, filmed from two viewpoints) are pulled together, those of the other rows (other moments, other
+    episodes) pushed apart; symmetric in the two views.
+
+    :param ranker: the ranker being trained
+    :param first: frames of the moments from one view, as the ranker takes them
+    :param second: the same moments from another view
+    """
+    a = F.normalize(ranker.net.head_input(first), dim=1)
+    b = F.normalize(ranker.net.head_input(second), dim=1)
+    logits = a @ b.T / TCN_TEMPERATURE
+    labels = torch.arange(len(a), device=a.device)
+    return 0.5 * (F.cross_entropy(logits, labels) + F.cross_entropy(logits.T, labels))
+
+
+class ViewPairSampler:
+    """
+    Samples moments of episodes filmed from several viewpoints at once: two distinct views of one episode at one
+    frame index, uniformly over episodes and times.
+
+    :param trajectories: the training trajectories
+    :param groups: the indices into ``trajectories`` of each episode's views (two or more each, of one length)
+    :param rng: the random generator
+    """
+
+    def __init__(self, trajectories: list[np.ndarray], groups: Sequence[Sequence[int]],
+                 rng: np.random.Generator) -> None:
+        self.groups = [list(g) for g in groups]
+        for group in self.groups:
+            if len(group) < 2 or len({len(trajectories[i]) for i in group}) != 1:
+                raise ValueError(f"views of one episode must be two or more trajectories of one length, not "
+                                 f"{[len(trajectories[i]) for i in group]} frames")
+        if not self.groups:
+            raise ValueError("tcn_weight (--tcn-weight) needs episodes filmed from two viewpoints at once "
+                             "(record-demos --views 2: NAME_IIII.view0.mp4, NAME_IIII.view1.mp4)")
+        self.trajectories, self.rng = trajectories, rng
+
+    def sample(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """:return: ``n`` frames from one view and the same moments from another"""
+        first, second = [], []
+        for g in self.rng.integers(0, len(self.groups), size=n):
+            group = self.groups[g]
+            a, b = self.rng.choice(len(group), size=2, replace=False)
+            t = self.rng.integers(0, len(self.trajectories[group[0]]))
+            first.append(self.trajectories[group[a]][t])
+            second.append(self.trajectories[group[b]][t])
+        return np.stack(first), np.stack(second)
+
+
+def view_groups(names: Sequence[str]) -> list[list[int]]:
+    """
+    The indices of the trajectories that are views of one episode, from ``record-demos --views`` file names
+    (``NAME_IIII.viewV.mp4`` in one folder): groups of two or more.
+
+    Example:
+        >>> view_groups(["a/x_0001.view0.mp4", "a/x_0002.mp4", "a/x_0001.view1.mp4"])
+        [[0, 2]]
+
+    :param names: the trajectories' file names
+    """
+    groups: dict[str, list[int]] = {}
+    for i, name in enumerate(names):
+        path = Path(str(name))
+        stem, dot, view = path.stem.rpartition(".view")
+        if dot and view.isdigit():
+            groups.setdefault(str(path.parent / stem), []).append(i)
+    return [g for g in groups.values() if len(g) > 1]
+
+
 class PairLoss(nn.Module):
     """
     :func:`ranking_loss` as a module's ``forward``, so that ``DistributedDataParallel`` can wrap it.
 
     :param ranker: the ranker being trained
     :param use_mixup: mix examples in the head's input space
+    :param tcn_weight: the weight of :func:`time_contrastive_loss` on the views given (0: none)
     """
 
-    def __init__(self, ranker: Ranker, use_mixup: bool) -> None:
+    def __init__(self, ranker: Ranker, use_mixup: bool, tcn_weight: float = 0.0) -> None:
         super().__init__()
         self.ranker = ranker
         self.use_mixup = use_mixup
+        self.tcn_weight = tcn_weight
 
-    def forward(self, earlier: torch.Tensor, later: torch.Tensor,
-                generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        """:return: the loss of a batch of pairs and the share ranked in the right order"""
-        return ranking_loss(self.ranker, earlier, later, self.use_mixup, generator)
+    def forward(self, earlier: torch.Tensor, later: torch.Tensor, generator: torch.Generator,
+                views: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:return: the loss of a batch of pairs (and of the views' moments, with a TCN weight) and the share
+        ranked in the right order"""
+        loss, correct = ranking_loss(self.ranker, earlier, later, self.use_mixup, generator)
+        if views is not None and self.tcn_weight:
+            loss = loss + self.tcn_weight * time_contrastive_loss(self.ranker, *views)
+        return loss, correct
 
 
 class RankerTrainer:
@@ -196,18 +277,20 @@ class RankerTrainer:
     :param weight_decay: Adam weight decay
     :param use_mixup: mix examples in the head's input space with ``lam ~ Beta(1, 1)``
     :param log_every: record the loss every this many steps (and at the last one)
+    :param tcn_weight: the weight of the time-contrastive term on the views :meth:`step` is given (0: none)
     """
 
     def __init__(self, ranker: Ranker, learning_rate: float = 1e-4, weight_decay: float = 1e-4,
-                 use_mixup: bool = True, log_every: int = 100) -> None:
+                 use_mixup: bool = True, log_every: int = 100, tcn_weight: float = 0.0) -> None:
         self.ranker = ranker
         self.optimizer = torch.optim.Adam(ranker.parameters(), lr=learning_rate, weight_decay=weight_decay)
-        self.loss_module: nn.Module = PairLoss(ranker, use_mixup)  # may be wrapped, e.g. in DDP
+        self.loss_module: nn.Module = PairLoss(ranker, use_mixup, tcn_weight)  # may be wrapped, e.g. in DDP
         self.log_every = log_every
         self.history: dict[str, list[float]] = {"step": [], "loss": [], "pair_accuracy": []}
 
     def step(self, step: int, last_step: int, earlier: torch.Tensor, later: torch.Tensor,
-             generator: torch.Generator) -> tuple[float, float] | None:
+             generator: torch.Generator, views: tuple[torch.Tensor, torch.Tensor] | None = None
+             ) -> tuple[float, float] | None:
         """
         One gradient step on a batch of pairs.
 
@@ -216,9 +299,10 @@ class RankerTrainer:
         :param earlier: the earlier frames of the pairs, as the ranker takes them
         :param later: the later frames
         :param generator: draws mixup weights and pair orders
+        :param views: one batch of moments from two viewpoints, for the time-contrastive term
         :return: the loss and the share of pairs ranked in the right order, on the steps that are recorded
         """
-        loss_value, correct = self.loss_module(earlier, later, generator)
+        loss_value, correct = self.loss_module(earlier, later, generator, views)
         self.optimizer.zero_grad()
         loss_value.backward()  # DDP averages the gradients over ranks here
         self.optimizer.step()
@@ -312,6 +396,7 @@ def fit_ranker(
     frame_preprocessing: dict[str, Any] | None = None,
     checkpoint_path: str | os.PathLike | None = None,
     progress_bar: bool = True,
+    view_groups: Sequence[Sequence[int]] | None = None,
     **settings: Any,
 ) -> tuple[Ranker, dict[str, Any]]:
     """
@@ -332,6 +417,8 @@ def fit_ranker(
     :param checkpoint_path: a file to save training state to every ``checkpoint_every`` steps; if it exists,
         training resumes from it (and gives the same ranker as an uninterrupted run); removed at the end
     :param progress_bar: show a tqdm progress bar
+    :param view_groups: the indices into ``trajectories`` of each episode filmed from several viewpoints at
+        once (see :func:`view_groups`), for the time-contrastive term of ``tcn_weight``
     :param settings: :class:`~sb3_rank2reward.fit_config.FitConfig` fields overriding ``config``'s
         (``n_steps=2000``, ``goal="last-frame"``, ...)
     :return: the trained, frozen ranker and a dict of training metrics
@@ -345,10 +432,13 @@ def fit_ranker(
         val_trajs, val_spec = as_trajectories(val_trajectories, key=key, what="validation trajectories")
         if val_spec.shape != spec.shape or val_spec.kind != spec.kind:
             raise ValueError(f"validation trajectories have states {val_spec}, the training ones {spec}")
-    random_shift = fit.random_shift if fit.random_shift is not None else (4 if spec.kind == "image" else 0)
-    fit_record = {**fit.recorded(), "random_shift": random_shift, "n_trajectories": len(trajs),
-                "n_frames": int(sum(len(t) for t in trajs)), "shape": list(spec.shape)}
-    network = NetworkConfig(spec, hidden_sizes=fit.hidden_sizes, random_shift=random_shift)
+    augmentations = fit.augmentations(spec.kind)
+    if fit.tcn_weight and (spec.kind != "image" or fit.goal is not None):
+        raise ValueError("tcn_weight (--tcn-weight): a term on the trunk's image features, for rankers of camera "
+                         "frames without a goal")
+    fit_record = {**fit.recorded(), "random_shift": augmentations["random_shift"], "n_trajectories": len(trajs),
+                  "n_frames": int(sum(len(t) for t in trajs)), "shape": list(spec.shape)}
+    network = NetworkConfig(spec, hidden_sizes=fit.hidden_sizes, **augmentations)
     n_steps, batch_size, checkpoint_every = fit.n_steps, fit.batch_size, fit.checkpoint_every
     with torch.random.fork_rng():
         torch.manual_seed(fit.seed)
@@ -356,8 +446,12 @@ def fit_ranker(
         if spec.kind == "vector":
             ranker.net.set_statistics(stack_frames(trajs))
         sampler = PairSampler(trajs, np.random.default_rng(fit.seed))
+        # the views' own generator: a fit without the term samples the pairs it sampled before
+        view_sampler = ViewPairSampler(trajs, view_groups or [], np.random.default_rng([fit.seed, 3])) \
+            if fit.tcn_weight else None
         generator = torch.Generator().manual_seed(fit.seed)
-        trainer = RankerTrainer(ranker, fit.learning_rate, fit.weight_decay, fit.use_mixup, fit.log_every)
+        trainer = RankerTrainer(ranker, fit.learning_rate, fit.weight_decay, fit.use_mixup, fit.log_every,
+                                fit.tcn_weight)
         first_step = 0
         checkpoint = None if checkpoint_path is None else Path(checkpoint_path)
         state = None if checkpoint is None else load_fit_checkpoint(checkpoint, fit_record)
@@ -365,6 +459,8 @@ def fit_ranker(
             ranker.load_state_dict(state["model"])
             trainer.optimizer.load_state_dict(state["optimizer"])
             sampler.rng.bit_generator.state = state["numpy_rng"]
+            if view_sampler is not None:
+                view_sampler.rng.bit_generator.state = state["views_rng"]
             torch.set_rng_state(state["torch_rng"])
             generator.set_state(state["mixup_rng"])
             first_step, trainer.history = int(state["step"]), state["history"]
@@ -377,7 +473,11 @@ def fit_ranker(
             goals = goal_idx if spec.goal else None
             earlier = ranker.to_tensor(sampler.inputs(early_idx, goals), check=False)
             later = ranker.to_tensor(sampler.inputs(late_idx, goals), check=False)
-            recorded = trainer.step(step, n_steps - 1, earlier, later, generator)
+            views = None
+            if view_sampler is not None:
+                first, second = view_sampler.sample(max(batch_size // 3, 2))  # a third of the ranking batch
+                views = (ranker.to_tensor(first, check=False), ranker.to_tensor(second, check=False))
+            recorded = trainer.step(step, n_steps - 1, earlier, later, generator, views)
             if recorded is not None:
                 steps.set_postfix(loss=f"{recorded[0]:.4f}", acc=f"{recorded[1]:.3f}")
             done = step + 1
@@ -386,7 +486,8 @@ def fit_ranker(
                 save_fit_checkpoint(checkpoint, {
                     "settings": fit_record, "step": done, "history": trainer.history, "model": ranker.state_dict(),
                     "optimizer": trainer.optimizer.state_dict(), "numpy_rng": sampler.rng.bit_generator.state,
-                    "torch_rng": torch.get_rng_state(), "mixup_rng": generator.get_state()})
+                    "torch_rng": torch.get_rng_state(), "mixup_rng": generator.get_state(),
+                    **({"views_rng": view_sampler.rng.bit_generator.state} if view_sampler else {})})
         steps.close()
         train_seconds = time.perf_counter() - loop_start
     trainer.check_finite(n_steps)

@@ -81,6 +81,9 @@ def fit_ranker_from_store(
     """
     info = info or DistInfo()
     fit = fit_config(config, settings)
+    if fit.tcn_weight:
+        raise ValueError("tcn_weight (--tcn-weight): a fit from a frame store does not pair an episode's views; fit "
+                         "from the folder of videos record-demos --views wrote")
     n_steps, batch_size, seed, workers = fit.n_steps, fit.batch_size, fit.seed, fit.workers
     if batch_size % info.world_size:
         raise ValueError(f"batch size {batch_size} does not split evenly over {info.world_size} ranks; use a "
@@ -93,11 +96,12 @@ def fit_ranker_from_store(
     spec = InputSpec.from_example(example)
     if fit.goal is not None:
         spec = spec.with_goal()
-    random_shift = fit.random_shift if fit.random_shift is not None else (4 if spec.kind == "image" else 0)
-    fit_record = {**fit.recorded(), "random_shift": random_shift, "n_trajectories": len(train_ids),
-                "n_frames": int(sum(store.trajectories[i].length for i in train_ids)), "shape": list(spec.shape)}
+    augmentations = fit.augmentations(spec.kind)
+    fit_record = {**fit.recorded(), "random_shift": augmentations["random_shift"],
+                  "n_trajectories": len(train_ids),
+                  "n_frames": int(sum(store.trajectories[i].length for i in train_ids)), "shape": list(spec.shape)}
     device = torch.device(info.device)
-    network = NetworkConfig(spec, hidden_sizes=fit.hidden_sizes, random_shift=random_shift)
+    network = NetworkConfig(spec, hidden_sizes=fit.hidden_sizes, **augmentations)
     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
         torch.manual_seed(seed)
         ranker = Ranker(network, loss=fit.loss, frame_preprocessing=frame_preprocessing)
