@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,43 @@ def reward_curves(ranker: Ranker, trajectories: Sequence[np.ndarray], names: Seq
     if true_goal:
         summary["goal_auc"] = roc_auc(np.concatenate(true_goal), np.concatenate(other_goal))
     return {"summary": summary, "videos": per_video}
+
+
+def voc_per_viewpoint(result: dict[str, Any], poses: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """
+    VOC of :func:`reward_curves`' videos grouped by the viewpoint each was filmed from (a recording's
+    ``camera_poses``, by file name), worst viewpoint first; videos without a pose are left out.
+
+    :param result: what :func:`reward_curves` returned
+    :param poses: the recording's ``camera_poses``
+    :return: per viewpoint its ``label``, ``camera``, azimuth/elevation/distance offsets, ``n_videos`` and ``voc_mean``
+    """
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for video in result["videos"]:
+        pose = poses.get(Path(video["name"]).name)
+        if pose is not None:
+            groups.setdefault(str(pose.get("label", pose["camera"])), []).append({**video, "pose": pose})
+    rows = []
+    for label, videos in groups.items():
+        offset = videos[0]["pose"].get("offset", {})
+        rows.append({"label": label, "camera": videos[0]["pose"]["camera"],
+                     **{k: offset.get(k, 0.0) for k in ("azimuth", "elevation", "distance")},
+                     "n_videos": len(videos), "voc_mean": float(np.mean([v["voc"] for v in videos]))})
+    return sorted(rows, key=lambda row: row["voc_mean"])
+
+
+def viewpoint_line(rows: list[dict[str, Any]], shown: int = 4) -> str:
+    """
+    One line of VOC per viewpoint: each of a few, or the spread and the worst of many.
+
+    :param rows: :func:`voc_per_viewpoint`'s
+    :param shown: list each viewpoint up to this many
+    """
+    if len(rows) <= shown:
+        return "VOC per viewpoint: " + "; ".join(f"{r['label']} {r['voc_mean']:.3f} ({r['n_videos']})" for r in rows)
+    vocs = np.array([r["voc_mean"] for r in rows])
+    return (f"VOC per viewpoint ({len(rows)} viewpoints): min {vocs.min():.3f}, median {np.median(vocs):.3f}, max "
+            f"{vocs.max():.3f}; worst {rows[0]['label']}")
 
 
 def plot_reward_curves(result: dict[str, Any], title: str = "", max_curves: int = 12) -> bytes:

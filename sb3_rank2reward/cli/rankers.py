@@ -8,7 +8,7 @@ import json
 from functools import partial
 from pathlib import Path
 
-from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
+from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves, viewpoint_line, voc_per_viewpoint
 from sb3_rank2reward.cli.options import (
     add_dataset_options,
     add_preprocessing_options,
@@ -31,6 +31,7 @@ from sb3_rank2reward.fitting import (
 )
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.serialization import check_replaceable, write_directory_atomically
+from sb3_rank2reward.video.recording import Recording
 
 
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
@@ -68,6 +69,10 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
                                           frame_shape=frame_shape, frame_shape_hint=hint,
                                           selection=dataset_selection(args))
     result = reward_curves(ranker, trajectories, names)
+    recording = Recording.find(path)
+    viewpoints = voc_per_viewpoint(result, recording.camera_poses) if recording and recording.camera_poses else []
+    if viewpoints:
+        result["summary"]["viewpoints"] = viewpoints
 
     def fill(folder: Path) -> None:
         (folder / EVAL_FILES[0]).write_text(json.dumps(result, indent=2))
@@ -78,6 +83,8 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
     print(f"{summary['n_videos']} videos: VOC {summary['voc_mean']:.3f} ± {summary['voc_std']:.3f}, "
           f"Pearson(p_RF, t/T) {summary['pearson_t_mean']:.3f}, increasing steps {summary['increasing_mean']:.2f}"
           + (f", goal AUC {summary['goal_auc']:.3f}" if "goal_auc" in summary else ""))
+    if viewpoints:
+        print(viewpoint_line(viewpoints))
     print(f"wrote {out}/summary.json and {out}/curves.png")
     return 0
 

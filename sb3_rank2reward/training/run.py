@@ -142,6 +142,10 @@ class TrainingRun:
             self.ranker = split_ranker(self.ranker)
         self.recording = _recording(config)
         self.reward = self._reward()
+        saved = Recording.load(config.ranker) if config.ranker and self.reward.reads_camera else None
+        unseen = saved.unseen_camera(self.recording.camera) if saved else None
+        if unseen:
+            warnings.warn(unseen, UserWarning, stacklevel=2)
         # which ranker the rewards come from: kept with each checkpoint and in result.json
         self.ranker_sha256 = model_dir_sha256(config.ranker) if config.ranker and self.reward.is_learned else None
         render = self.reward.reads_camera
