@@ -73,6 +73,8 @@ def test_jitter_moves_only_the_camera_not_the_expert():
     np.testing.assert_array_equal(env.render(), own)
     with pytest.raises(ValueError, match="moves with a body"):
         named_camera_pose(base.model, base.data, "gripperPOV")
+    with pytest.raises(ValueError, match="looks straight down"):
+        named_camera_pose(base.model, base.data, "topview")
     env.close()
 
 
@@ -164,7 +166,7 @@ def test_time_contrastive_term_pairs_views_and_pulls_them_together():
     with pytest.raises(ValueError, match="needs episodes filmed from two viewpoints"):
         fit_ranker(trajs, n_steps=1, tcn_weight=0.5, progress_bar=False)
     with pytest.raises(ValueError, match="of one length"):
-        fit_ranker(trajs[:1] + [trajs[2][:5]], n_steps=1, tcn_weight=0.5, view_groups=[[0, 1]], progress_bar=False)
+        fit_ranker([*trajs[:1], trajs[2][:5]], n_steps=1, tcn_weight=0.5, view_groups=[[0, 1]], progress_bar=False)
     kwargs = {"n_steps": 6, "tcn_weight": 0.5, "view_groups": [[0, 2], [1, 3]], "progress_bar": False,
               "batch_size": 6}
     a, metrics = fit_ranker(trajs, **kwargs)
@@ -173,3 +175,18 @@ def test_time_contrastive_term_pairs_views_and_pulls_them_together():
     assert metrics["tcn_weight"] == 0.5
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
     assert not all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), c.state_dict().values(), strict=True))
+
+
+def test_a_frame_store_fit_takes_the_augmentations_and_refuses_the_views_term(tmp_path, capsys):
+    from sb3_rank2reward.store import index_videos
+    from sb3_rank2reward.video import FramePreprocessing
+    from tests.test_store import frame_folders
+
+    store = tmp_path / "store"
+    index_videos(frame_folders(tmp_path / "videos", n=3), store, FramePreprocessing(size=(16, 16)), progress=False)
+    assert main(["fit-ranker", str(store), "--out", str(tmp_path / "r"), "--steps", "3", "--batch-size", "4",
+                 "--color-jitter", "0.2", "--rotation", "3", "--threads", "1", "--val-fraction", "0"]) == 0
+    assert Ranker.load(tmp_path / "r").config.rotation == 3.0
+    err = one_error(capsys, ["fit-ranker", str(store), "--out", str(tmp_path / "r2"), "--steps", "3",
+                             "--tcn-weight", "0.5"])
+    assert "a fit from a frame store does not pair an episode's views" in err
