@@ -21,6 +21,8 @@ object position; its own videos and ranker) and weights D by 0.1; `+topview` rec
 `+fingertips` records reach's expert aiming its fingertips at the goal (Meta-World's aims its wrist, and its
 fingertips stop 4.5 cm from the goal, where success needs < 5);
 `+horizon` gives D expert videos recorded to the RL episodes' 150 steps (the ranker's end 10 steps after success);
+`+jitter` films each expert episode from a random viewpoint around corner2 (`record-demos --camera-jitter`), and
+`+corner3` renders the reward in RL from corner3, a camera the videos were not filmed from;
 `+goal` fits a goal-conditioned ranker and gives each episode its goal image, with a D of its own CNN on frame
 and goal (`+goal+trunk`: D on the ranker's trunk features of both).
 
@@ -87,6 +89,8 @@ VARIANTS = {  # method+variant -> extra train options
     "authors": ["--disc-freshness", "collection", "--disc-mixup"],
     # the calibration: stop at the first evaluation with success at any step >= 0.8, the task's budget
     "stop0.8": ["--stop-success", "0.8"],
+    # the reward rendered from corner3, a camera the videos were not filmed from (with +jitter: around corner2)
+    "corner3": ["--camera", "corner3"],
 }
 # variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
 # method with one has videos and a ranker of its own
@@ -101,6 +105,8 @@ DEMO_VARIANTS = {
     "fingertips": ["--expert-aim", "fingertips"],
     "demos10": ["--episodes", "12"],  # fewer demos: 12 episodes, 10 of them to train on (default: 40, 32)
     "demos100": ["--episodes", "125"],  # the paper's 100 demos: 125 episodes, 100 of them to train on
+    # each episode filmed from a random viewpoint around corner2 (record-demos' default ranges): a ranker of views
+    "jitter": ["--camera-jitter"],
 }
 # variants of D's expert videos only (record-demos options): the default videos' ranker, D's positives recorded anew
 EXPERT_VARIANTS = {
