@@ -1,0 +1,162 @@
+"""
+Camera transfer without RL: VOC of rankers fitted on one camera or on many jittered viewpoints (with colour and
+rotation augmentation, or a multi-view time-contrastive term), on held-out videos of (a) the training camera,
+(b) jittered viewpoints from an azimuth band never trained on and (c) named Meta-World cameras never trained on.
+
+Each step is a CLI command, printed as it runs, so that any cell can be reproduced by hand. Every (task,
+variant, seed) cell is written to ROOT/cells/ as it ends, and a cell found there is not run again: an
+interrupted run loses at most the cell it was in (whose fit resumes from its checkpoint).
+
+    python benchmarks/camera_transfer.py --tasks drawer-open-v3 reach-v3 button-press-v3 --seeds 0 1 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from sb3_rank2reward.cli import main
+from sb3_rank2reward.serialization import write_file_atomically
+
+CAMERA = "corner2"
+OTHER_CAMERAS = ("corner3", "corner4")
+HELD_OUT_AZIMUTH = ("10", "20")  # degrees of azimuth offset only the test episodes are filmed from
+AUGMENT = ["--color-jitter", "0.3", "--rotation", "5"]
+VARIANTS: dict[str, tuple[str, list[str]]] = {  # name: (the recording trained on, fit-ranker options)
+    "corner2": ("plain", []),
+    "corner2+augment": ("plain", AUGMENT),
+    "jitter": ("jitter", []),
+    "jitter+augment": ("jitter", AUGMENT),
+    "jitter+tcn": ("jitter", ["--tcn-weight", "0.25"]),
+}
+EVALS = {"a_training_camera": ("plain", "test"), "b_held_out_jitter": ("jitter", "test"),
+         **{f"c_{camera}": (camera, "train") for camera in OTHER_CAMERAS}}
+"""Each evaluation: the recording and its folder (the named cameras' recordings are all for testing)."""
+HEADERS = {"a_training_camera": f"(a) {CAMERA}, the training camera", "b_held_out_jitter": "(b) held-out azimuths",
+           **{f"c_{camera}": f"(c) {camera}, never trained on" for camera in OTHER_CAMERAS}}
+TARGETS = {"a_training_camera": 0.98, "b_held_out_jitter": 0.9, **{f"c_{camera}": 0.8 for camera in OTHER_CAMERAS}}
+
+
+def run(args: list[str]) -> None:
+    """Run one ``sb3-r2r`` command, printed first."""
+    print("$ sb3-r2r " + shlex.join(args), flush=True)
+    if main(args) != 0:
+        raise RuntimeError(f"command failed: sb3-r2r {shlex.join(args)}")
+
+
+def record(task: str, videos: Path, episodes: int) -> None:
+    """The task's recordings, those missing: the training camera, jittered views (2 per episode), others."""
+    common = ["record-demos", "--env", task, "--horizon", "0"]
+    if not (videos / "plain" / "recording.json").exists():
+        run([*common, "--episodes", str(episodes), "--camera", CAMERA, "--seed", "1000", "--out",
+             str(videos / "plain")])
+    if not (videos / "jitter" / "recording.json").exists():
+        run([*common, "--episodes", str(episodes), "--camera", CAMERA, "--seed", "2000", "--camera-jitter",
+             "--views", "2", "--held-out-azimuth", *HELD_OUT_AZIMUTH, "--out", str(videos / "jitter")])
+    for camera in OTHER_CAMERAS:  # all of them for testing: none is trained on
+        if not (videos / camera / "recording.json").exists():
+            run([*common, "--episodes", str(max(episodes // 5, 2)), "--test-fraction", "0", "--camera", camera,
+                 "--seed", "5000", "--out", str(videos / camera)])
+
+
+def cell(task: str, variant: str, seed: int, root: Path, fit: list[str]) -> dict[str, Any]:
+    """
+    Fit one ranker and evaluate it on every held-out set; the cell's row.
+
+    :param fit: the fit-ranker options all cells share (steps, batch size, frame size)
+    """
+    videos = root / "videos" / task
+    source, options = VARIANTS[variant]
+    ranker = root / "rankers" / task / f"{variant}-seed{seed}"
+    start = time.perf_counter()
+    run(["fit-ranker", str(videos / source / "train"), "--out", str(ranker), *fit, "--seed", str(seed),
+         "--val-fraction", "0", "--threads", "1", "--resume", *options])
+    row: dict[str, Any] = {"task": task, "variant": variant, "seed": seed, "fit": fit,
+                           "fit_seconds": time.perf_counter() - start}
+    for name, (recording, folder) in EVALS.items():
+        out = ranker / f"eval-{name}"
+        if not (out / "summary.json").exists():
+            run(["eval-ranker", str(ranker), str(videos / recording / folder), "--out", str(out)])
+        summary = json.loads((out / "summary.json").read_text())["summary"]
+        row[name] = {k: summary[k] for k in ("n_videos", "voc_mean", "voc_std", "pearson_t_mean")}
+    return row
+
+
+def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per task and variant: each evaluation's VOC, mean and standard deviation over seeds, and the targets met."""
+    table = []
+    for task, variant in dict.fromkeys((r["task"], r["variant"]) for r in rows):
+        cells = [r for r in rows if r["task"] == task and r["variant"] == variant]
+        entry: dict[str, Any] = {"task": task, "variant": variant, "seeds": [r["seed"] for r in cells],
+                                 "fit_seconds_mean": float(np.mean([r["fit_seconds"] for r in cells]))}
+        for name in EVALS:
+            vocs = np.array([r[name]["voc_mean"] for r in cells])
+            entry[name] = {"voc_mean_over_seeds": float(vocs.mean()), "voc_std_over_seeds": float(vocs.std()),
+                           "per_seed": vocs.tolist(), "n_videos": cells[0][name]["n_videos"],
+                           "target": TARGETS[name], "target_met": bool(vocs.mean() >= TARGETS[name])}
+        table.append(entry)
+    return table
+
+
+def markdown(table: list[dict[str, Any]]) -> str:
+    """The table of :func:`aggregate` in Markdown: VOC mean ± standard deviation over seeds, in bold where the
+    target is met."""
+    names = list(EVALS)
+    lines = ["| task | variant | seeds | " + " | ".join(HEADERS[n] for n in names) + " |",
+             "|---|---|---|" + "---|" * len(names)]
+    for e in table:
+        cells = [f"{'**' if e[n]['target_met'] else ''}{e[n]['voc_mean_over_seeds']:.3f} ± "
+                 f"{e[n]['voc_std_over_seeds']:.3f}{'**' if e[n]['target_met'] else ''}" for n in names]
+        lines.append(f"| {e['task']} | {e['variant']} | {len(e['seeds'])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument("--tasks", nargs="+", default=["drawer-open-v3", "reach-v3", "button-press-v3"])
+    parser.add_argument("--variants", nargs="+", default=["corner2", "corner2+augment", "jitter", "jitter+tcn"],
+                        choices=list(VARIANTS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--episodes", type=int, default=40, help="episodes of each training recording (20%% test)")
+    parser.add_argument("--steps", type=int, default=2000, help="ranker training steps")
+    parser.add_argument("--batch-size", type=int, default=32, help="ranker training pairs per step (fit-ranker's "
+                        "default is 96: a third of it keeps the benchmark to minutes a fit on one core)")
+    parser.add_argument("--size", type=int, default=84, help="the rankers' frame size, pixels (recorded at 84)")
+    parser.add_argument("--root", type=Path, default=Path("runs/camera_transfer"))
+    parser.add_argument("--result", type=Path, default=Path("benchmarks/results/camera_transfer.json"))
+    parser.add_argument("--report", action="store_true", help="only gather the cells found in ROOT/cells")
+    args = parser.parse_args()
+    torch.set_num_threads(1)  # eval-ranker's scoring too: the benchmark keeps to one core
+
+    fit = ["--steps", str(args.steps), "--batch-size", str(args.batch_size), "--size", str(args.size)]
+    cells = [(task, seed, variant) for task in args.tasks for seed in args.seeds for variant in args.variants]
+    rows, missing = [], []
+    for task, seed, variant in cells:  # a task's every variant and seed before the next task's, seed by seed
+        path = args.root / "cells" / task / f"{variant}-seed{seed}.json"
+        if not path.exists() and not args.report:
+            record(task, args.root / "videos" / task, args.episodes)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_file_atomically(path, json.dumps(cell(task, variant, seed, args.root, fit), indent=2))
+        if not path.exists():
+            missing.append(f"{task} {variant} seed {seed}")
+            continue
+        row = json.loads(path.read_text())
+        if row["fit"] != fit:
+            raise SystemExit(f"error: {path} was fitted with {row['fit']}, not {fit}: remove it or pass its settings")
+        rows.append(row)
+        write_file_atomically(args.result, json.dumps(  # the cells so far, after each one
+            {"command": "python benchmarks/camera_transfer.py " + shlex.join(sys.argv[1:]), "fit": fit,
+             "episodes": args.episodes, "camera": CAMERA, "held_out_azimuth": [float(a) for a in HELD_OUT_AZIMUTH],
+             "variants": VARIANTS, "targets": TARGETS, "table": aggregate(rows), "cells": rows,
+             "missing": missing}, indent=2))
+    print(markdown(aggregate(rows)))
+    if missing:
+        print(f"not run ({len(missing)} cells): {'; '.join(missing)}")
