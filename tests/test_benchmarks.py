@@ -121,6 +121,14 @@ def test_reward_video_cost_and_stills(tmp_path):
     assert iio.imread(tmp_path / "stills.png").shape[:2] == (2 * 32 + 6, 48)
 
 
+def test_camera_transfer(tmp_path):
+    pytest.importorskip("metaworld")
+    result = tmp_path / "camera_transfer.json"
+    run("camera_transfer.py", "--tasks", "reach-v3", "--variants", "corner2", "--seeds", "0", "--episodes", "5",
+        "--steps", "5", "--size", "32", "--root", str(tmp_path / "root"), "--result", str(result), cwd=tmp_path)
+    assert json.loads(result.read_text()), "VOC per task, variant and held-out view"
+
+
 def test_phone_clips(tmp_path):
     """Under a 6 GiB address-space limit, so that `--size 1080` is refused on any machine, as it was here."""
     out = tmp_path / "phone_clips.json"

@@ -9,7 +9,7 @@ import math
 from functools import partial
 from pathlib import Path
 
-from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves
+from sb3_rank2reward.analysis.reward_curves import plot_reward_curves, reward_curves, viewpoint_line, voc_per_viewpoint
 from sb3_rank2reward.analysis.reward_video import VIDEO_FPS, write_ranker_videos
 from sb3_rank2reward.cli.options import (
     add_dataset_options,
@@ -34,6 +34,7 @@ from sb3_rank2reward.fitting import (
 )
 from sb3_rank2reward.ranker import Ranker
 from sb3_rank2reward.serialization import check_replaceable, write_directory_atomically
+from sb3_rank2reward.video.recording import Recording
 
 
 def cmd_fit_ranker(args: argparse.Namespace) -> int:
@@ -85,6 +86,10 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
                                           selection=dataset_selection(args))
         if frame_names != names:
             raise ValueError(f"{path}: the videos changed while they were read: read them again")
+    recording = Recording.find(path)
+    viewpoints = voc_per_viewpoint(result, recording.camera_poses) if recording and recording.camera_poses else []
+    if viewpoints:
+        result["summary"]["viewpoints"] = viewpoints
 
     def fill(folder: Path) -> None:
         (folder / EVAL_FILES[0]).write_text(json.dumps(result, indent=2))
@@ -97,6 +102,8 @@ def cmd_eval_ranker(args: argparse.Namespace) -> int:
     print(f"{summary['n_videos']} videos: VOC {summary['voc_mean']:.3f} ± {summary['voc_std']:.3f}, "
           f"Pearson(p_RF, t/T) {summary['pearson_t_mean']:.3f}, increasing steps {summary['increasing_mean']:.2f}"
           + (f", goal AUC {summary['goal_auc']:.3f}" if "goal_auc" in summary else ""))
+    if viewpoints:
+        print(viewpoint_line(viewpoints))
     videos = f", and {len(frames)} reward videos in {out}/{EVAL_FILES[2]}" if args.video else ""
     print(f"wrote {out}/summary.json and {out}/curves.png{videos}")
     return 0
