@@ -153,7 +153,8 @@ if __name__ == "__main__":
             raise SystemExit(f"error: {path} was fitted with {row['fit']}, not {fit}: remove it or pass its settings")
         rows.append(row)
         write_file_atomically(args.result, json.dumps(  # the cells so far, after each one
-            {"command": "python benchmarks/camera_transfer.py " + shlex.join(sys.argv[1:]), "fit": fit,
+            {"command": "python benchmarks/camera_transfer.py " + shlex.join(  # how the cells are made
+                a for a in sys.argv[1:] if a != "--report"), "fit": fit,
              "episodes": args.episodes, "camera": CAMERA, "held_out_azimuth": [float(a) for a in HELD_OUT_AZIMUTH],
              "variants": VARIANTS, "targets": TARGETS, "table": aggregate(rows), "cells": rows,
              "missing": missing}, indent=2))
