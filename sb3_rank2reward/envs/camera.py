@@ -4,6 +4,7 @@ per-episode random perturbations of it (``record-demos --camera-jitter``), appli
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -12,6 +13,21 @@ import numpy as np
 TABLE_HEIGHT = 0.0
 """The height (m) of Meta-World's table top: a named camera's look-at is where its optical axis meets it."""
 JITTER_KEYS = ("azimuth", "elevation", "distance", "lookat")
+
+def _spec_pairs(spec: str, flag: str) -> Iterator[tuple[str, str, str]]:
+    """
+    The ``key=value`` pairs of a comma-separated viewpoint spec, each key checked against :data:`JITTER_KEYS`.
+
+    :param spec: the option's value
+    :param flag: the option, named in the error
+    :return: ``(key, "=" or "", value)`` per pair
+    """
+    for part in filter(None, (p.strip() for p in spec.split(","))):
+        key, sep, value = part.partition("=")
+        if key not in JITTER_KEYS:
+            raise ValueError(f"{flag}: unknown key {key!r} (known: {', '.join(JITTER_KEYS)})")
+        yield key, sep, value
+
 
 
 @dataclass(frozen=True)
@@ -124,16 +140,13 @@ class CameraJitter:
         :param held_out_azimuth: see :class:`CameraJitter`
         """
         values: dict[str, float] = {}
-        for part in filter(None, (p.strip() for p in spec.split(","))):
-            key, sep, value = part.partition("=")
-            if key not in JITTER_KEYS:
-                raise ValueError(f"--camera-jitter: unknown key {key!r} (known: {', '.join(JITTER_KEYS)})")
+        for key, sep, value in _spec_pairs(spec, "--camera-jitter"):
             try:
                 values[key] = float(value) if sep else math.nan
             except ValueError:
                 values[key] = math.nan
             if not math.isfinite(values[key]):
-                raise ValueError(f"--camera-jitter: {part!r} is not KEY=NUMBER")
+                raise ValueError(f"--camera-jitter: {key + sep + value!r} is not KEY=NUMBER")
         return cls(**values, held_out_azimuth=held_out_azimuth)
 
     def to_json(self) -> dict[str, Any]:
@@ -299,17 +312,15 @@ def parse_offset(spec: str) -> dict[str, Any]:
     :param spec: comma-separated ``key=value`` pairs; ``lookat`` takes ``X:Y`` metres
     """
     offset: dict[str, Any] = {}
-    for part in filter(None, (p.strip() for p in spec.split(","))):
-        key, _, value = part.partition("=")
-        if key not in JITTER_KEYS:
-            raise ValueError(f"--camera-offset: unknown key {key!r} (known: {', '.join(JITTER_KEYS)})")
+    for key, sep, value in _spec_pairs(spec, "--camera-offset"):
         try:
             numbers = [float(v) for v in value.split(":")]
         except ValueError:
             numbers = []
         wanted = 2 if key == "lookat" else 1
         if len(numbers) != wanted or not all(math.isfinite(v) for v in numbers):
-            raise ValueError(f"--camera-offset: {part!r} is not {key}={'X:Y' if wanted == 2 else 'NUMBER'}")
+            form = "X:Y" if wanted == 2 else "NUMBER"
+            raise ValueError(f"--camera-offset: {key + sep + value!r} is not {key}={form}")
         offset[key] = numbers if key == "lookat" else numbers[0]
     if offset.get("distance", 0.0) <= -1:
         raise ValueError(f"--camera-offset: distance must be above -1 (relative), not {offset['distance']}")
