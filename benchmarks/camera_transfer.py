@@ -4,8 +4,9 @@ rotation augmentation, or a multi-view time-contrastive term), on held-out video
 (b) jittered viewpoints from an azimuth band never trained on and (c) named Meta-World cameras never trained on.
 
 Each step is a CLI command, printed as it runs, so that any cell can be reproduced by hand. Every (task,
-variant, seed) cell is written to ROOT/cells/ as it ends, and a cell found there is not run again: an
-interrupted run loses at most the cell it was in (whose fit resumes from its checkpoint).
+variant, seed) cell is written to ROOT/cells/ as it ends, and a cell found there, or in the committed result
+file, is not run again: an interrupted run loses at most the cell it was in (whose fit resumes from its
+checkpoint), and a machine whose ROOT is gone reruns only the cells the result file lacks.
 
     python benchmarks/camera_transfer.py --tasks drawer-open-v3 reach-v3 button-press-v3 --seeds 0 1 2
 """
@@ -30,12 +31,18 @@ CAMERA = "corner2"
 OTHER_CAMERAS = ("corner3", "corner4")
 HELD_OUT_AZIMUTH = ("10", "20")  # degrees of azimuth offset only the test episodes are filmed from
 AUGMENT = ["--color-jitter", "0.3", "--rotation", "5"]
+WIDE_JITTER = "azimuth=30,elevation=35,distance=0.45,lookat=0.1"
+"""Ranges that hold corner3's elevation and corner4's distance (record-demos' default: elevation 20, distance 0.3)."""
+LONG_FIT = 3
+"""How many times the shared fit's steps the ``+long`` variants take: the jittered fits underfit at 2000."""
 VARIANTS: dict[str, tuple[str, list[str]]] = {  # name: (the recording trained on, fit-ranker options)
     "corner2": ("plain", []),
     "corner2+augment": ("plain", AUGMENT),
     "jitter": ("jitter", []),
     "jitter+augment": ("jitter", AUGMENT),
     "jitter+tcn": ("jitter", ["--tcn-weight", "0.25"]),
+    "jitter+long": ("jitter", []),
+    "wide+long": ("wide", []),  # 4 views an episode from the wide ranges, the same azimuths held out
 }
 EVALS = {"a_training_camera": ("plain", "test"), "b_held_out_jitter": ("jitter", "test"),
          **{f"c_{camera}": (camera, "train") for camera in OTHER_CAMERAS}}
@@ -52,8 +59,9 @@ def run(args: list[str]) -> None:
         raise RuntimeError(f"command failed: sb3-r2r {shlex.join(args)}")
 
 
-def record(task: str, videos: Path, episodes: int) -> None:
-    """The task's recordings, those missing: the training camera, jittered views (2 per episode), others."""
+def record(task: str, videos: Path, episodes: int, wide: bool) -> None:
+    """The task's recordings, those missing: the training camera, jittered views (2 per episode), jittered views
+    from wider ranges (4 per episode, where ``wide``), the other named cameras."""
     common = ["record-demos", "--env", task, "--horizon", "0"]
     if not (videos / "plain" / "recording.json").exists():
         run([*common, "--episodes", str(episodes), "--camera", CAMERA, "--seed", "1000", "--out",
@@ -61,6 +69,9 @@ def record(task: str, videos: Path, episodes: int) -> None:
     if not (videos / "jitter" / "recording.json").exists():
         run([*common, "--episodes", str(episodes), "--camera", CAMERA, "--seed", "2000", "--camera-jitter",
              "--views", "2", "--held-out-azimuth", *HELD_OUT_AZIMUTH, "--out", str(videos / "jitter")])
+    if wide and not (videos / "wide" / "recording.json").exists():
+        run([*common, "--episodes", str(episodes), "--camera", CAMERA, "--seed", "3000", "--camera-jitter",
+             WIDE_JITTER, "--views", "4", "--held-out-azimuth", *HELD_OUT_AZIMUTH, "--out", str(videos / "wide")])
     for camera in OTHER_CAMERAS:  # all of them for testing: none is trained on
         if not (videos / camera / "recording.json").exists():
             run([*common, "--episodes", str(max(episodes // 5, 2)), "--test-fraction", "0", "--camera", camera,
@@ -77,9 +88,12 @@ def cell(task: str, variant: str, seed: int, root: Path, fit: list[str]) -> dict
     source, options = VARIANTS[variant]
     ranker = root / "rankers" / task / f"{variant}-seed{seed}"
     start = time.perf_counter()
-    run(["fit-ranker", str(videos / source / "train"), "--out", str(ranker), *fit, "--seed", str(seed),
+    # the shared fit, its steps multiplied for a +long variant
+    steps = [str(int(v) * LONG_FIT) if k == "--steps" and variant.endswith("+long") else v
+             for k, v in zip(["", *fit[:-1]], fit, strict=True)]
+    run(["fit-ranker", str(videos / source / "train"), "--out", str(ranker), *steps, "--seed", str(seed),
          "--val-fraction", "0", "--threads", "1", "--resume", *options])
-    row: dict[str, Any] = {"task": task, "variant": variant, "seed": seed, "fit": fit,
+    row: dict[str, Any] = {"task": task, "variant": variant, "seed": seed, "fit": fit, "fit_options": steps,
                            "fit_seconds": time.perf_counter() - start}
     for name, (recording, folder) in EVALS.items():
         out = ranker / f"eval-{name}"
@@ -88,6 +102,22 @@ def cell(task: str, variant: str, seed: int, root: Path, fit: list[str]) -> dict
         summary = json.loads((out / "summary.json").read_text())["summary"]
         row[name] = {k: summary[k] for k in ("n_videos", "voc_mean", "voc_std", "pearson_t_mean")}
     return row
+
+
+def committed_cells(result: Path, fit: list[str]) -> tuple[dict[tuple[str, str, int], dict[str, Any]], list[str]]:
+    """
+    The cells of an earlier run's result file, by (task, variant, seed), and the commands that made them.
+
+    :raise SystemExit: where the file's cells were fitted with other shared settings than ``fit``
+    """
+    if not result.exists():
+        return {}, []
+    earlier = json.loads(result.read_text())
+    if earlier.get("fit", fit) != fit:
+        raise SystemExit(f"error: {result} holds cells fitted with {earlier['fit']}, not {fit}: pass its settings "
+                         "or another --result")
+    commands = earlier.get("commands", [earlier["command"]] if "command" in earlier else [])
+    return {(r["task"], r["variant"], r["seed"]): r for r in earlier.get("cells", [])}, commands
 
 
 def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -138,11 +168,18 @@ if __name__ == "__main__":
 
     fit = ["--steps", str(args.steps), "--batch-size", str(args.batch_size), "--size", str(args.size)]
     cells = [(task, seed, variant) for task in args.tasks for seed in args.seeds for variant in args.variants]
+    committed, commands = committed_cells(args.result, fit)
+    command = "python benchmarks/camera_transfer.py " + shlex.join(a for a in sys.argv[1:] if a != "--report")
+    commands += [command] if command not in commands and not args.report else []
+    wide = any(VARIANTS[v][0] == "wide" for v in args.variants)
     rows, missing = [], []
     for task, seed, variant in cells:  # a task's every variant and seed before the next task's, seed by seed
         path = args.root / "cells" / task / f"{variant}-seed{seed}.json"
+        if not path.exists() and (task, variant, seed) in committed:  # kept in the repository, its ROOT gone
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_file_atomically(path, json.dumps(committed[task, variant, seed], indent=2))
         if not path.exists() and not args.report:
-            record(task, args.root / "videos" / task, args.episodes)
+            record(task, args.root / "videos" / task, args.episodes, wide)
             path.parent.mkdir(parents=True, exist_ok=True)
             write_file_atomically(path, json.dumps(cell(task, variant, seed, args.root, fit), indent=2))
         if not path.exists():
@@ -152,12 +189,13 @@ if __name__ == "__main__":
         if row["fit"] != fit:
             raise SystemExit(f"error: {path} was fitted with {row['fit']}, not {fit}: remove it or pass its settings")
         rows.append(row)
+        committed[task, variant, seed] = row
+        kept = list(committed.values())  # this run's cells and every earlier one: nothing saved is dropped
         write_file_atomically(args.result, json.dumps(  # the cells so far, after each one
-            {"command": "python benchmarks/camera_transfer.py " + shlex.join(  # how the cells are made
-                a for a in sys.argv[1:] if a != "--report"), "fit": fit,
+            {"commands": commands, "fit": fit,  # how the cells are made
              "episodes": args.episodes, "camera": CAMERA, "held_out_azimuth": [float(a) for a in HELD_OUT_AZIMUTH],
-             "variants": VARIANTS, "targets": TARGETS, "table": aggregate(rows), "cells": rows,
-             "missing": missing}, indent=2))
+             "wide_jitter": WIDE_JITTER, "variants": VARIANTS, "targets": TARGETS, "table": aggregate(kept),
+             "cells": kept, "missing": missing}, indent=2))
     print(markdown(aggregate(rows)))
     if missing:
         print(f"not run ({len(missing)} cells): {'; '.join(missing)}")

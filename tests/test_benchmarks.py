@@ -124,9 +124,17 @@ def test_reward_video_cost_and_stills(tmp_path):
 def test_camera_transfer(tmp_path):
     pytest.importorskip("metaworld")
     result = tmp_path / "camera_transfer.json"
-    run("camera_transfer.py", "--tasks", "reach-v3", "--variants", "corner2", "--seeds", "0", "--episodes", "5",
-        "--steps", "5", "--size", "32", "--root", str(tmp_path / "root"), "--result", str(result), cwd=tmp_path)
-    assert json.loads(result.read_text()), "VOC per task, variant and held-out view"
+    command = ("camera_transfer.py", "--tasks", "reach-v3", "--variants", "corner2", "--seeds", "0", "--episodes",
+               "5", "--steps", "5", "--size", "32", "--root", str(tmp_path / "root"), "--result", str(result))
+    run(*command, cwd=tmp_path)
+    first = json.loads(result.read_text())
+    assert [(r["task"], r["variant"], r["seed"]) for r in first["cells"]] == [("reach-v3", "corner2", 0)]
+    assert {"a_training_camera", "b_held_out_jitter", "c_corner3"} <= set(first["table"][0])
+    # a machine whose ROOT is gone: the committed result file's cells are taken, nothing recorded or fitted anew
+    shutil.rmtree(tmp_path / "root")
+    run(*command, cwd=tmp_path)
+    assert json.loads(result.read_text())["cells"] == first["cells"]
+    assert not (tmp_path / "root" / "videos").exists()
 
 
 def test_phone_clips(tmp_path):
