@@ -9,9 +9,10 @@ outlive the run folders; checkpoints, logs, videos and rankers stay in --root (o
 `--workers 2` runs two cells at once (a lock file per cell keeps two launches from running the same cell);
 `--shard I/N` runs every N-th cell from the I-th (0-based), so N machines (or a job array) share a grid.
 `--queue FILE` runs the cells a file lists, in its order: the committed `benchmarks/metaworld_queue.txt` is the
-grid's plan, so that what runs next survives the machine. Each worker reads the file again before it takes a
-cell, so the plan can be edited while the grid runs. `touch ROOT/STOP` lets the running cells finish and starts
-no new one (remove it before the next launch).
+grid's plan, so that what runs next survives the machine. Each worker reads the file again before it takes a cell,
+so the plan can be edited while the grid runs; a line's fourth word is the cell's own budget, a number or `budget`
+(the task's, from its calibration: the cell waits until that has landed). `touch ROOT/STOP` lets the running cells
+finish and starts no new one (remove it before the next launch).
 
 A method may carry variants after '+' signs: `rank2reward+frames` is rank2reward with a discriminator that has a
 CNN of its own on the frames (`--disc-input frames`) instead of an MLP on the ranker's cached conv features;
@@ -762,6 +763,10 @@ def run_calibration_seed(name: Path, seed: int, args: argparse.Namespace) -> Non
 
 Cell = tuple[str, str, int] | tuple[str, str, int, int]
 """A queued cell: ``(task, method, seed)``, or with its own budget ``(task, method, seed, steps)``."""
+QueuedCell = Cell | tuple[str, str, int, str]
+"""A queue file's line: a :data:`Cell`, or one whose budget is :data:`AT_BUDGET`, the task's, not yet looked up."""
+AT_BUDGET = "budget"
+"""A queue line's STEPS that names the task's budget: the cell waits until the task's calibration has set it."""
 
 
 BUDGET_TASKS = ["hammer-v3", "drawer-open-v3", "button-press-v3", "assembly-v3", "reach-v3", "door-close-v3",
@@ -825,26 +830,45 @@ def budgets_report(args: argparse.Namespace) -> None:
     write_docs_block(BUDGET_START, BUDGET_END, text, "### Calibration: each task's budget")
 
 
-def read_queue(path: Path) -> list[Cell]:
+def read_queue(path: Path) -> list[QueuedCell]:
     """
     The cells a queue file lists: one ``TASK METHOD SEED [STEPS]`` per line (STEPS: the cell's own budget, default
-    the grid's ``--steps``); blank lines and ``#`` comments skipped.
+    the grid's ``--steps``; ``budget``: the task's, once its calibration has set it); blank lines and ``#`` comments
+    skipped.
     """
     if not path.is_file():
         raise SystemExit(f"error: queue file {path} does not exist")
-    cells: list[Cell] = []
+    cells: list[QueuedCell] = []
     for number, line in enumerate(path.read_text().splitlines(), 1):
         words = line.split("#", 1)[0].split()
         if not words:
             continue
-        if len(words) not in (3, 4) or not all(w.isdigit() for w in words[2:]):
-            raise SystemExit(f"error: {path}:{number}: expected 'TASK METHOD SEED [STEPS]', got {line.strip()!r}")
+        if len(words) not in (3, 4) or not words[2].isdigit() or not (len(words) == 3 or words[3].isdigit()
+                                                                     or words[3] == AT_BUDGET):
+            raise SystemExit(f"error: {path}:{number}: expected 'TASK METHOD SEED [STEPS or {AT_BUDGET}]', "
+                             f"got {line.strip()!r}")
+        if words[3:] == [AT_BUDGET] and words[0] not in BUDGET_TASKS:
+            raise SystemExit(f"error: {path}:{number}: {words[0]} has no calibration to take its budget from "
+                             f"(calibrated: {', '.join(BUDGET_TASKS)})")
         split_method(words[1])  # an unknown variant stops the queue before anything runs
-        cells.append((words[0], words[1], int(words[2])) if len(words) == 3
-                     else (words[0], words[1], int(words[2]), int(words[3])))
+        task, method, seed = words[0], words[1], int(words[2])
+        if len(words) == 3:
+            cells.append((task, method, seed))
+        elif words[3] == AT_BUDGET:
+            cells.append((task, method, seed, AT_BUDGET))
+        else:
+            cells.append((task, method, seed, int(words[3])))
     if not cells:
         raise SystemExit(f"error: queue file {path} lists no cells")
     return cells
+
+
+def resolve_budget(cell: QueuedCell, results: Path) -> Cell | None:
+    """``cell`` with the task's budget in place of :data:`AT_BUDGET`; ``None`` while that budget is not known."""
+    if len(cell) == 4 and cell[3] == AT_BUDGET:
+        budget = task_budgets(results)[cell[0]]["budget"]
+        return None if budget is None else (cell[0], cell[1], cell[2], budget)
+    return cell  # type: ignore[return-value]  # no AT_BUDGET in it
 
 
 def cell_args(cell: Cell, args: argparse.Namespace) -> tuple[str, str, int, argparse.Namespace]:
@@ -855,11 +879,15 @@ def cell_args(cell: Cell, args: argparse.Namespace) -> tuple[str, str, int, argp
 
 def next_queued(path: Path, tried: set, args: argparse.Namespace) -> Cell | None:
     """
-    The first cell of the queue file, read afresh, that is neither finished nor in ``tried``: the plan may be
-    edited while the grid runs. A file made invalid meanwhile stops the worker with its ``error:`` line.
+    The first cell of the queue file, read afresh, that is neither finished nor in ``tried`` and whose budget is
+    known: the plan may be edited while the grid runs, and a cell at a task's budget waits for its calibration. A
+    file made invalid meanwhile stops the worker with its ``error:`` line.
     """
     index, count = args.shard
-    for cell in read_queue(path)[index::count]:
+    for queued in read_queue(path)[index::count]:
+        cell = resolve_budget(queued, args.results)
+        if cell is None:
+            continue
         task, method, seed, its = cell_args(cell, args)
         if cell not in tried and not finished(kept_cell(its.results, its.steps, task, method, seed), its.steps):
             return cell
@@ -922,11 +950,15 @@ if __name__ == "__main__":
     args.root, args.results = args.root.resolve(), args.results.resolve()  # the subprocesses run elsewhere
     own_budgets = False
     cells: list[Cell]
+    waiting: list[QueuedCell] = []  # cells at a task's budget that is not known yet
     if args.queue:
-        cells = read_queue(args.queue)
+        queued = read_queue(args.queue)
+        resolved = [(q, resolve_budget(q, args.results)) for q in queued]
+        cells = [c for _, c in resolved if c is not None]
+        waiting = [q for q, c in resolved if c is None]
         # the table printed at the end covers the queue's tasks, methods and seeds
-        args.tasks, args.methods, args.seeds = ([*dict.fromkeys(c[i] for c in cells)] for i in range(3))
-        own_budgets = any(len(c) == 4 for c in cells)  # then each budget's report is made apart
+        args.tasks, args.methods, args.seeds = ([*dict.fromkeys(c[i] for c in queued)] for i in range(3))
+        own_budgets = any(len(c) == 4 for c in queued)  # then each budget's report is made apart
     else:  # task-major: each task's methods and seeds complete before the next task starts
         cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
     if args.prepare or not (args.queue or args.report or args.snapshot or args.pending or args.calibrate
@@ -953,7 +985,9 @@ if __name__ == "__main__":
             if (found := pending(task, method, seed, its)) is not None:
                 left.append((found[0], its.steps - found[1]))
         print("\n".join([line for line, _ in left]))
-        print(f"{len(left)} cells left, {sum(steps for _, steps in left)} steps")
+        print("\n".join(f"{q[0]} {q[1]} {q[2]}: waiting for {q[0]}'s budget (its calibration)" for q in waiting))
+        print(f"{len(left)} cells left, {sum(steps for _, steps in left)} steps"
+              + (f", and {len(waiting)} waiting for their task's budget" if waiting else ""))
         raise SystemExit(0)
     if args.snapshot:
         for cell in cells:

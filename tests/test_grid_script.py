@@ -69,8 +69,8 @@ def test_a_cell_with_its_own_budget_runs_and_is_finished_at_that_budget(grid, tm
 
 
 @pytest.mark.parametrize(("text", "message"), [
-    ("reach-v3 rank2reward\n", "queue.txt:1: expected 'TASK METHOD SEED \\[STEPS\\]'"),
-    ("reach-v3 rank2reward 0 many\n", "queue.txt:1: expected 'TASK METHOD SEED \\[STEPS\\]'"),
+    ("reach-v3 rank2reward\n", "queue.txt:1: expected 'TASK METHOD SEED \\[STEPS or budget\\]'"),
+    ("reach-v3 rank2reward 0 many\n", "queue.txt:1: expected 'TASK METHOD SEED \\[STEPS or budget\\]'"),
     ("# only a comment\n", "lists no cells"),
     ("reach-v3 rank2reward+bogus 0\n", "unknown variant 'bogus'"),
 ])
@@ -393,3 +393,35 @@ def test_a_calibration_run_that_stopped_at_its_target_is_finished(grid, tmp_path
     (run / "result.json").write_text(json.dumps({"final": {"timesteps": 20000}, "stopped_at_success": 20000}))
     assert grid.finished(run, 300000)
     assert grid.split_method("env+sbx+stop0.8")[1] == ["--algo", "sbx-sac", "--stop-success", "0.8"]
+
+
+def test_a_cell_at_the_task_s_budget_waits_for_its_calibration_then_runs_to_it(grid, tmp_path):
+    queue = tmp_path / "queue.txt"
+    queue.write_text("hammer-v3 rank2reward+horizon+sbx 0 budget\nreach-v3 gail+horizon+sbx 1 budget\n")
+    assert grid.read_queue(queue) == [("hammer-v3", "rank2reward+horizon+sbx", 0, grid.AT_BUDGET),
+                                      ("reach-v3", "gail+horizon+sbx", 1, grid.AT_BUDGET)]
+    results = tmp_path / "results"
+    args = argparse.Namespace(steps=65000, results=results, root=tmp_path / "root", shard=(0, 1))
+    assert grid.next_queued(queue, set(), args) is None, "no calibration has set a budget yet"
+    calibration = partial(grid.cell_name, grid.BUDGET_MAX, method=grid.BUDGET_METHOD, seed=0)
+    _kept_run(results / calibration(task="reach-v3"), 20000)  # success 0.8 first at 20k (t / 25000 below)
+    (results / calibration(task="reach-v3") / "result.json").write_text(
+        json.dumps({"final": {"timesteps": 20000}, "stopped_at_success": 20000}))
+    (results / calibration(task="reach-v3") / "eval.csv").write_text(
+        "timesteps,success_final,success_any,true_return\n"
+        + "".join(f"{t},0,{t / 25000:.2f},{t}\n" for t in range(5000, 20001, 5000)))
+    assert grid.next_queued(queue, set(), args) == ("reach-v3", "gail+horizon+sbx", 1, 20000)
+    # the cell done at its budget is passed over; hammer still waits
+    _kept_run(results / grid.cell_name(20000, "reach-v3", "gail+horizon+sbx", 1), 20000)
+    assert grid.next_queued(queue, set(), args) is None
+
+
+@pytest.mark.parametrize("line, error", [
+    ("pick-place-v3 env+sbx 0 budget", "no calibration"),
+    ("reach-v3 env+sbx 0 soon", "expected 'TASK METHOD SEED"),
+])
+def test_a_queue_line_with_a_budget_it_cannot_have_is_refused(grid, tmp_path, line, error):
+    queue = tmp_path / "queue.txt"
+    queue.write_text(line + "\n")
+    with pytest.raises(SystemExit, match=error):
+        grid.read_queue(queue)
