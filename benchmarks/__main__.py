@@ -62,8 +62,8 @@ SUITE = (
     Benchmark("grid-report", "bash benchmarks/grid_in_background.sh report",
               "benchmarks/results/metaworld_steps65000_at65000.json",
               "metaworld-grid-steps65000-at65000, README's claims-table", True),
-    Benchmark("grid-budgets", f"{PY} benchmarks/metaworld_grid.py --budgets",
-              "benchmarks/results/metaworld_budgets.json", "metaworld-budgets", True),
+    Benchmark("grid-budgets", f"{PY} benchmarks/budget_grid.py", "benchmarks/results/metaworld_budget_grid.json",
+              "metaworld-budgets, metaworld-budget-grid, README's budget-claims", True),
 )
 
 

@@ -802,34 +802,6 @@ def task_budgets(results: Path) -> dict[str, dict]:
     return budgets
 
 
-def shown(value: float | None, form: str) -> str:
-    """A table cell: ``value`` formatted, or a dash where there is none."""
-    return "—" if value is None else form.format(value)
-
-
-def budgets_report(args: argparse.Namespace) -> None:
-    """The calibration's table: each task's budget, into docs/benchmarks.md and metaworld_budgets.json."""
-    budgets = task_budgets(args.results)
-    lines = [f"SBX's SAC on the env's own reward from state, seed 0, up to {BUDGET_MAX:,} steps, 10 evaluation "
-             f"episodes every 5000 steps. A task's budget is its first evaluation with success at any step >= "
-             f"{CALIBRATION_TARGET}, or {BUDGET_MAX:,} where the run ends without one.", "",
-             "| task | budget | how it was set | success at any step there (running: at the last evaluation) | "
-             "true return there | evaluated to |",
-             "|---|---|---|---|---|---|"]
-    for task, b in budgets.items():
-        how = ("first evaluation >= 0.8" if b["reached"] else "never reached: the cap" if b["finished"]
-               else "running, not reached yet" if b["evaluated_to"] else "not run yet")
-        cells = [shown(b["budget"], "{:,}"), how, shown(b["success_any_at_budget"], "{:.1f}"),
-                 shown(b["true_return_at_budget"], "{:.0f}"), f"{b['evaluated_to']:,}"]
-        lines.append(f"| {task} | " + " | ".join(cells) + " |")
-    text = "\n".join(lines)
-    print(text)
-    out = args.results.parent / "metaworld_budgets.json"
-    out.write_text(json.dumps({"target": CALIBRATION_TARGET, "max_steps": BUDGET_MAX, "method": BUDGET_METHOD,
-                               "tasks": budgets}, indent=2))
-    write_docs_block(BUDGET_START, BUDGET_END, text, "### Calibration: each task's budget")
-
-
 def read_queue(path: Path) -> list[QueuedCell]:
     """
     The cells a queue file lists: one ``TASK METHOD SEED [STEPS]`` per line (STEPS: the cell's own budget, default
@@ -934,8 +906,6 @@ if __name__ == "__main__":
     parser.add_argument("--workers", type=int, default=1, help="cells run at once (one core each)")
     parser.add_argument("--shard", type=parse_shard, default=(0, 1), help="I/N: run every N-th cell from the I-th")
     parser.add_argument("--calibrate", action="store_true", help="run (or report) the budget's calibration")
-    parser.add_argument("--budgets", action="store_true",
-                        help="only report each task's budget from its calibration cell (SBX's SAC, env reward)")
     parser.add_argument("--report", action="store_true", help="only write the table and figures")
     parser.add_argument("--at", type=int, help="report the evaluation at this many steps (default: --steps)")
     parser.add_argument("--prepare", action="store_true", help="only record the videos and fit the rankers")
@@ -961,8 +931,7 @@ if __name__ == "__main__":
         own_budgets = any(len(c) == 4 for c in queued)  # then each budget's report is made apart
     else:  # task-major: each task's methods and seeds complete before the next task starts
         cells = [(t, m, s) for t in args.tasks for s in args.seeds for m in args.methods]
-    if args.prepare or not (args.queue or args.report or args.snapshot or args.pending or args.calibrate
-                            or args.budgets):
+    if args.prepare or not (args.queue or args.report or args.snapshot or args.pending or args.calibrate):
         # videos and rankers before the workers start (a queue's cells make theirs as they come, under a lock)
         learned = sorted({(cell[0], *split_method(cell[1])[2:]) for cell in cells
                           if split_method(cell[1])[0] != "env"})
@@ -974,9 +943,6 @@ if __name__ == "__main__":
         raise SystemExit(0)
     if args.calibrate:
         calibration(args)
-        raise SystemExit(0)
-    if args.budgets:
-        budgets_report(args)
         raise SystemExit(0)
     if args.pending:
         left = []

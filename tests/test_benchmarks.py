@@ -57,9 +57,10 @@ def test_the_suite_lists_every_maintained_script_its_result_file_and_docs_block(
         committed = bench.result.split()[-1].rstrip(")")
         assert (ROOT / committed).is_file(), f"{bench.name}: {committed} is not committed"
     page = (ROOT / "docs" / "benchmarks.md").read_text()
-    for block in ("step-cost", "metaworld-budgets", "claims-table"):
+    for block in ("step-cost", "metaworld-budgets", "metaworld-budget-grid", "claims-table"):
         assert f"<!-- {block}:start -->" in page and f"<!-- {block}:end -->" in page, block
-    assert "<!-- claims-table:start -->" in (ROOT / "README.md").read_text()
+    readme = (ROOT / "README.md").read_text()
+    assert "<!-- claims-table:start -->" in readme and "<!-- budget-claims:start -->" in readme
     findings = (ROOT / "docs" / "findings.md").read_text()
     assert "<!-- metaworld-grid-steps65000-at65000:start -->" in findings, "every cell of the 65k grid"
     listed = subprocess.run([sys.executable, "-m", "benchmarks", "--list"], cwd=ROOT, env=ENV, capture_output=True,
@@ -199,7 +200,7 @@ def test_grid_budgets_and_a_report_from_the_committed_cells(docs_copy):
     results = docs_copy / "results" / "metaworld"
     shutil.copytree(ROOT / "benchmarks" / "results" / "metaworld", results)
     common = ["--root", str(docs_copy / "root"), "--results", str(results)]
-    run("metaworld_grid.py", "--budgets", *common, cwd=docs_copy)
+    run("budget_grid.py", "--results", str(results), cwd=docs_copy)
     budgets = json.loads((results.parent / "metaworld_budgets.json").read_text())
     assert budgets, "the calibration's table of each task's budget"
     run("metaworld_grid.py", "--report", "--steps", "65000", "--tasks", "reach-v3", "--methods", "env",
@@ -207,3 +208,44 @@ def test_grid_budgets_and_a_report_from_the_committed_cells(docs_copy):
     report = json.loads((results.parent / "metaworld_steps65000_at65000.json").read_text())
     assert report["budget"] == 65000 and report["cells"]
     assert "<!-- metaworld-budgets:start -->" in (docs_copy / "docs" / "benchmarks.md").read_text()
+
+
+def _cell(folder: Path, returns: list[float], success: list[float], stopped: bool = False) -> None:
+    """A finished cell's eval.csv and result.json: one evaluation every 5000 steps."""
+    folder.mkdir(parents=True)
+    steps = 5000 * len(returns)
+    rows = [f"{5000 * (i + 1)},0.0,{s},{r}" for i, (r, s) in enumerate(zip(returns, success, strict=True))]
+    (folder / "eval.csv").write_text("timesteps,success_final,success_any,true_return\n" + "\n".join(rows) + "\n")
+    (folder / "result.json").write_text(json.dumps({"final": {"timesteps": steps},
+                                                    **({"stopped_at_success": steps} if stopped else {})}))
+
+
+def test_the_budget_grid_judges_each_task_at_its_budget_against_gail_the_oracle_and_its_own_best(docs_copy):
+    """Made-up cells on hammer (budget 15k, the calibration's first evaluation at 0.8): rank2reward ahead of gail
+    beyond the spread, at the oracle's success, and it keeps its goal; on drawer-open (budget not set) nothing."""
+    results = docs_copy / "results" / "metaworld"
+    _cell(results / "steps300000/hammer-v3/env+sbx+stop0.8/seed0", [100, 300, 900], [0.0, 0.3, 0.9], stopped=True)
+    for seed in (1, 2):
+        _cell(results / f"steps15000/hammer-v3/env+sbx/seed{seed}", [100, 300, 800 + seed], [0.0, 0.5, 0.8])
+    for seed in range(3):
+        _cell(results / f"steps15000/hammer-v3/rank2reward+horizon+sbx/seed{seed}", [200, 600, 1000 + seed],
+              [0.2, 1.0, 0.9])
+        _cell(results / f"steps15000/hammer-v3/gail+horizon+sbx/seed{seed}", [100, 100, 200 + 10 * seed],
+              [0.0, 0.6, 0.1])
+    run("budget_grid.py", "--results", str(results), cwd=docs_copy)
+    (hammer,) = json.loads((results.parent / "metaworld_budget_grid.json").read_text())["tasks"]
+    assert hammer["task"] == "hammer-v3" and hammer["budget"] == 15000 and hammer["paper"] == "ahead"
+    assert hammer["methods"]["env+sbx"]["seeds"] == [0, 1, 2], "seed 0 of the oracle: the calibration run"
+    assert hammer["against_gail"] == "ahead" and hammer["oracle_share_met"] is True
+    assert hammer["keeps_goal"] is True, "0.9 at the last evaluation of a best 1.0"
+    assert hammer["methods"]["gail+horizon+sbx"]["best_success_any"] == [0.6] * 3
+    readme = (docs_copy / "README.md").read_text()
+    claims = readme[readme.index("<!-- budget-claims:start -->"):readme.index("<!-- budget-claims:end -->")]
+    assert "| hammer-v3 | 15,000 | ahead | ahead |" in claims and "drawer-open-v3" in claims  # listed as not run
+    assert (docs_copy / "docs" / "images" / "metaworld_budget_hammer-v3.png").stat().st_size > 1000
+    # gail loses its goal: 0.1 at the last evaluation of a best 0.6; the keeping target counts rank2reward's only
+    (results / "steps15000/hammer-v3/rank2reward+horizon+sbx/seed0/eval.csv").write_text(
+        "timesteps,success_final,success_any,true_return\n5000,0,0.2,200\n10000,0,1.0,600\n15000,0,0.1,1000\n")
+    run("budget_grid.py", "--results", str(results), cwd=docs_copy)
+    (hammer,) = json.loads((results.parent / "metaworld_budget_grid.json").read_text())["tasks"]
+    assert hammer["keeps_goal"] is False, "(0.1 + 0.9 + 0.9) / 3 < 0.8 x 1.0"
