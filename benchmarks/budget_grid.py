@@ -37,7 +37,8 @@ from metaworld_grid import (
     verdict,
 )
 
-R2R, GAIL, ENV, AUTHORS = "rank2reward+horizon+sbx", "gail+horizon+sbx", "env+sbx", "rank2reward+horizon+sbx+authors"
+R2R, GAIL, ENV = "rank2reward+horizon+sbx+overlap", "gail+horizon+sbx+overlap", "env+sbx"
+AUTHORS = "rank2reward+horizon+sbx+authors+overlap"
 METHODS = (R2R, GAIL, AUTHORS, ENV)
 SEEDS = (0, 1, 2)
 PAPER_VERDICT = {  # Rank2Reward against GAIL in the paper's figure of the eight tasks

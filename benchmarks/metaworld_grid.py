@@ -52,9 +52,10 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from functools import partial
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 from docs_block import BENCHMARKS_PAGE, write_docs_block
@@ -86,6 +87,9 @@ VARIANTS = {  # method+variant -> extra train options
     # SBX's SAC (JAX), the fastest learner on this CPU: the budget grid's learner
     "sbx": ["--algo", "sbx-sac"],
     "crossq": ["--algo", "sbx-crossq"],
+    # the learner's gradient steps beside the sub-environment's render and reward, in two processes: a camera
+    # reward's step at 1.45x the steps/s of one process (step_cost.json, SBX), on both cores (it holds both locks)
+    "overlap": ["--vec-env", "subproc", "--overlap"],
     # the paper's authors' recipe: each reward computed once, at collection, never refreshed; D trained with mixup
     "authors": ["--disc-freshness", "collection", "--disc-mixup"],
     # the calibration: stop at the first evaluation with success at any step >= 0.8, the task's budget
@@ -155,6 +159,40 @@ def preparing(root: Path, name: str) -> Iterator[None]:
     with open(root / "locks" / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or when a killed holder's process ends
         yield
+
+
+def cores_needed(method: str) -> int:
+    """The cores a cell keeps busy: two for ``+overlap`` (learner and sub-environment in two processes), else one."""
+    return 2 if "overlap" in method.split("+")[1:] else 1
+
+
+@contextmanager
+def holding_cores(root: Path, n: int, poll_seconds: float = 5.0) -> Iterator[None]:
+    """
+    Hold ``n`` of the machine's core locks (``root/locks/coreI.lock``, one per core) while a cell runs, so that
+    lanes started apart share the cores: a two-core cell waits for both (taken in order, blocking, so that it is
+    first in line when one is freed), a one-core cell for any one (polled, so that it never holds one while
+    waiting for another: no deadlock).
+    """
+    (root / "locks").mkdir(parents=True, exist_ok=True)
+    cores = max(os.cpu_count() or 1, 1)
+    with ExitStack() as stack:  # closing the files releases what this process holds
+        files = [stack.enter_context(open(root / "locks" / f"core{i}.lock", "w")) for i in range(cores)]
+        if n >= 2:
+            for lock in files[:min(n, cores)]:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+        else:
+            while not any(_try_lock(lock) for lock in files):
+                time.sleep(poll_seconds)
+        yield
+
+
+def _try_lock(lock: IO[str]) -> bool:
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
 
 
 def ensure_videos(name: str, task: str, options: list[str], args: argparse.Namespace) -> Path:
@@ -372,27 +410,33 @@ def run_cell(task: str, method: str, seed: int, args: argparse.Namespace) -> Non
     if not take_lock(run):
         return
     try:
-        base, extra, recording, expert_variants, ranker_variants = split_method(method)
-        reward = []
-        if base != "env":
-            expert, ranker = ensure_ranker(task, args, recording, ranker_variants)
-            if expert_variants:
-                expert = ensure_expert_videos(task, args, recording, expert_variants)
-            reward = ["--ranker", str(ranker), "--expert", str(expert)]
-        start = time.perf_counter()
-        sb3_r2r(["train", "--env", task, *reward, "--method", base, *extra, "--seed", str(seed),
-                 "--steps", str(args.steps), "--eval-freq", str(args.eval_freq), "--eval-episodes", "10",
-                 "--checkpoint-freq", str(args.eval_freq), "--threads", "1", "--out", str(run), "--resume"],
-                log=run / "train.log")
-        keep_result(run, kept)
-        final = json.loads((run / "result.json").read_text())["final"]
-        print(f"{task} {method} seed {seed}: success any {final['success_any']:.2f} final "
-              f"{final['success_final']:.2f}, return {final['true_return']:.0f} "
-              f"({time.perf_counter() - start:.0f} s)", flush=True)
+        with holding_cores(args.root, cores_needed(method)):
+            _run_locked_cell(task, method, seed, args, run, kept)
     except subprocess.CalledProcessError:
         print(f"{task} {method} seed {seed}: FAILED, see {run / 'train.log'}", flush=True)
     finally:
         (run / ".lock").unlink(missing_ok=True)
+
+
+def _run_locked_cell(task: str, method: str, seed: int, args: argparse.Namespace, run: Path, kept: Path) -> None:
+    """The cell's videos and ranker where missing, its ``train`` run, and its files kept (its lock held)."""
+    base, extra, recording, expert_variants, ranker_variants = split_method(method)
+    reward = []
+    if base != "env":
+        expert, ranker = ensure_ranker(task, args, recording, ranker_variants)
+        if expert_variants:
+            expert = ensure_expert_videos(task, args, recording, expert_variants)
+        reward = ["--ranker", str(ranker), "--expert", str(expert)]
+    start = time.perf_counter()
+    sb3_r2r(["train", "--env", task, *reward, "--method", base, *extra, "--seed", str(seed),
+             "--steps", str(args.steps), "--eval-freq", str(args.eval_freq), "--eval-episodes", "10",
+             "--checkpoint-freq", str(args.eval_freq), "--threads", "1", "--out", str(run), "--resume"],
+            log=run / "train.log")
+    keep_result(run, kept)
+    final = json.loads((run / "result.json").read_text())["final"]
+    print(f"{task} {method} seed {seed}: success any {final['success_any']:.2f} final "
+          f"{final['success_final']:.2f}, return {final['true_return']:.0f} "
+          f"({time.perf_counter() - start:.0f} s)", flush=True)
 
 
 def mean_std(values: np.ndarray, digits: int = 2) -> str:

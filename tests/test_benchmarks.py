@@ -228,9 +228,9 @@ def test_the_budget_grid_judges_each_task_at_its_budget_against_gail_the_oracle_
     for seed in (1, 2):
         _cell(results / f"steps15000/hammer-v3/env+sbx/seed{seed}", [100, 300, 800 + seed], [0.0, 0.5, 0.8])
     for seed in range(3):
-        _cell(results / f"steps15000/hammer-v3/rank2reward+horizon+sbx/seed{seed}", [200, 600, 1000 + seed],
+        _cell(results / f"steps15000/hammer-v3/rank2reward+horizon+sbx+overlap/seed{seed}", [200, 600, 1000 + seed],
               [0.2, 1.0, 0.9])
-        _cell(results / f"steps15000/hammer-v3/gail+horizon+sbx/seed{seed}", [100, 100, 200 + 10 * seed],
+        _cell(results / f"steps15000/hammer-v3/gail+horizon+sbx+overlap/seed{seed}", [100, 100, 200 + 10 * seed],
               [0.0, 0.6, 0.1])
     run("budget_grid.py", "--results", str(results), cwd=docs_copy)
     (hammer,) = json.loads((results.parent / "metaworld_budget_grid.json").read_text())["tasks"]
@@ -238,13 +238,13 @@ def test_the_budget_grid_judges_each_task_at_its_budget_against_gail_the_oracle_
     assert hammer["methods"]["env+sbx"]["seeds"] == [0, 1, 2], "seed 0 of the oracle: the calibration run"
     assert hammer["against_gail"] == "ahead" and hammer["oracle_share_met"] is True
     assert hammer["keeps_goal"] is True, "0.9 at the last evaluation of a best 1.0"
-    assert hammer["methods"]["gail+horizon+sbx"]["best_success_any"] == [0.6] * 3
+    assert hammer["methods"]["gail+horizon+sbx+overlap"]["best_success_any"] == [0.6] * 3
     readme = (docs_copy / "README.md").read_text()
     claims = readme[readme.index("<!-- budget-claims:start -->"):readme.index("<!-- budget-claims:end -->")]
     assert "| hammer-v3 | 15,000 | ahead | ahead |" in claims and "drawer-open-v3" in claims  # listed as not run
     assert (docs_copy / "docs" / "images" / "metaworld_budget_hammer-v3.png").stat().st_size > 1000
     # gail loses its goal: 0.1 at the last evaluation of a best 0.6; the keeping target counts rank2reward's only
-    (results / "steps15000/hammer-v3/rank2reward+horizon+sbx/seed0/eval.csv").write_text(
+    (results / "steps15000/hammer-v3/rank2reward+horizon+sbx+overlap/seed0/eval.csv").write_text(
         "timesteps,success_final,success_any,true_return\n5000,0,0.2,200\n10000,0,1.0,600\n15000,0,0.1,1000\n")
     run("budget_grid.py", "--results", str(results), cwd=docs_copy)
     (hammer,) = json.loads((results.parent / "metaworld_budget_grid.json").read_text())["tasks"]

@@ -425,3 +425,37 @@ def test_a_queue_line_with_a_budget_it_cannot_have_is_refused(grid, tmp_path, li
     queue.write_text(line + "\n")
     with pytest.raises(SystemExit, match=error):
         grid.read_queue(queue)
+
+
+def test_a_two_core_cell_waits_for_both_cores_and_one_core_cells_for_either(grid, tmp_path, monkeypatch):
+    monkeypatch.setattr(grid.os, "cpu_count", lambda: 2)
+    assert grid.cores_needed("rank2reward+horizon+sbx+overlap") == 2 and grid.cores_needed("gail+sbx") == 1
+    assert grid.split_method("rank2reward+sbx+overlap")[1] == ["--algo", "sbx-sac", "--vec-env", "subproc",
+                                                               "--overlap"]
+    events = []
+
+    def cell(name: str, cores: int, seconds: float) -> None:
+        with grid.holding_cores(tmp_path, cores, poll_seconds=0.01):
+            events.append(f"{name} starts")
+            time.sleep(seconds)
+            events.append(f"{name} ends")
+
+    with grid.holding_cores(tmp_path, 1):  # one core taken: a one-core cell runs on the other at once
+        one = threading.Thread(target=cell, args=("one", 1, 0.0))
+        one.start()
+        one.join(timeout=5)
+        assert events == ["one starts", "one ends"]
+        two = threading.Thread(target=cell, args=("two", 2, 0.2))
+        two.start()
+        time.sleep(0.2)
+        assert events[2:] == [], "the two-core cell waits for the core held here"
+    two.join(timeout=5)
+    assert events[2:] == ["two starts", "two ends"]
+    two = threading.Thread(target=cell, args=("two", 2, 0.3))
+    two.start()
+    time.sleep(0.1)
+    late = threading.Thread(target=cell, args=("late", 1, 0.0))
+    late.start()
+    late.join(timeout=5)
+    two.join(timeout=5)
+    assert events[4:] == ["two starts", "two ends", "late starts", "late ends"], "no core free until two ends"
