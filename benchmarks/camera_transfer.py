@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -43,6 +45,7 @@ VARIANTS: dict[str, tuple[str, list[str]]] = {  # name: (the recording trained o
     "jitter+tcn": ("jitter", ["--tcn-weight", "0.25"]),
     "jitter+long": ("jitter", []),
     "wide+long": ("wide", []),  # 4 views an episode from the wide ranges, the same azimuths held out
+    "mix+long": ("mix", []),  # the training camera's videos and the jittered ones together
 }
 EVALS = {"a_training_camera": ("plain", "test"), "b_held_out_jitter": ("jitter", "test"),
          **{f"c_{camera}": (camera, "train") for camera in OTHER_CAMERAS}}
@@ -61,7 +64,7 @@ def run(args: list[str]) -> None:
 
 def record(task: str, videos: Path, episodes: int, wide: bool) -> None:
     """The task's recordings, those missing: the training camera, jittered views (2 per episode), jittered views
-    from wider ranges (4 per episode, where ``wide``), the other named cameras."""
+    from wider ranges (4 per episode, where ``wide``), both of the first two together, the other named cameras."""
     common = ["record-demos", "--env", task, "--horizon", "0"]
     if not (videos / "plain" / "recording.json").exists():
         run([*common, "--episodes", str(episodes), "--camera", CAMERA, "--seed", "1000", "--out",
@@ -72,6 +75,15 @@ def record(task: str, videos: Path, episodes: int, wide: bool) -> None:
     if wide and not (videos / "wide" / "recording.json").exists():
         run([*common, "--episodes", str(episodes), "--camera", CAMERA, "--seed", "3000", "--camera-jitter",
              WIDE_JITTER, "--views", "4", "--held-out-azimuth", *HELD_OUT_AZIMUTH, "--out", str(videos / "wide")])
+    mix = videos / "mix" / "train"
+    if not mix.is_dir():  # hard links to both training folders (their file names differ: .viewV)
+        partial = mix.with_name("train.partial")
+        shutil.rmtree(partial, ignore_errors=True)
+        partial.mkdir(parents=True)
+        for source in ("plain", "jitter"):
+            for video in sorted((videos / source / "train").glob("*.mp4")):
+                os.link(video, partial / video.name)
+        partial.rename(mix)
     for camera in OTHER_CAMERAS:  # all of them for testing: none is trained on
         if not (videos / camera / "recording.json").exists():
             run([*common, "--episodes", str(max(episodes // 5, 2)), "--test-fraction", "0", "--camera", camera,

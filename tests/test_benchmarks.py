@@ -125,11 +125,17 @@ def test_reward_video_cost_and_stills(tmp_path):
 def test_camera_transfer(tmp_path):
     pytest.importorskip("metaworld")
     result = tmp_path / "camera_transfer.json"
-    command = ("camera_transfer.py", "--tasks", "reach-v3", "--variants", "corner2", "--seeds", "0", "--episodes",
-               "5", "--steps", "5", "--size", "32", "--root", str(tmp_path / "root"), "--result", str(result))
+    command = ("camera_transfer.py", "--tasks", "reach-v3", "--variants", "corner2", "mix+long", "--seeds", "0",
+               "--episodes", "5", "--steps", "5", "--size", "32", "--root", str(tmp_path / "root"),
+               "--result", str(result))
     run(*command, cwd=tmp_path)
     first = json.loads(result.read_text())
-    assert [(r["task"], r["variant"], r["seed"]) for r in first["cells"]] == [("reach-v3", "corner2", 0)]
+    assert [(r["task"], r["variant"], r["seed"]) for r in first["cells"]] == [("reach-v3", "corner2", 0),
+                                                                            ("reach-v3", "mix+long", 0)]
+    videos = tmp_path / "root" / "videos" / "reach-v3"
+    mixed = {p.name for p in (videos / "mix" / "train").glob("*.mp4")}  # both recordings' training videos
+    assert mixed == {p.name for source in ("plain", "jitter") for p in (videos / source / "train").glob("*.mp4")}
+    assert len(mixed) > len(list((videos / "plain" / "train").glob("*.mp4")))
     assert {"a_training_camera", "b_held_out_jitter", "c_corner3"} <= set(first["table"][0])
     # a machine whose ROOT is gone: the committed result file's cells are taken, nothing recorded or fitted anew
     shutil.rmtree(tmp_path / "root")
