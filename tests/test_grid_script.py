@@ -41,7 +41,9 @@ def test_the_committed_queue_parses_and_lists_each_cell_once(grid):
 def test_the_committed_budget_queue_parses_and_lists_each_cell_once(grid):
     cells = grid.read_queue(ROOT / "benchmarks" / "metaworld_budget_queue.txt")
     assert len(cells) == len(set(cells)) > 0 and all(len(cell) == 4 for cell in cells), "each cell names its budget"
-    assert all("+sbx" in cell[1] or "+crossq" in cell[1] for cell in cells), "the budget grid learns with SBX"
+    # the grid at each task's budget learns with SBX; a 65k cell is compared with the 65k grid's, of SB3's SAC
+    assert all("+sbx" in method or "+crossq" in method for _, method, _, steps in cells if steps != 65000)
+    assert all("+sbx" not in method for _, method, _, steps in cells if steps == 65000)
 
 
 def test_a_queue_keeps_its_order_and_skips_comments(grid, tmp_path):
