@@ -42,21 +42,48 @@ class ScoredReplayBuffer(ReplayBuffer):
     gradient step, whatever the buffer's size, instead of a pass over the whole buffer after each update of D.
     Without a scorer it is SB3's ``ReplayBuffer``. Pass it as ``replay_buffer_class=ScoredReplayBuffer``.
 
-    The slots a batch does not draw keep the reward they were last scored with: only what is sampled is current.
+    A slot is scored once per scorer: drawn again before a new scorer is set, it keeps the reward that scorer gave
+    it, so a D update's scoring costs at most one pass over the buffer (at 1M transitions and 2000 gradient steps
+    of 256 between updates, 78% of the rows drawn). Setting :attr:`score_slots` (a new reward) marks every slot
+    unscored, as does storing a transition in it. The slots a batch does not draw keep the reward they were last
+    scored with: only what is sampled is current.
     """
 
-    score_slots: Callable[[np.ndarray], np.ndarray] | None = None
-    """``slots -> rewards`` of shape ``(len(slots), n_envs)``: the current reward of every transition of those slots."""
+    _score_slots: Callable[[np.ndarray], np.ndarray] | None = None
+    _scored: np.ndarray | None = None  # per slot: holds the reward the current scorer gave it
+
+    @property
+    def score_slots(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        """``slots -> rewards`` of shape ``(len(slots), n_envs)``: the current reward of every transition of those
+        slots. Set it again (even to the same function) whenever the reward changes: the scores are reused until
+        then."""
+        return self._score_slots
+
+    @score_slots.setter
+    def score_slots(self, scorer: Callable[[np.ndarray], np.ndarray] | None) -> None:
+        self._score_slots = scorer
+        self._scored = None if scorer is None else np.zeros(self.buffer_size, dtype=bool)
+
+    def add(self, *args: Any, **kwargs: Any) -> None:
+        if self._scored is not None:
+            self._scored[self.pos] = False  # a new transition's reward is its collector's, not this scorer's
+        super().add(*args, **kwargs)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ReplayBufferSamples:
-        if self.score_slots is not None:
+        if self._score_slots is not None and self._scored is not None:
             slots = np.unique(batch_inds)  # a slot drawn twice is scored once
-            self.rewards[slots] = self.score_slots(slots)
+            slots = slots[~self._scored[slots]]
+            if len(slots):
+                self.rewards[slots] = self._score_slots(slots)
+                self._scored[slots] = True
         return super()._get_samples(batch_inds, env)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state.pop("score_slots", None)  # a saved buffer is data: the scorer is the callback's, set again on resume
+        # a saved buffer is data: the scorer is the callback's, set again on resume
+        state.pop("_score_slots", None)
+        state.pop("_scored", None)
+        state.pop("score_slots", None)  # the attribute of buffers pickled before the scorer was a property
         return state
 
 

@@ -136,3 +136,31 @@ def test_collection_keeps_each_reward_as_the_wrapper_computed_it(pendulum_ranker
     stored = model.replay_buffer.rewards[:300, 0]
     np.testing.assert_allclose(stored, [rewards[t] for t in range(1, 301)], atol=1e-6)
     assert np.abs(stored - current_rewards(model, callback)[:, 0]).max() > 1e-3, "older rewards are stale"
+
+
+def test_a_slot_is_scored_once_per_scorer_until_a_new_one_or_a_new_transition():
+    box = gym.spaces.Box(-1, 1, (2,))
+    buffer = ScoredReplayBuffer(8, box, box)
+    for _ in range(6):
+        buffer.add(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1), np.zeros(1), [{}])
+    calls = []
+
+    def scorer(value):
+        def score(slots):
+            calls.append(list(slots))
+            return np.full((len(slots), 1), value, dtype=np.float32)
+        return score
+
+    buffer.score_slots = scorer(1.0)
+    buffer._get_samples(np.array([0, 1, 1, 2]))
+    buffer._get_samples(np.array([1, 2, 3]))  # 1 and 2 hold this scorer's rewards already
+    assert calls == [[0, 1, 2], [3]]
+    np.testing.assert_array_equal(buffer.rewards[:4, 0], 1.0)
+    buffer.add(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.full(1, 7.0), np.zeros(1), [{}])
+    buffer._get_samples(np.array([0, 6]))  # slot 6 was just stored: its reward is the collector's, scored anew
+    assert calls[-1] == [6] and buffer.rewards[6, 0] == 1.0
+    buffer.score_slots = scorer(2.0)  # a new reward: every slot is scored again when drawn
+    samples = buffer._get_samples(np.array([0, 1]))
+    assert calls[-1] == [0, 1] and samples.rewards.flatten().tolist() == [2.0, 2.0]
+    buffer.score_slots = None  # no scorer: SB3's buffer, nothing rewritten
+    assert buffer._get_samples(np.array([2])).rewards.item() == 1.0
