@@ -50,7 +50,7 @@ SUITE = (
     Benchmark("reward-video-stills", f"{PY} benchmarks/reward_video_stills.py RUN/videos/step_000002000.mp4 --out "
               "docs/images/reward_video_stills.png", "docs/images/reward_video_stills.png", "", False),
     Benchmark("camera-transfer", f"{PY} benchmarks/camera_transfer.py --tasks drawer-open-v3 reach-v3 button-press-v3 "
-              "--seeds 0 1 2", "benchmarks/results/camera_transfer.json", "", False),
+              "--variants mix+long --seeds 0 1 2", "benchmarks/results/camera_transfer.json", "", False),
     Benchmark("phone-clips", f"{PY} benchmarks/phone_clips.py", "benchmarks/results/phone_clips.json", "", False),
     Benchmark("step-cost", f"{PY} benchmarks/step_cost.py --ranker ~/sb3-r2r-runs/rankers/reach-v3-bce "
               "--expert ~/sb3-r2r-runs/videos/reach-v3/train --concurrent 2",

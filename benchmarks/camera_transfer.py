@@ -1,7 +1,8 @@
 """
-Camera transfer without RL: VOC of rankers fitted on one camera or on many jittered viewpoints (with colour and
-rotation augmentation, or a multi-view time-contrastive term), on held-out videos of (a) the training camera,
-(b) jittered viewpoints from an azimuth band never trained on and (c) named Meta-World cameras never trained on.
+Camera transfer without RL: VOC of rankers fitted on one camera, on many jittered viewpoints (with colour and
+rotation augmentation, or a multi-view time-contrastive term), or on both together (`mix+long`, the recipe
+docs/video.md gives), on held-out videos of (a) the training camera, (b) jittered viewpoints from an azimuth
+band never trained on and (c) named Meta-World cameras never trained on.
 
 Each step is a CLI command, printed as it runs, so that any cell can be reproduced by hand. Every (task,
 variant, seed) cell is written to ROOT/cells/ as it ends, and a cell found there, or in the committed result
@@ -9,6 +10,7 @@ file, is not run again: an interrupted run loses at most the cell it was in (who
 checkpoint), and a machine whose ROOT is gone reruns only the cells the result file lacks.
 
     python benchmarks/camera_transfer.py --tasks drawer-open-v3 reach-v3 button-press-v3 --seeds 0 1 2
+    python benchmarks/camera_transfer.py --tasks drawer-open-v3 reach-v3 button-press-v3 --variants mix+long
 """
 
 from __future__ import annotations
@@ -46,6 +48,10 @@ VARIANTS: dict[str, tuple[str, list[str]]] = {  # name: (the recording trained o
     "jitter+long": ("jitter", []),
     "wide+long": ("wide", []),  # 4 views an episode from the wide ranges, the same azimuths held out
     "mix+long": ("mix", []),  # the training camera's videos and the jittered ones together
+    # without Adam's L2 weight decay (fit-ranker's 1e-4): while the loss sits at ln 2 its gradient is the decay's
+    # alone, which Adam scales to about lr a step and which can zero every weight (a ranker of one score)
+    "jitter+nowd+long": ("jitter", ["--weight-decay", "0"]),
+    "wide+nowd+long": ("wide", ["--weight-decay", "0"]),
 }
 EVALS = {"a_training_camera": ("plain", "test"), "b_held_out_jitter": ("jitter", "test"),
          **{f"c_{camera}": (camera, "train") for camera in OTHER_CAMERAS}}

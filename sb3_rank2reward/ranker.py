@@ -384,7 +384,9 @@ def warn_if_constant(metrics: dict[str, Any]) -> None:
         raise ValueError(f"the ranker's training diverged (its scores of the training frames are NaN or infinite): "
                          f"the learning rate {metrics['learning_rate']:g} is likely too high; try a lower one (--lr)")
     if metrics["train_score_std"] < 1e-4:
-        warnings.warn("the ranker gives every training frame the same score: it learned nothing. Try a lower "
+        warnings.warn("the ranker gives every training frame the same score: it learned nothing. If its loss "
+                      f"stayed at ln 2 = 0.693, the weight decay ({metrics['weight_decay']:g}) can have zeroed its "
+                      "weights while the loss gave no gradient: refit with --weight-decay 0. Otherwise try a lower "
                       "learning rate, more steps or larger frames", stacklevel=3)
 
 def fit_ranker(

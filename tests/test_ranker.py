@@ -110,7 +110,7 @@ def test_rank_metrics():
 
 def test_a_ranker_that_learned_nothing_is_reported():
     frames = [np.full((6, 32, 32, 3), 100, dtype=np.uint8) for _ in range(3)]  # nothing changes along the videos
-    with pytest.warns(UserWarning, match="same score"):
+    with pytest.warns(UserWarning, match=r"same score.*weight decay \(0.0001\).*--weight-decay 0"):
         _, metrics = fit_ranker(frames, n_steps=2, batch_size=4, progress_bar=False)
     assert metrics["train_score_std"] < 1e-4
 
