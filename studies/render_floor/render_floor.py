@@ -4,7 +4,7 @@ update, OpenGL render, pixel read-back), how they change with the frame size, th
 the robot's meshes, against the frames `record-demos` and `train` render today (84x84 corner2; shadows,
 multisampling and reflections already off).
 
-    python studies/render_floor/timing.py --out studies/render_floor/result.json
+    python studies/render_floor/render_floor.py --out studies/render_floor/result.json
 """
 
 from __future__ import annotations

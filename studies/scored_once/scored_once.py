@@ -5,7 +5,7 @@ features (3136-d float16, the ranker's 64 x 7 x 7 conv map at 84x84), D heads of
 and 32 x 256, SAC's batch of 256 drawn uniformly once per env step, over one interval between updates of D
 (k = 2000 env steps). One torch thread.
 
-    python studies/scored_once/timing.py   # writes studies/scored_once/result.json
+    python studies/scored_once/scored_once.py   # writes studies/scored_once/result.json
 """
 
 from __future__ import annotations
