@@ -52,6 +52,7 @@ VARIANTS: dict[str, tuple[str, list[str]]] = {  # name: (the recording trained o
     # alone, which Adam scales to about lr a step and which can zero every weight (a ranker of one score)
     "jitter+nowd+long": ("jitter", ["--weight-decay", "0"]),
     "wide+nowd+long": ("wide", ["--weight-decay", "0"]),
+    "mix+nowd+long": ("mix", ["--weight-decay", "0"]),
 }
 EVALS = {"a_training_camera": ("plain", "test"), "b_held_out_jitter": ("jitter", "test"),
          **{f"c_{camera}": (camera, "train") for camera in OTHER_CAMERAS}}
