@@ -33,6 +33,7 @@ from metaworld_grid import (
     cell_name,
     finished,
     mean_std,
+    plot_seed_band,
     task_budgets,
     verdict,
 )
@@ -175,12 +176,8 @@ def plot(entry: dict[str, Any], results: Path) -> str:
     fig, ax = plt.subplots(figsize=(5, 3.2))
     for method in entry["methods"]:
         curves = list(runs(results, entry["task"], method, entry["budget"]).values())
-        n = min(len(c) for c in curves)
-        steps = [r["timesteps"] for r in curves[0][:n]]
-        values = np.array([[r["true_return"] for r in c[:n]] for c in curves])
-        (line,) = ax.plot(steps, values.mean(0), label=f"{method} ({len(curves)} seeds)",
-                          linestyle="--" if method == ENV else "-")
-        ax.fill_between(steps, values.min(0), values.max(0), alpha=0.15, color=line.get_color())
+        plot_seed_band(ax, curves, "true_return", label=f"{method} ({len(curves)} seeds)",
+                       linestyle="--" if method == ENV else "-")
     ax.set(title=f"{entry['task']}, budget {entry['budget']:,}", xlabel="environment steps", ylabel="true return")
     ax.legend(fontsize=7)
     fig.tight_layout()

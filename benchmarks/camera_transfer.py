@@ -107,9 +107,10 @@ def cell(task: str, variant: str, seed: int, root: Path, fit: list[str]) -> dict
     source, options = VARIANTS[variant]
     ranker = root / "rankers" / task / f"{variant}-seed{seed}"
     start = time.perf_counter()
-    # the shared fit, its steps multiplied for a +long variant
-    steps = [str(int(v) * LONG_FIT) if k == "--steps" and variant.endswith("+long") else v
-             for k, v in zip(["", *fit[:-1]], fit, strict=True)]
+    steps = list(fit)  # the shared fit, its steps multiplied for a +long variant
+    if variant.endswith("+long"):
+        at = steps.index("--steps") + 1
+        steps[at] = str(int(steps[at]) * LONG_FIT)
     run(["fit-ranker", str(videos / source / "train"), "--out", str(ranker), *steps, "--seed", str(seed),
          "--val-fraction", "0", "--threads", "1", "--resume", *options])
     row: dict[str, Any] = {"task": task, "variant": variant, "seed": seed, "fit": fit, "fit_options": steps,

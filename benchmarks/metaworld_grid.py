@@ -55,7 +55,7 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
 from functools import partial
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 from docs_block import BENCHMARKS_PAGE, write_docs_block
@@ -736,13 +736,9 @@ def plot_task(cells: dict, task: str, args: argparse.Namespace, budget: int) -> 
     colors = plt.get_cmap("tab10" if len(shown) <= 10 else "tab20")
     for index, method in enumerate(shown):
         curves = cells[(task, method)]
-        n = min(len(c) for c in curves)
-        steps = [r["timesteps"] for r in curves[0][:n]]
         for ax, key in ((ax_success, "success_any"), (ax_return, "true_return")):
-            values = np.array([[r[key] for r in c[:n]] for c in curves])
-            (line,) = ax.plot(steps, values.mean(0), marker=".", color=colors(index),
-                              label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
-            ax.fill_between(steps, values.min(0), values.max(0), alpha=0.15, color=line.get_color())
+            plot_seed_band(ax, curves, key, marker=".", color=colors(index),
+                           label=f"{method} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
     ax_success.set(title=task, xlabel="environment steps", ylabel="success at any step", ylim=(-0.05, 1.05))
     ax_return.set(title=task, xlabel="environment steps", ylabel="true return")
     ax_success.legend(fontsize=7)
@@ -751,6 +747,22 @@ def plot_task(cells: dict, task: str, args: argparse.Namespace, budget: int) -> 
     fig.savefig(Path("docs/images") / name, dpi=100)
     plt.close(fig)
     return name
+
+
+def plot_seed_band(ax: Any, curves: list[list[dict]], key: str, **style: Any) -> None:
+    """
+    One method's curve of ``key`` over training: the mean over seeds, with their min-max as a band.
+
+    :param ax: the matplotlib axes
+    :param curves: each seed's evaluations (rows of eval.csv), cut to the shortest seed's
+    :param key: the eval.csv column
+    :param style: passed to ``ax.plot`` (label, colour, line style)
+    """
+    n = min(len(c) for c in curves)
+    steps = [r["timesteps"] for r in curves[0][:n]]
+    values = np.array([[r[key] for r in c[:n]] for c in curves])
+    (line,) = ax.plot(steps, values.mean(0), **style)
+    ax.fill_between(steps, values.min(0), values.max(0), alpha=0.15, color=line.get_color())
 
 
 def calibration(args: argparse.Namespace) -> None:

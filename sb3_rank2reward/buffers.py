@@ -83,7 +83,6 @@ class ScoredReplayBuffer(ReplayBuffer):
         # a saved buffer is data: the scorer is the callback's, set again on resume
         state.pop("_score_slots", None)
         state.pop("_scored", None)
-        state.pop("score_slots", None)  # the attribute of buffers pickled before the scorer was a property
         return state
 
 
