@@ -34,6 +34,7 @@ from metaworld_grid import (
     finished,
     mean_std,
     plot_seed_band,
+    save_figure,
     task_budgets,
     verdict,
 )
@@ -180,11 +181,7 @@ def plot(entry: dict[str, Any], results: Path) -> str:
                        linestyle="--" if method == ENV else "-")
     ax.set(title=f"{entry['task']}, budget {entry['budget']:,}", xlabel="environment steps", ylabel="true return")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    name = f"metaworld_budget_{entry['task']}.png"
-    fig.savefig(Path("docs/images") / name, dpi=100)
-    plt.close(fig)
-    return name
+    return save_figure(fig, f"metaworld_budget_{entry['task']}.png")
 
 
 def budgets_table(budgets: dict[str, dict]) -> str:

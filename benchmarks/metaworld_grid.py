@@ -742,8 +742,14 @@ def plot_task(cells: dict, task: str, args: argparse.Namespace, budget: int) -> 
     ax_success.set(title=task, xlabel="environment steps", ylabel="success at any step", ylim=(-0.05, 1.05))
     ax_return.set(title=task, xlabel="environment steps", ylabel="true return")
     ax_success.legend(fontsize=7)
+    return save_figure(fig, f"metaworld_{task}_steps{budget}.png")
+
+
+def save_figure(fig: Any, name: str) -> str:
+    """Write ``fig`` to docs/images/``name`` and close it; the name, for the docs' image links."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
-    name = f"metaworld_{task}_steps{budget}.png"
     fig.savefig(Path("docs/images") / name, dpi=100)
     plt.close(fig)
     return name
