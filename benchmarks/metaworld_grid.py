@@ -124,6 +124,9 @@ RANKER_VARIANTS = {
     # goal-conditioned: the ranker and D take each frame with the goal, the last frame of its video; in RL, the
     # scripted expert renders each episode's goal (random goals on reach: the goal is not otherwise in the frame)
     "goal": ["--goal", "last-frame"],
+    # no weight decay: on jittered views Adam's L2 zeroed the conv weights in 4 of 6 fits (camera_transfer.json)
+    "nowd": ["--weight-decay", "0"],
+    "long": ["--steps", "6000"],  # 3x the steps (the last --steps counts): many views learn more slowly
 }
 RECORD_DEMOS_OPTIONS = {**RECORDING_VARIANTS, **DEMO_VARIANTS}  # every variant's record-demos options
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
