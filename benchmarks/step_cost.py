@@ -34,7 +34,6 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -53,8 +52,9 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_rank2reward import DiscriminatorCallback, Rank2RewardWrapper
-from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, relabel, score_slots
+from sb3_rank2reward.buffers import RankingCache, RewardInputBuffer, ScoredReplayBuffer, relabel, score_slots
 from sb3_rank2reward.envs.metaworld import UprightRender
+from sb3_rank2reward.reward import LearnedReward
 from sb3_rank2reward.reward_input import CameraFrames
 from sb3_rank2reward.spaces import InputSpec
 from sb3_rank2reward.training import TrainConfig
@@ -62,10 +62,9 @@ from sb3_rank2reward.training.run import TrainingRun
 
 TASK = "reach-v3"
 BATCH = 256  # SAC's batch: the transitions scored per gradient step at sample time
-SAMPLED_REPEATS = 200
 # how often each part of a step is timed, and the steps that fill the buffer before the breakdown's SAC and D
 # updates; --smoke (a CI run of every part, tests/test_benchmarks.py) makes them small
-REPEATS = {"part": 200, "sac": 100, "disc": 3, "sampled": SAMPLED_REPEATS, "fill": 1500}
+REPEATS = {"part": 200, "sac": 100, "disc": 3, "interval": TrainConfig.disc_train_freq, "fill": 1500}
 SMOKE_CONFIG: dict[str, Any] = {}  # --smoke: small batches for the runs' learner and D
 STEP_COST_HEADING = "## Cost of a camera-reward step"
 MARK_START, MARK_END = "<!-- step-cost:start -->", "<!-- step-cost:end -->"
@@ -212,14 +211,50 @@ def synthetic_inputs(buffer: ReplayBuffer, spec: InputSpec, dtype: np.dtype, rng
     return side
 
 
+def fresh_interval_ms(buffer: ScoredReplayBuffer, scorer: Callable[[np.ndarray], np.ndarray],
+                      rng: np.random.Generator) -> float:
+    """
+    Milliseconds per env step that keeping every sampled reward fresh costs over one interval between updates of
+    D: ``REPEATS["interval"]`` batches of ``BATCH`` drawn uniformly (SAC's one gradient step per env step), each
+    scored as it is drawn with ``scorer`` set once at the interval's start, as ``DiscriminatorCallback`` sets it
+    after an update (a slot scored once per update). The same draws without a scorer are timed and subtracted:
+    what is left is the scoring and its bookkeeping, not SB3's own gather of the batch.
+    """
+    n = buffer.buffer_size
+    draws = [rng.integers(0, n, size=BATCH) for _ in range(REPEATS["interval"])]
+
+    def interval(score: Callable[[np.ndarray], np.ndarray] | None) -> float:
+        buffer.score_slots = score  # marks every slot unscored
+        start = time.perf_counter()
+        for batch in draws:
+            buffer._get_samples(batch)
+        return time.perf_counter() - start
+
+    interval(None)  # warm: the draws' pages of the buffer are touched once before either timing
+    plain = interval(None)
+    scored = interval(scorer)
+    buffer.score_slots = None
+    return 1000 * (scored - plain) / len(draws)
+
+
+def callback_scorer(buffer: ScoredReplayBuffer, reward_fn: LearnedReward, side: RewardInputBuffer,
+                    ranking: RankingCache) -> Callable[[np.ndarray], np.ndarray]:
+    """The scorer ``DiscriminatorCallback`` sets on a ``ScoredReplayBuffer``: slots -> their current rewards."""
+
+    def score(slots: np.ndarray) -> np.ndarray:
+        return score_slots(buffer, reward_fn, slots, side, ranking).reward.reshape(len(slots), -1)
+
+    return score
+
+
 def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int],
-                    sampled: dict[str, float] | None = None, disc_hidden_sizes: list[int] | None = None
+                    fresh: dict[str, float] | None = None, disc_hidden_sizes: list[int] | None = None
                     ) -> dict[str, float]:
     """
     Seconds of one full relabel of buffers of ``sizes`` transitions (synthetic inputs of the real shape); with
-    ``sampled``, also the milliseconds of scoring one batch as it is drawn (``ScoredReplayBuffer``: one per
-    gradient step, so per env step with SAC's defaults), written into it per size. ``disc_hidden_sizes``: D's
-    head (default: train's).
+    ``fresh``, also the milliseconds per env step of scoring each batch as it is drawn instead
+    (:func:`fresh_interval_ms`, ``ScoredReplayBuffer`` with the callback's scorer), written into it per size.
+    ``disc_hidden_sizes``: D's head (default: train's).
     """
     with tempfile.TemporaryDirectory() as out:
         run = TrainingRun(config(args, out, "rank2reward", disc_input, disc_hidden_sizes=disc_hidden_sizes))
@@ -230,10 +265,13 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int],
         run.close()
         del run
         gc.collect()
+    for model in (reward_fn.ranker, reward_fn.disc):  # as in RL: frozen, and left evaluating by D's trainer
+        if model is not None:
+            model.eval()
     rng = np.random.default_rng(0)
     result: dict[str, float] = {}
     for n in sizes:
-        buffer = ReplayBuffer(n, obs_space, action_space, n_envs=1)
+        buffer = ScoredReplayBuffer(n, obs_space, action_space, n_envs=1)
         buffer.pos, buffer.full = 0, True
         side = synthetic_inputs(buffer, spec, dtype, rng)
         ranking = RankingCache(buffer)
@@ -242,11 +280,9 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int],
         relabel(buffer, reward_fn, side, ranking)
         result[str(n)] = time.perf_counter() - start
         print(f"  relabel {disc_input} {n}: {result[str(n)]:.2f} s", flush=True)
-        if sampled is not None:  # a fresh draw per call, as each gradient step draws its own batch
-            batches = iter([np.unique(rng.integers(0, n, size=BATCH)) for _ in range(REPEATS["sampled"] + 1)])
-            score = partial(score_slots, buffer, reward_fn, reward_inputs=side, ranking=ranking)
-            sampled[str(n)] = 1000 * timed(lambda: score(next(batches)), REPEATS["sampled"])  # noqa: B023
-            print(f"  scored at sample time {disc_input} {n}: {sampled[str(n)]:.2f} ms a batch", flush=True)
+        if fresh is not None:
+            fresh[str(n)] = fresh_interval_ms(buffer, callback_scorer(buffer, reward_fn, side, ranking), rng)
+            print(f"  scored as drawn {disc_input} {n}: {fresh[str(n)]:.2f} ms per env step", flush=True)
         del buffer, side, ranking
         gc.collect()
     return result
@@ -304,19 +340,26 @@ def markdown(result: dict) -> str:
             d = f"trunk, D's head {' x '.join(map(str, result['narrow_disc']))}"
         lines.append(f"| {d} | " + " | ".join(f"{values[str(n)]:.2f} s" if str(n) in values else "—"
                                               for n in sizes) + " |")
-    if "sampled_ms" in result:  # per env step: a full relabel every k = 2000 steps, or a batch per gradient step
-        lines += ["", "Keeping every reward fresh, per env step (one gradient step per env step, SAC's default):", "",
+    if "fresh_ms" in result:  # per env step: a full relabel every k steps, or each batch scored as drawn
+        k = TrainConfig.disc_train_freq
+        remeasured = ""
+        if "relabel_load_average_before" in result:  # --relabel-only: measured again, on its own
+            before, after = result["relabel_load_average_before"][0], result["relabel_load_average_after"][0]
+            remeasured = (f"; the relabels measured again on their own, load average {before:.1f} before, "
+                          f"{after:.1f} after")
+        lines += ["", f"Keeping every reward fresh, per env step (D updated every {k:,} steps, one SAC batch of "
+                  f"{BATCH} per env step{remeasured}):", "",
                   "| D's head | how | " + " | ".join(f"{n:,} transitions" for n in sizes) + " |",
                   "|---|---|" + "---|" * len(sizes)]
-        heads = [("256 (train's default)", "trunk", "sampled_ms")]
+        heads = [("256 (train's default)", "trunk", "fresh_ms")]
         if "narrow_disc" in result:
-            heads.append((" x ".join(map(str, result["narrow_disc"])), "trunk_narrow", "sampled_ms_narrow"))
-        for head, full_key, sampled_key in heads:
-            full, sampled = relabel[full_key], result[sampled_key]
-            lines.append(f"| {head} | full relabel every 2000 steps | " + " | ".join(
-                f"{1000 * full[str(n)] / 2000:.2f} ms" if str(n) in full else "—" for n in sizes) + " |")
-            lines.append(f"| {head} | a batch of {BATCH} scored as drawn | " + " | ".join(
-                f"{sampled[str(n)]:.2f} ms" if str(n) in sampled else "—" for n in sizes) + " |")
+            heads.append((" x ".join(map(str, result["narrow_disc"])), "trunk_narrow", "fresh_ms_narrow"))
+        for head, full_key, fresh_key in heads:
+            full, fresh = relabel[full_key], result[fresh_key]
+            lines.append(f"| {head} | full relabel after each update | " + " | ".join(
+                f"{1000 * full[str(n)] / k:.2f} ms" if str(n) in full else "—" for n in sizes) + " |")
+            lines.append(f"| {head} | each batch scored as drawn, a slot once per update | " + " | ".join(
+                f"{fresh[str(n)]:.2f} ms" if str(n) in fresh else "—" for n in sizes) + " |")
     if "rank2reward_trunk_overlap" in t:
         o = t["rank2reward_trunk_overlap"]["learning_steps_per_second"]
         lines += ["", f"Overlapped (the gradient step runs while the sub-environment's process renders and scores the "
@@ -348,17 +391,19 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.smoke:
-        REPEATS.update(part=2, sac=2, disc=1, sampled=2, fill=args.learning_starts + 10)
+        REPEATS.update(part=2, sac=2, disc=1, interval=2, fill=args.learning_starts + 10)
         SMOKE_CONFIG.update(batch_size=16, disc_batch_size=8, disc_gradient_steps=2)
     if args.only_trunk_throughput:  # a worker of --concurrent
         print(json.dumps(throughput(args, "rank2reward", "trunk")))
         return
     if args.relabel_only:  # measure the relabel again into an existing result file
         result: dict = json.loads(args.out.read_text())
-        result["sampled_ms"], result["sampled_ms_narrow"], result["narrow_disc"] = {}, {}, args.narrow_disc
-        result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes, result["sampled_ms"])
+        result["relabel_load_average_before"] = os.getloadavg()
+        result["fresh_ms"], result["fresh_ms_narrow"], result["narrow_disc"] = {}, {}, args.narrow_disc
+        result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes, result["fresh_ms"])
         result["relabel_seconds"]["trunk_narrow"] = relabel_seconds(args, "trunk", args.relabel_sizes,
-                                                                    result["sampled_ms_narrow"], args.narrow_disc)
+                                                                    result["fresh_ms_narrow"], args.narrow_disc)
+        result["relabel_load_average_after"] = os.getloadavg()
         args.out.write_text(json.dumps(result, indent=2))
         write_docs_block(MARK_START, MARK_END, markdown(result), STEP_COST_HEADING)
         return
@@ -385,10 +430,10 @@ def main() -> None:
         write_result(args.out, result, markdown(result), MARK_START, MARK_END, STEP_COST_HEADING)
         return
     result["breakdown"] = {d: breakdown(args, d) for d in ("trunk", "frames")}
-    result["sampled_ms"], result["sampled_ms_narrow"], result["narrow_disc"] = {}, {}, args.narrow_disc
-    result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", args.relabel_sizes, result["sampled_ms"]),
+    result["fresh_ms"], result["fresh_ms_narrow"], result["narrow_disc"] = {}, {}, args.narrow_disc
+    result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", args.relabel_sizes, result["fresh_ms"]),
                                  "trunk_narrow": relabel_seconds(args, "trunk", args.relabel_sizes,
-                                                                 result["sampled_ms_narrow"], args.narrow_disc),
+                                                                 result["fresh_ms_narrow"], args.narrow_disc),
                                  "frames": relabel_seconds(args, "frames", args.frames_relabel_sizes)}
     if args.concurrent:
         result["concurrent"] = concurrent(args, args.concurrent)

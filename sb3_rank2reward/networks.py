@@ -270,7 +270,15 @@ class VectorEncoder(nn.Module):
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         flat = states.reshape(states.shape[0], -1)
-        # one new tensor, then in place: wide inputs (a conv trunk's features) are memory-bound here
+        if bool((self.mean == 0).all()) and bool((self.std == 1).all()):
+            # nothing to standardise (a conv trunk's features, as D reads them beside a split ranker): two passes
+            # over the batch fewer, which count where a replay batch of wide inputs is scored as it is drawn
+            if self.clip is None:
+                return flat.float()
+            if flat.dtype == torch.float32:
+                return flat.clamp(-self.clip, self.clip)  # a new tensor: the caller's is not clipped in place
+            return flat.float().clamp_(-self.clip, self.clip)
+        # one new tensor, then in place: wide inputs are memory-bound here
         standardised = flat.float().sub_(self.mean) if flat.dtype != torch.float32 else flat - self.mean
         standardised.div_(self.std)
         return standardised if self.clip is None else standardised.clamp_(-self.clip, self.clip)

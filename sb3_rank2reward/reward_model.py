@@ -121,6 +121,9 @@ class RewardModel(nn.Module):
     @contextlib.contextmanager
     def _evaluating(self) -> Iterator[None]:
         """Eval mode (no augmentation) while scoring, the mode it was in afterwards."""
+        if not any(module.training for module in self.modules()):
+            yield  # already evaluating: setting the mode of every layer again costs more than a small batch's pass
+            return
         was_training = self.training
         self.eval()
         try:

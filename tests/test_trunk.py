@@ -215,3 +215,41 @@ def test_metaworld_renders_without_reflections():
         env.close()
         del env
         gc.collect()  # before another test makes a rendering env
+
+
+@pytest.mark.parametrize("dtype", ["float16", "float32"])
+@pytest.mark.parametrize("clip", [None, 3.0])
+def test_vector_encoder_with_identity_statistics_only_converts_and_clips(dtype, clip):
+    """D's input beside a split ranker: mean 0, std 1; the fast path gives what standardising would, and leaves
+    the caller's batch as it was."""
+    import torch
+
+    from sb3_rank2reward.networks import VectorEncoder
+    from sb3_rank2reward.spaces import InputSpec
+
+    encoder = VectorEncoder(InputSpec((6,), "vector"), clip=clip)
+    batch = torch.as_tensor(np.linspace(-8, 8, 24, dtype=dtype).reshape(4, 6))
+    kept = batch.clone()
+    expected = batch.float() if clip is None else batch.float().clamp(-clip, clip)
+    out = encoder(batch)
+    assert out.dtype == torch.float32
+    torch.testing.assert_close(out, expected, rtol=0, atol=0)
+    torch.testing.assert_close(batch, kept, rtol=0, atol=0)
+    encoder.set_statistics(np.random.default_rng(0).normal(2.0, 3.0, (50, 6)))  # the standardising path again
+    standardised = (batch.float() - encoder.mean) / encoder.std
+    expected = standardised if clip is None else standardised.clamp(-clip, clip)
+    torch.testing.assert_close(encoder(batch), expected)
+
+
+@pytest.mark.parametrize("training", [True, False])
+def test_scoring_leaves_a_model_in_its_mode(training):
+    from sb3_rank2reward.networks import NetworkConfig
+    from sb3_rank2reward.spaces import InputSpec
+
+    disc = Discriminator(NetworkConfig(InputSpec((5,), "vector"), hidden_sizes=(8,)))
+    disc.train(training)
+    seen = []
+    disc.net.register_forward_hook(lambda module, args, out: seen.append(module.training))
+    disc.score(np.zeros((3, 5), np.float32))
+    assert seen == [False], "scored in eval mode"
+    assert all(module.training == training for module in disc.modules())
