@@ -41,7 +41,9 @@ from metaworld_grid import (
 
 R2R, GAIL, ENV = "rank2reward+horizon+sbx+overlap", "gail+horizon+sbx+overlap", "env+sbx"
 AUTHORS = "rank2reward+horizon+sbx+authors+overlap"
-METHODS = (R2R, GAIL, AUTHORS, ENV)
+# D's heads 32 x 256 and 16 x 256: fresh rewards at 1M in a fifth and a sixth of the default's time
+NARROW_D = ("rank2reward+horizon+sbx+overlap+dhead32x256", "rank2reward+horizon+sbx+overlap+dhead16x256")
+METHODS = (R2R, GAIL, AUTHORS, *NARROW_D, ENV)
 SEEDS = (0, 1, 2)
 PAPER_VERDICT = {  # Rank2Reward against GAIL in the paper's figure of the eight tasks
     "hammer-v3": "ahead", "drawer-open-v3": "ahead", "button-press-v3": "ahead", "assembly-v3": "ahead",

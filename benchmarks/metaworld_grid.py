@@ -92,9 +92,10 @@ VARIANTS = {  # method+variant -> extra train options
     "overlap": ["--vec-env", "subproc", "--overlap"],
     # the paper's authors' recipe: each reward computed once, at collection, never refreshed; D trained with mixup
     "authors": ["--disc-freshness", "collection", "--disc-mixup"],
-    # D's head 32 x 256 on the trunk features, a first layer 8x narrower than train's 256: fresh rewards at a 1M
-    # buffer in 1.2 ms a step instead of 5.8 (step_cost.json); does RL learn as well with it?
+    # D's head on the trunk features with a first layer 8x or 16x narrower than train's 256: fresh rewards at a 1M
+    # buffer in 1.17 or 0.95 ms a step instead of 6.3 (step_cost.json); does RL learn as well with them?
     "dhead32x256": ["--disc-hidden-sizes", "32", "256"],
+    "dhead16x256": ["--disc-hidden-sizes", "16", "256"],
     # the calibration: stop at the first evaluation with success at any step >= 0.8, the task's budget
     "stop0.8": ["--stop-success", "0.8"],
     # the reward rendered from corner3, a camera the videos were not filmed from (with +jitter: around corner2)

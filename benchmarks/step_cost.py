@@ -288,6 +288,20 @@ def relabel_seconds(args: argparse.Namespace, disc_input: str, sizes: list[int],
     return result
 
 
+def trunk_relabels(args: argparse.Namespace, result: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """
+    Full relabels of the trunk features with train's D (``"trunk"``) and each ``--narrow-disc`` head
+    (``"trunk 32x256"``, ...), their fresh-reward costs written into ``result["fresh_ms"]`` under the same keys.
+    """
+    heads: dict[str, list[int] | None] = {"trunk": None}
+    heads.update({f"trunk {head}": [int(width) for width in head.split("x")] for head in args.narrow_disc})
+    result["fresh_ms"] = {key: {} for key in heads}
+    for key in ("fresh_ms_narrow", "narrow_disc"):  # the layout before several heads
+        result.pop(key, None)
+    return {key: relabel_seconds(args, "trunk", args.relabel_sizes, result["fresh_ms"][key], hidden)
+            for key, hidden in heads.items()}
+
+
 def concurrent(args: argparse.Namespace, n: int) -> dict[str, Any]:
     """Steps/s of ``n`` trunk runs at once, each its own process with one thread."""
     command = [sys.executable, __file__, "--ranker", str(args.ranker), "--expert", str(args.expert),
@@ -336,8 +350,8 @@ def markdown(result: dict) -> str:
     lines += ["", "| full relabel of | " + " | ".join(f"{n:,} transitions" for n in sizes) + " |",
               "|---|" + "---|" * len(sizes)]
     for d, values in relabel.items():
-        if d == "trunk_narrow":
-            d = f"trunk, D's head {' x '.join(map(str, result['narrow_disc']))}"
+        if d.startswith("trunk "):  # a narrower head, "trunk 32x256"
+            d = f"trunk, D's head {d.split()[1].replace('x', ' x ')}"
         lines.append(f"| {d} | " + " | ".join(f"{values[str(n)]:.2f} s" if str(n) in values else "—"
                                               for n in sizes) + " |")
     if "fresh_ms" in result:  # per env step: a full relabel every k steps, or each batch scored as drawn
@@ -351,11 +365,9 @@ def markdown(result: dict) -> str:
                   f"{BATCH} per env step{remeasured}):", "",
                   "| D's head | how | " + " | ".join(f"{n:,} transitions" for n in sizes) + " |",
                   "|---|---|" + "---|" * len(sizes)]
-        heads = [("256 (train's default)", "trunk", "fresh_ms")]
-        if "narrow_disc" in result:
-            heads.append((" x ".join(map(str, result["narrow_disc"])), "trunk_narrow", "fresh_ms_narrow"))
-        for head, full_key, fresh_key in heads:
-            full, fresh = relabel[full_key], result[fresh_key]
+        for key, fresh in result["fresh_ms"].items():
+            head = "256 (train's default)" if key == "trunk" else key.split()[1].replace("x", " x ")
+            full = relabel[key]
             lines.append(f"| {head} | full relabel after each update | " + " | ".join(
                 f"{1000 * full[str(n)] / k:.2f} ms" if str(n) in full else "—" for n in sizes) + " |")
             lines.append(f"| {head} | each batch scored as drawn, a slot once per update | " + " | ".join(
@@ -381,8 +393,8 @@ def main() -> None:
     parser.add_argument("--only-trunk-throughput", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--relabel-only", action="store_true",
                         help="only measure the trunk relabel again, into the existing --out file")
-    parser.add_argument("--narrow-disc", type=int, nargs="+", default=[32, 256],
-                        help="a narrower D head, measured beside train's default (--disc-hidden-sizes)")
+    parser.add_argument("--narrow-disc", nargs="+", default=["32x256", "16x256"],
+                        help="narrower D heads (WIDTHxWIDTH...: --disc-hidden-sizes), measured beside train's default")
     parser.add_argument("--throughput-only", action="store_true",
                         help="only measure the throughput runs again (all of them, the baseline included), into the "
                         "existing --out file")
@@ -399,10 +411,8 @@ def main() -> None:
     if args.relabel_only:  # measure the relabel again into an existing result file
         result: dict = json.loads(args.out.read_text())
         result["relabel_load_average_before"] = os.getloadavg()
-        result["fresh_ms"], result["fresh_ms_narrow"], result["narrow_disc"] = {}, {}, args.narrow_disc
-        result["relabel_seconds"]["trunk"] = relabel_seconds(args, "trunk", args.relabel_sizes, result["fresh_ms"])
-        result["relabel_seconds"]["trunk_narrow"] = relabel_seconds(args, "trunk", args.relabel_sizes,
-                                                                    result["fresh_ms_narrow"], args.narrow_disc)
+        others = {key: seconds for key, seconds in result["relabel_seconds"].items() if not key.startswith("trunk")}
+        result["relabel_seconds"] = {**trunk_relabels(args, result), **others}
         result["relabel_load_average_after"] = os.getloadavg()
         args.out.write_text(json.dumps(result, indent=2))
         write_docs_block(MARK_START, MARK_END, markdown(result), STEP_COST_HEADING)
@@ -430,10 +440,7 @@ def main() -> None:
         write_result(args.out, result, markdown(result), MARK_START, MARK_END, STEP_COST_HEADING)
         return
     result["breakdown"] = {d: breakdown(args, d) for d in ("trunk", "frames")}
-    result["fresh_ms"], result["fresh_ms_narrow"], result["narrow_disc"] = {}, {}, args.narrow_disc
-    result["relabel_seconds"] = {"trunk": relabel_seconds(args, "trunk", args.relabel_sizes, result["fresh_ms"]),
-                                 "trunk_narrow": relabel_seconds(args, "trunk", args.relabel_sizes,
-                                                                 result["fresh_ms_narrow"], args.narrow_disc),
+    result["relabel_seconds"] = {**trunk_relabels(args, result),
                                  "frames": relabel_seconds(args, "frames", args.frames_relabel_sizes)}
     if args.concurrent:
         result["concurrent"] = concurrent(args, args.concurrent)

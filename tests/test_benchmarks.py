@@ -169,7 +169,8 @@ def test_reward_quality_and_the_step_cost_on_its_ranker(docs_copy):
         "--relabel-sizes", "300", "--frames-relabel-sizes", "300", "--smoke", "--out", str(out), cwd=docs_copy)
     result = json.loads(out.read_text())
     assert len(result["throughput"]) == 7 and set(result["breakdown"]) == {"trunk", "frames"}
-    assert set(result["relabel_seconds"]) == {"trunk", "trunk_narrow", "frames"} and "300" in result["fresh_ms"]
+    assert set(result["relabel_seconds"]) == {"trunk", "trunk 32x256", "trunk 16x256", "frames"}
+    assert set(result["fresh_ms"]) == {"trunk", "trunk 32x256", "trunk 16x256"} and "300" in result["fresh_ms"]["trunk"]
     page = (docs_copy / "docs" / "benchmarks.md").read_text()
     assert "reach-v3, 30 SAC steps each" in page, "the step-cost block of the docs' copy is rewritten"
 
