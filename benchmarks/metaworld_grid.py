@@ -23,7 +23,8 @@ object position; its own videos and ranker) and weights D by 0.1; `+topview` rec
 fingertips stop 4.5 cm from the goal, where success needs < 5);
 `+horizon` gives D expert videos recorded to the RL episodes' 150 steps (the ranker's end 10 steps after success);
 `+jitter` films each expert episode from a random viewpoint around corner2 (`record-demos --camera-jitter`), and
-`+corner3` renders the reward in RL from corner3, a camera the videos were not filmed from;
+`+corner4` and `+corner3` render the reward in RL from corner4 or corner3, cameras the videos were not filmed
+from (offline, a jitter+nowd+long ranker scores corner4's held-out videos at VOC 0.91, corner3's at 0.57);
 `+goal` fits a goal-conditioned ranker and gives each episode its goal image, with a D of its own CNN on frame
 and goal (`+goal+trunk`: D on the ranker's trunk features of both).
 
@@ -98,7 +99,10 @@ VARIANTS = {  # method+variant -> extra train options
     "dhead16x256": ["--disc-hidden-sizes", "16", "256"],
     # the calibration: stop at the first evaluation with success at any step >= 0.8, the task's budget
     "stop0.8": ["--stop-success", "0.8"],
-    # the reward rendered from corner3, a camera the videos were not filmed from (with +jitter: around corner2)
+    # the reward rendered from a camera the videos were not filmed from (with +jitter: around corner2): corner4,
+    # along corner2's direction from closer, to which a ranker of jittered views transfers offline (VOC 0.91), or
+    # corner3, steeper, to which it does not (0.57; camera_transfer.json)
+    "corner4": ["--camera", "corner4"],
     "corner3": ["--camera", "corner3"],
 }
 # variants of the recording: options of both record-demos and train, so videos, ranker and RL env agree; a
