@@ -136,6 +136,7 @@ RANKER_VARIANTS = {
     "nowd": ["--weight-decay", "0"],
     "long": ["--steps", "6000"],  # 3x the steps (the last --steps counts): many views learn more slowly
 }
+KNOWN_VARIANTS = {*VARIANTS, *RECORDING_VARIANTS, *DEMO_VARIANTS, *EXPERT_VARIANTS, *RANKER_VARIANTS}
 RECORD_DEMOS_OPTIONS = {**RECORDING_VARIANTS, **DEMO_VARIANTS}  # every variant's record-demos options
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
 README = Path("README.md")  # where the learning claims are summed up
@@ -262,8 +263,7 @@ def split_method(method: str) -> tuple[str, list[str], tuple[str, ...], tuple[st
         elif variant in VARIANTS:
             extra += VARIANTS[variant]
         else:
-            known = sorted([*VARIANTS, *RECORD_DEMOS_OPTIONS, *EXPERT_VARIANTS, *RANKER_VARIANTS])
-            raise SystemExit(f"error: unknown variant {variant!r} of {method!r} (known: {known})")
+            raise SystemExit(f"error: unknown variant {variant!r} of {method!r} (known: {sorted(KNOWN_VARIANTS)})")
     if "goal" in ranker and "--disc-input" not in extra:
         # the grid's first +goal cells ran when a goal-conditioned ranker was not split: D had a CNN of its own.
         # They keep that meaning; +goal+trunk is D on the trunk features of frame and goal (train's default now)
@@ -875,11 +875,20 @@ def task_budgets(results: Path) -> dict[str, dict]:
     return budgets
 
 
-def read_queue(path: Path) -> list[QueuedCell]:
+def unknown_variants(method: str) -> list[str]:
+    """The variants of ``method`` this copy of the grid does not know."""
+    return [variant for variant in method.split("+")[1:] if variant not in KNOWN_VARIANTS]
+
+
+def read_queue(path: Path, pass_over_unknown: bool = False) -> list[QueuedCell]:
     """
     The cells a queue file lists: one ``TASK METHOD SEED [STEPS]`` per line (STEPS: the cell's own budget, default
     the grid's ``--steps``; ``budget``: the task's, once its calibration has set it); blank lines and ``#`` comments
     skipped.
+
+    :param pass_over_unknown: leave out, with a note, the cells of variants this copy does not know instead of
+        stopping: a running worker is a copy of the grid taken at its start, and the queue file may since have
+        been given cells of a variant added later (a worker started after that runs them)
     """
     if not path.is_file():
         raise SystemExit(f"error: queue file {path} does not exist")
@@ -895,6 +904,10 @@ def read_queue(path: Path) -> list[QueuedCell]:
         if words[3:] == [AT_BUDGET] and words[0] not in BUDGET_TASKS:
             raise SystemExit(f"error: {path}:{number}: {words[0]} has no calibration to take its budget from "
                              f"(calibrated: {', '.join(BUDGET_TASKS)})")
+        if pass_over_unknown and (unknown := unknown_variants(words[1])):
+            print(f"{path}:{number}: passed over, variant {', '.join(unknown)} unknown to this worker (a worker "
+                  "started later runs it)", flush=True)
+            continue
         split_method(words[1])  # an unknown variant stops the queue before anything runs
         task, method, seed = words[0], words[1], int(words[2])
         if len(words) == 3:
@@ -926,10 +939,11 @@ def next_queued(path: Path, tried: set, args: argparse.Namespace) -> Cell | None
     """
     The first cell of the queue file, read afresh, that is neither finished nor in ``tried`` and whose budget is
     known: the plan may be edited while the grid runs, and a cell at a task's budget waits for its calibration. A
-    file made invalid meanwhile stops the worker with its ``error:`` line.
+    file made invalid meanwhile stops the worker with its ``error:`` line; a cell of a variant this worker's copy
+    does not know is passed over.
     """
     index, count = args.shard
-    for queued in read_queue(path)[index::count]:
+    for queued in read_queue(path, pass_over_unknown=True)[index::count]:
         cell = resolve_budget(queued, args.results)
         if cell is None:
             continue

@@ -249,6 +249,17 @@ def test_a_queue_passes_over_finished_cells(grid, tmp_path, monkeypatch):
     assert grid.next_queued(queue, {("reach-v3", "env", 1)}, args) is None
 
 
+def test_a_running_worker_passes_over_a_variant_added_after_it_started(grid, tmp_path, capsys):
+    """The lanes run a copy of the grid taken at their start; the queue file is this repository's, edited live."""
+    queue = tmp_path / "queue.txt"
+    queue.write_text("reach-v3 rank2reward+newer 0\nreach-v3 env 1\n")
+    args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1))
+    assert grid.next_queued(queue, set(), args) == ("reach-v3", "env", 1)
+    assert "queue.txt:1: passed over, variant newer unknown to this worker" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="unknown variant 'newer'"):  # a new launch still refuses it
+        grid.read_queue(queue)
+
+
 def test_a_method_s_variants_are_sorted_into_what_they_change(grid):
     assert grid.split_method("rank2reward+goal+horizon+window5000") == (
         "rank2reward", ["--disc-policy-window", "5000", "--disc-input", "frames"], (), ("horizon",), ("goal",))
