@@ -10,7 +10,9 @@ One process, one torch thread, reach-v3 (84x84 corner2 frames, 150-step episodes
    and the ratio of each camera-reward run's steps/s to the baseline's;
 2. the per-step breakdown: render, reward, SAC gradient step, D update (per update and per step at k = 2000);
 3. relabelling: seconds per full relabel of a buffer of 10k, 100k, 300k and 1M transitions (trunk features) and
-   of 10k and 100k (frames; the CNN is too slow for more);
+   of 10k and 100k (frames; the CNN is too slow for more); for the trunk, also what scoring each batch as it is
+   drawn costs per env step instead (`ScoredReplayBuffer`, one interval between updates of D), with train's D
+   and with each `--narrow-disc` head (default 32x256 and 16x256);
 4. the trunk run again with `--vec-env subproc --overlap`: one sub-environment process renders and scores the
    next frame while this process takes SAC's gradient step (two cores for one run);
 5. the same with SBX's SAC (`--algo sbx-sac`, JAX on one thread): the env's reward, the trunk run, and the
