@@ -114,6 +114,10 @@ def targets(entries: list[dict[str, Any]]) -> list[str]:
     share_judged = [e["task"] for e in wins if "oracle_share_met" in e]
     kept = [e for e in entries if e.get("keeps_goal") is not None]
     lost = [e["task"] for e in kept if not e["keeps_goal"]]
+    # a task whose Rank2Reward cells are not all in yet may still change its verdict
+    partial = {e["task"]: n for e in kept if (n := len(e["methods"][R2R]["seeds"])) < len(SEEDS)}
+    lost_where = ", ".join(f"{task} ({partial[task]} of {len(SEEDS)} seeds)" if task in partial else task
+                           for task in lost)
 
     def state(count: int, judged_count: int) -> str:
         if count >= MIN_WINS:
@@ -128,7 +132,8 @@ def targets(entries: list[dict[str, Any]]) -> list[str]:
         f"{state(len(share), len(share_judged))}.",
         f"- Keeping the goal (last evaluation >= {KEEP_SHARE}x the best, means over seeds) on every task where "
         f"Rank2Reward succeeds: {len(kept) - len(lost)} of {len(kept)} "
-        + (f"(lost on {', '.join(lost)}): missed." if lost else "so far." if kept else "(none judged yet)."),
+        + (f"(lost on {lost_where}): missed{' so far' if set(lost) <= set(partial) else ''}." if lost
+           else "so far." if kept else "(none judged yet)."),
     ]
 
 
@@ -194,12 +199,12 @@ def budgets_table(budgets: dict[str, dict]) -> str:
     lines = [f"SBX's SAC on the env's own reward from state, seed 0, up to {BUDGET_MAX:,} steps, 10 evaluation "
              f"episodes every 5000 steps. A task's budget is its first evaluation with success at any step >= "
              f"{CALIBRATION_TARGET}, or {BUDGET_MAX:,} where the run ends without one.", "",
-             "| task | budget | how it was set | success at any step there (running: at the last evaluation) | "
+             "| task | budget | how it was set | success at any step there (unfinished: at the last evaluation) | "
              "true return there | evaluated to |",
              "|---|---|---|---|---|---|"]
     for task, b in budgets.items():
         how = ("first evaluation >= 0.8" if b["reached"] else "never reached: the cap" if b["finished"]
-               else "running, not reached yet" if b["evaluated_to"] else "not run yet")
+               else "unfinished, not reached yet" if b["evaluated_to"] else "not run yet")
         cells = [shown(b["budget"], "{:,}"), how, shown(b["success_any_at_budget"], "{:.1f}"),
                  shown(b["true_return_at_budget"], "{:.0f}"), f"{b['evaluated_to']:,}"]
         lines.append(f"| {task} | " + " | ".join(cells) + " |")

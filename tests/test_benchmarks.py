@@ -256,3 +256,10 @@ def test_the_budget_grid_judges_each_task_at_its_budget_against_gail_the_oracle_
     run("budget_grid.py", "--results", str(results), cwd=docs_copy)
     (hammer,) = json.loads((results.parent / "metaworld_budget_grid.json").read_text())["tasks"]
     assert hammer["keeps_goal"] is False, "(0.1 + 0.9 + 0.9) / 3 < 0.8 x 1.0"
+    page = (docs_copy / "docs" / "benchmarks.md").read_text()
+    assert "(lost on hammer-v3): missed." in page, "all three seeds in: the verdict is final"
+    # with a seed of rank2reward still to come, the same loss is a verdict so far
+    (results / "steps15000/hammer-v3/rank2reward+horizon+sbx+overlap/seed2/result.json").unlink()
+    run("budget_grid.py", "--results", str(results), cwd=docs_copy)
+    page = (docs_copy / "docs" / "benchmarks.md").read_text()
+    assert "(lost on hammer-v3 (2 of 3 seeds)): missed so far." in page
