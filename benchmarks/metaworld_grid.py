@@ -880,15 +880,19 @@ def unknown_variants(method: str) -> list[str]:
     return [variant for variant in method.split("+")[1:] if variant not in KNOWN_VARIANTS]
 
 
+_NOTED_UNKNOWN: set[tuple[Path, str]] = set()  # queue lines of unknown variants a worker has noted
+
+
 def read_queue(path: Path, pass_over_unknown: bool = False) -> list[QueuedCell]:
     """
     The cells a queue file lists: one ``TASK METHOD SEED [STEPS]`` per line (STEPS: the cell's own budget, default
     the grid's ``--steps``; ``budget``: the task's, once its calibration has set it); blank lines and ``#`` comments
     skipped.
 
-    :param pass_over_unknown: leave out, with a note, the cells of variants this copy does not know instead of
-        stopping: a running worker is a copy of the grid taken at its start, and the queue file may since have
-        been given cells of a variant added later (a worker started after that runs them)
+    :param pass_over_unknown: keep, with a note (once per line), the cells of variants this copy does not know
+        instead of stopping, for the caller to pass over: a running worker is a copy of the grid taken at its
+        start, and the queue file may since have been given cells of a variant added later (a worker started
+        after that runs them). They stay in the list so that every copy deals the same cells to each ``--shard``.
     """
     if not path.is_file():
         raise SystemExit(f"error: queue file {path} does not exist")
@@ -905,10 +909,12 @@ def read_queue(path: Path, pass_over_unknown: bool = False) -> list[QueuedCell]:
             raise SystemExit(f"error: {path}:{number}: {words[0]} has no calibration to take its budget from "
                              f"(calibrated: {', '.join(BUDGET_TASKS)})")
         if pass_over_unknown and (unknown := unknown_variants(words[1])):
-            print(f"{path}:{number}: passed over, variant {', '.join(unknown)} unknown to this worker (a worker "
-                  "started later runs it)", flush=True)
-            continue
-        split_method(words[1])  # an unknown variant stops the queue before anything runs
+            if (path, line) not in _NOTED_UNKNOWN:
+                _NOTED_UNKNOWN.add((path, line))
+                print(f"{path}:{number}: passed over, variant {', '.join(unknown)} unknown to this worker (a "
+                      "worker started later runs it)", flush=True)
+        else:
+            split_method(words[1])  # an unknown variant stops the queue before anything runs
         task, method, seed = words[0], words[1], int(words[2])
         if len(words) == 3:
             cells.append((task, method, seed))
@@ -944,6 +950,8 @@ def next_queued(path: Path, tried: set, args: argparse.Namespace) -> Cell | None
     """
     index, count = args.shard
     for queued in read_queue(path, pass_over_unknown=True)[index::count]:
+        if unknown_variants(queued[1]):
+            continue  # a cell for a later copy of the grid (noted by read_queue)
         cell = resolve_budget(queued, args.results)
         if cell is None:
             continue

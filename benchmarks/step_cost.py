@@ -221,6 +221,11 @@ def fresh_interval_ms(buffer: ScoredReplayBuffer, scorer: Callable[[np.ndarray],
     scored as it is drawn with ``scorer`` set once at the interval's start, as ``DiscriminatorCallback`` sets it
     after an update (a slot scored once per update). The same draws without a scorer are timed and subtracted:
     what is left is the scoring and its bookkeeping, not SB3's own gather of the batch.
+
+    :param buffer: a full buffer, its reward inputs beside it
+    :param scorer: ``slots -> rewards``, as :func:`callback_scorer` makes it
+    :param rng: draws the batches
+    :return: milliseconds per env step
     """
     n = buffer.buffer_size
     draws = [rng.integers(0, n, size=BATCH) for _ in range(REPEATS["interval"])]
@@ -241,7 +246,16 @@ def fresh_interval_ms(buffer: ScoredReplayBuffer, scorer: Callable[[np.ndarray],
 
 def callback_scorer(buffer: ScoredReplayBuffer, reward_fn: LearnedReward, side: RewardInputBuffer,
                     ranking: RankingCache) -> Callable[[np.ndarray], np.ndarray]:
-    """The scorer ``DiscriminatorCallback`` sets on a ``ScoredReplayBuffer``: slots -> their current rewards."""
+    """
+    The scorer ``DiscriminatorCallback`` sets on a ``ScoredReplayBuffer`` (its layout ``"same"``: the reward inputs
+    are kept beside the buffer): slots -> their current rewards.
+
+    :param buffer: the replay buffer
+    :param reward_fn: the current reward
+    :param side: the reward inputs beside ``buffer``
+    :param ranking: the cached ranking terms
+    :return: the scorer
+    """
 
     def score(slots: np.ndarray) -> np.ndarray:
         return score_slots(buffer, reward_fn, slots, side, ranking).reward.reshape(len(slots), -1)
@@ -294,11 +308,15 @@ def trunk_relabels(args: argparse.Namespace, result: dict[str, Any]) -> dict[str
     """
     Full relabels of the trunk features with train's D (``"trunk"``) and each ``--narrow-disc`` head
     (``"trunk 32x256"``, ...), their fresh-reward costs written into ``result["fresh_ms"]`` under the same keys.
+
+    :param args: the script's options
+    :param result: the result being made (its older layouts' keys are dropped)
+    :return: seconds of each full relabel, by head and buffer size
     """
     heads: dict[str, list[int] | None] = {"trunk": None}
     heads.update({f"trunk {head}": [int(width) for width in head.split("x")] for head in args.narrow_disc})
     result["fresh_ms"] = {key: {} for key in heads}
-    for key in ("fresh_ms_narrow", "narrow_disc"):  # the layout before several heads
+    for key in ("sampled_ms", "sampled_ms_narrow", "fresh_ms_narrow", "narrow_disc"):  # earlier layouts
         result.pop(key, None)
     return {key: relabel_seconds(args, "trunk", args.relabel_sizes, result["fresh_ms"][key], hidden)
             for key, hidden in heads.items()}
@@ -349,6 +367,10 @@ def markdown(result: dict) -> str:
               for label, key, fmt in rows]
     relabel = result["relabel_seconds"]
     sizes = sorted({int(n) for d in relabel.values() for n in d})
+    if "relabel_load_average_before" in result:  # --relabel-only: the trunk rows measured again, on their own
+        before, after = result["relabel_load_average_before"][0], result["relabel_load_average_after"][0]
+        lines += ["", f"The trunk rows below were measured again on their own (`--relabel-only`, load average "
+                  f"{before:.1f} before, {after:.1f} after); the frames row is from the full run."]
     lines += ["", "| full relabel of | " + " | ".join(f"{n:,} transitions" for n in sizes) + " |",
               "|---|" + "---|" * len(sizes)]
     for d, values in relabel.items():
@@ -358,13 +380,8 @@ def markdown(result: dict) -> str:
                                               for n in sizes) + " |")
     if "fresh_ms" in result:  # per env step: a full relabel every k steps, or each batch scored as drawn
         k = TrainConfig.disc_train_freq
-        remeasured = ""
-        if "relabel_load_average_before" in result:  # --relabel-only: measured again, on its own
-            before, after = result["relabel_load_average_before"][0], result["relabel_load_average_after"][0]
-            remeasured = (f"; the relabels measured again on their own, load average {before:.1f} before, "
-                          f"{after:.1f} after")
         lines += ["", f"Keeping every reward fresh, per env step (D updated every {k:,} steps, one SAC batch of "
-                  f"{BATCH} per env step{remeasured}):", "",
+                  f"{BATCH} per env step):", "",
                   "| D's head | how | " + " | ".join(f"{n:,} transitions" for n in sizes) + " |",
                   "|---|---|" + "---|" * len(sizes)]
         for key, fresh in result["fresh_ms"].items():
@@ -386,6 +403,13 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def head_widths(text: str) -> str:
+    """``--narrow-disc``'s ``WIDTHxWIDTH...``, checked (positive integer widths)."""
+    if not all(width.isdigit() and int(width) > 0 for width in text.split("x")):
+        raise argparse.ArgumentTypeError(f"a head is positive widths joined by x, e.g. 32x256, not {text!r}")
+    return text
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     add_run_options(parser, "a reach-v3 ranker fitted on 84x84 corner2 videos", "its training videos")
@@ -395,7 +419,7 @@ def main() -> None:
     parser.add_argument("--only-trunk-throughput", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--relabel-only", action="store_true",
                         help="only measure the trunk relabel again, into the existing --out file")
-    parser.add_argument("--narrow-disc", nargs="+", default=["32x256", "16x256"],
+    parser.add_argument("--narrow-disc", nargs="+", default=["32x256", "16x256"], type=head_widths,
                         help="narrower D heads (WIDTHxWIDTH...: --disc-hidden-sizes), measured beside train's default")
     parser.add_argument("--throughput-only", action="store_true",
                         help="only measure the throughput runs again (all of them, the baseline included), into the "

@@ -120,16 +120,17 @@ class RewardModel(nn.Module):
 
     @contextlib.contextmanager
     def _evaluating(self) -> Iterator[None]:
-        """Eval mode (no augmentation) while scoring, the mode it was in afterwards."""
-        if not any(module.training for module in self.modules()):
+        """Eval mode (no augmentation) while scoring, each layer's own mode afterwards."""
+        modes = [(module, module.training) for module in self.modules()]
+        if not any(training for _, training in modes):
             yield  # already evaluating: setting the mode of every layer again costs more than a small batch's pass
             return
-        was_training = self.training
         self.eval()
         try:
             yield
         finally:
-            self.train(was_training)
+            for module, training in modes:  # not self.train(...): a layer left in eval (a frozen part) stays so
+                module.training = training
 
     @torch.inference_mode()
     def score_with_goals(self, states: np.ndarray, goals: np.ndarray, goal_index: np.ndarray) -> torch.Tensor:

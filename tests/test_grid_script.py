@@ -256,6 +256,11 @@ def test_a_running_worker_passes_over_a_variant_added_after_it_started(grid, tmp
     args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1))
     assert grid.next_queued(queue, set(), args) == ("reach-v3", "env", 1)
     assert "queue.txt:1: passed over, variant newer unknown to this worker" in capsys.readouterr().out
+    assert grid.next_queued(queue, set(), args) == ("reach-v3", "env", 1)
+    assert "passed over" not in capsys.readouterr().out, "noted once"
+    second = grid.argparse.Namespace(**{**vars(args), "shard": (1, 2)})  # shards deal by line, known or not
+    assert grid.next_queued(queue, set(), second) == ("reach-v3", "env", 1)
+    assert grid.next_queued(queue, set(), grid.argparse.Namespace(**{**vars(args), "shard": (0, 2)})) is None
     with pytest.raises(SystemExit, match="unknown variant 'newer'"):  # a new launch still refuses it
         grid.read_queue(queue)
 

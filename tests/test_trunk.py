@@ -235,6 +235,7 @@ def test_vector_encoder_with_identity_statistics_only_converts_and_clips(dtype, 
     assert out.dtype == torch.float32
     torch.testing.assert_close(out, expected, rtol=0, atol=0)
     torch.testing.assert_close(batch, kept, rtol=0, atol=0)
+    assert out.data_ptr() != batch.data_ptr(), "the caller's batch is not handed back"
     encoder.set_statistics(np.random.default_rng(0).normal(2.0, 3.0, (50, 6)))  # the standardising path again
     standardised = (batch.float() - encoder.mean) / encoder.std
     expected = standardised if clip is None else standardised.clamp(-clip, clip)
@@ -253,3 +254,7 @@ def test_scoring_leaves_a_model_in_its_mode(training):
     disc.score(np.zeros((3, 5), np.float32))
     assert seen == [False], "scored in eval mode"
     assert all(module.training == training for module in disc.modules())
+    if training:  # mixed modes come back as they were, layer by layer
+        disc.net.head.eval()
+        disc.score(np.zeros((3, 5), np.float32))
+        assert disc.training and disc.net.training and not disc.net.head.training
