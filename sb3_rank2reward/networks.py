@@ -273,11 +273,8 @@ class VectorEncoder(nn.Module):
         if bool((self.mean == 0).all()) and bool((self.std == 1).all()):
             # nothing to standardise (a conv trunk's features, as D reads them beside a split ranker): two passes
             # over the batch fewer, which count where a replay batch of wide inputs is scored as it is drawn
-            if self.clip is None:  # a tensor of its own, as the standardising path gives: never the caller's
-                return flat.float() if flat.dtype != torch.float32 else flat.clone()
-            if flat.dtype == torch.float32:
-                return flat.clamp(-self.clip, self.clip)  # a new tensor: the caller's is not clipped in place
-            return flat.float().clamp_(-self.clip, self.clip)
+            own = flat.to(torch.float32, copy=True)  # a tensor of its own: the caller's is never clipped or returned
+            return own if self.clip is None else own.clamp_(-self.clip, self.clip)
         # one new tensor, then in place: wide inputs are memory-bound here
         standardised = flat.float().sub_(self.mean) if flat.dtype != torch.float32 else flat - self.mean
         standardised.div_(self.std)
