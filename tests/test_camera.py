@@ -3,7 +3,9 @@ VOC per viewpoint in eval-ranker, and train's warning about a camera the videos 
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -130,6 +132,18 @@ def test_train_warns_once_when_its_camera_is_not_the_videos(tmp_path):
     with pytest.warns(UserWarning, match=r"camera corner3 is not one .* \(corner2, moved per episode\)") as caught:
         TrainingRun(config).close()
     assert len([w for w in caught if "not one the ranker's videos" in str(w.message)]) == 1
+    assert not [w for w in caught if "D's expert videos" in str(w.message)], "ranking_only has no D"
+    # with D: its expert videos are filmed from corner2 too, so D would learn the camera; it says so, once
+    config = dataclasses.replace(config, method="rank2reward", expert=str(videos / "train"),
+                                 out=str(tmp_path / "run1"))
+    with pytest.warns(UserWarning, match=r"camera corner3 is not one D's expert videos .* --method ranking_only") \
+            as caught:
+        TrainingRun(config).close()
+    assert len([w for w in caught if "D's expert videos" in str(w.message)]) == 1
+    with warnings.catch_warnings(record=True) as caught:  # the videos' own camera: neither warning
+        warnings.simplefilter("always")
+        TrainingRun(dataclasses.replace(config, camera="corner2", out=str(tmp_path / "run2"))).close()
+    assert not [w for w in caught if "recorded from" in str(w.message)]
     assert Recording(env="reach-v3", camera="corner2").unseen_camera("corner2") is None
     assert Recording(env="reach-v3").unseen_camera("corner3") is None, "nothing known: no warning"
 

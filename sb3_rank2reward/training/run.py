@@ -158,6 +158,14 @@ class TrainingRun:
         steps = self.episode_steps = _max_episode_steps(config)
         # D's expert trajectories, read before anything is made: a bad path fails here
         self.disc_expert_trajectories, self.disc_expert = self._read_disc_expert()
+        disc_recording = Recording.find(self.disc_expert) if self.disc_expert and self.reward.reads_camera else None
+        unseen = disc_recording.unseen_camera(
+            self.recording.camera, videos="D's expert videos",
+            consequence=f"D learns to tell the cameras apart, not the behaviour; give D videos filmed from "
+                        f"{self.recording.camera} (--expert), or train with --method ranking_only") \
+            if disc_recording else None
+        if unseen:
+            warnings.warn(unseen, UserWarning, stacklevel=2)
         # goal-conditioned rewards: each episode's goal image, like the last frames of D's expert videos
         horizon = goal_horizon(self.disc_expert_trajectories, steps)
         eval_goals = expert_goal_images(config.env, self.reward, self.recording, horizon)  # refuses other tasks

@@ -58,20 +58,22 @@ class Recording:
         named = {str(pose["camera"]) for pose in (self.camera_poses or {}).values()}
         return named or ({self.camera} if self.camera else set())
 
-    def unseen_camera(self, camera: str | None) -> str | None:
+    def unseen_camera(self, camera: str | None, videos: str = "the ranker's videos",
+                      consequence: str = "its reward may not transfer") -> str | None:
         """
         Why a reward rendered from ``camera`` may not transfer: it is not one the videos were filmed from (a
         sentence); ``None`` where it is, or where either is unknown.
 
         :param camera: the reward's camera during RL
+        :param videos: what the videos are, as the sentence names them
+        :param consequence: what follows for the reward, as the sentence says it
         """
         cameras = self.cameras()
         if camera is None or not cameras or camera in cameras:
             return None
         moved = ", moved per episode" if self.camera_jitter else ""
-        return (f"the reward's camera {camera} is not one the ranker's videos were recorded from "
-                f"({', '.join(sorted(cameras))}{moved}): its reward may not transfer (docs/video.md, "
-                "\"Cameras and viewpoints\")")
+        return (f"the reward's camera {camera} is not one {videos} were recorded from "
+                f"({', '.join(sorted(cameras))}{moved}): {consequence} (docs/video.md, \"Cameras and viewpoints\")")
 
     def viewpoint(self, video: str | Path) -> str | None:
         """
