@@ -126,6 +126,11 @@ EXPERT_VARIANTS = {
     # to the RL horizon: the default videos end 10 steps after success (about 70 of 150 steps on button-press), so
     # the policy's time at the goal after success is a state D never sees in the expert's data
     "horizon": ["--max-steps", "150", "--steps-after-success", "150"],
+    # D's expert filmed from the RL camera itself, a few episodes (10: 8 to train on) and not from the ranker's
+    # viewpoints: what a user with a few videos from the robot's camera gives D (`train --expert`), while the
+    # ranker learns from the others. Offline, such a D calls the expert's held-out corner4 frames the expert's
+    # where D of the ranker's viewpoints calls them the policy's (studies/metaworld_disc_camera)
+    "d10corner4": ["--camera", "corner4", "--episodes", "10"],
 }
 # variants of the ranker only (fit-ranker options): the default videos, a ranker of its own
 RANKER_VARIANTS = {
@@ -237,8 +242,13 @@ def ensure_ranker(task: str, args: argparse.Namespace, recording: tuple[str, ...
 
 def ensure_expert_videos(task: str, args: argparse.Namespace, recording: tuple[str, ...],
                          expert: tuple[str, ...]) -> Path:
-    """D's own expert videos (variants ``expert``), recorded like the ranker's (variants ``recording``)."""
-    options = [option for variant in recording for option in RECORD_DEMOS_OPTIONS[variant]]
+    """
+    D's own expert videos (variants ``expert``), recorded like the ranker's (variants ``recording``), but from
+    one camera where an expert variant names it (no ``jitter`` around the ranker's).
+    """
+    own_camera = any("--camera" in EXPERT_VARIANTS[variant] for variant in expert)
+    options = [option for variant in recording if not (own_camera and variant == "jitter")
+               for option in RECORD_DEMOS_OPTIONS[variant]]
     options += [option for variant in expert for option in EXPERT_VARIANTS[variant]]
     return ensure_videos("-".join([task, *recording, *expert]), task, options, args) / "train"
 

@@ -272,6 +272,26 @@ def test_a_method_s_variants_are_sorted_into_what_they_change(grid):
     assert grid.split_method("gail+fixed+noise") == ("gail", ["--fixed-variation", "0"], ("fixed", "noise"), (), ())
 
 
+def test_d_s_own_camera_records_its_videos_from_that_camera_alone(grid, tmp_path, monkeypatch):
+    calls = []
+
+    def record(args, log=None):
+        calls.append(args)
+        (Path(args[args.index("--out") + 1]) / "train").mkdir(parents=True)
+
+    monkeypatch.setattr(grid, "sb3_r2r", record)
+    args = grid.argparse.Namespace(root=tmp_path)
+    _, _, recording, expert, _ = grid.split_method("rank2reward+horizon+jitter+nowd+long+corner4+d10corner4")
+    videos = grid.ensure_expert_videos("drawer-open-v3", args, recording, expert)
+    assert videos == tmp_path / "videos" / "drawer-open-v3-jitter-d10corner4-horizon" / "train"
+    (command,) = calls
+    assert "--camera-jitter" not in command, "D's videos from corner4 itself, not jittered around it"
+    last = {flag: command[len(command) - 1 - command[::-1].index(flag) + 1] for flag in ("--camera", "--episodes")}
+    assert last == {"--camera": "corner4", "--episodes": "10"}  # the later option wins in argparse
+    grid.ensure_expert_videos("drawer-open-v3", args, ("jitter",), ("horizon",))
+    assert "--camera-jitter" in calls[-1], "without a camera of its own, D's videos are the ranker's viewpoints"
+
+
 def _kept_run(folder: Path, steps: int) -> None:
     folder.mkdir(parents=True)
     (folder / "result.json").write_text(f'{{"final": {{"timesteps": {steps}}}}}')
