@@ -115,7 +115,8 @@ case "${1:-}" in
       rank2reward+horizon+gp10 gail+horizon+gp10 rank2reward+horizon+pu0.25 gail+horizon+pu0.25 rank2reward+horizon+pu0.1 gail+horizon+pu0.1 rank2reward+fingertips+fixed+noise+horizon+gp10 \
       gail+fingertips+fixed+noise+horizon+gp10 rank2reward+fingertips+fixed+noise+horizon+window5000 \
       gail+fingertips+fixed+noise+horizon+window5000 rank2reward+horizon+jitter+nowd+long+corner4+overlap \
-      rank2reward+horizon+jitter+nowd+long+corner3+overlap \
+      rank2reward+horizon+jitter+nowd+long+corner3+overlap rank2reward+horizon+jitter+nowd+long+corner4+d10corner4+overlap \
+      ranking_only+horizon+jitter+nowd+long+corner4+overlap \
       ranking_only env env+fixed airl+horizon vice+horizon ;;
   _lane) grid --queue "$QUEUE" --workers 1 ;;
   _commit) commit_loop ;;

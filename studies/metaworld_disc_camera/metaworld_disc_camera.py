@@ -3,12 +3,16 @@ Under a camera the videos were not filmed from, does D tell expert from policy, 
 For a finished `sb3-r2r train` run whose reward was rendered from such a camera (the grid's `+corner4` cells):
 the expert's videos D was trained on, their held-out test videos, videos of the same scripted expert filmed
 from the run's own camera (``--camera-videos``), and the policy's states from the run's last checkpoint (its
-replay buffer and the trunk features kept beside it). Discriminators:
+replay buffer and the trunk features kept beside it). The camera videos' ``test/`` episodes are scored;
+their ``train/`` episodes are one D's expert. Discriminators:
 
 - ``as trained``: the run's own D at its last checkpoint;
 - ``plain, INPUT``: a fresh D trained as in the run (expert videos against uniform buffer states, the run's
   own number of gradient steps), on each input a D could read: the trunk's conv map (train's D), that map
-  max-pooled 2x2 (576), the ranker's 256-d projection, or the ranker's own term alone (1-d).
+  max-pooled 2x2 (576), the ranker's 256-d projection, or the ranker's own term alone (1-d);
+- ``plain, D's expert filmed from the run's camera``: as ``plain`` on the conv map, its expert the camera
+  videos' ``train/`` episodes instead of the run's videos (what a user with a few videos from the robot's
+  camera can give D through ``train --expert``).
 
 Each is scored on the expert's frames from the run's camera: a D that reads behaviour calls them expert; a D that
 reads the camera calls them policy. Within the run's camera, the ``AUC`` columns say whether D's term still
@@ -56,8 +60,8 @@ def probe(run: Path, camera_videos: Path, seed: int) -> dict:
     ranker = split_ranker(Ranker.load(config["ranker"]))
     expert, _ = read_ranker_expert(config["ranker"], ranker, config["expert"])
     held_out = np.concatenate(read_expert(Path(config["expert"]).parent / "test", ranker))
-    new_camera = np.concatenate([*read_expert(camera_videos / "train", ranker), *read_expert(camera_videos / "test",
-                                                                                              ranker)])
+    camera_expert = read_expert(camera_videos / "train", ranker)
+    new_camera = np.concatenate(read_expert(camera_videos / "test", ranker))
     with np.load(checkpoint / "callback" / "callback_arrays.npz") as arrays:
         features = arrays["reward_inputs"][:, 0]
     with open(checkpoint / "replay_buffer.pkl", "rb") as f:  # the run's own file, written by SB3
@@ -102,12 +106,16 @@ def probe(run: Path, camera_videos: Path, seed: int) -> dict:
         like = trained if label.startswith("conv map") else None  # the run's own architecture on its own input
         disc = train_fresh(view[0], view[1], steps, batch, False, seed, like=like)
         rows[f"plain, {label}"] = row(LearnedReward(None, disc, "airl").disc_term, view)
+    conv_map = views["conv map (3136, train's D)"]
+    disc = train_fresh(camera_expert, conv_map[1], steps, batch, False, seed, like=trained)
+    rows["plain, conv map, D's expert filmed from the run's camera"] = row(
+        LearnedReward(None, disc, "airl").disc_term, conv_map)
     for label, r in rows.items():
         print(f"{label}: " + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None), flush=True)
     return {"run": str(run), "task": task, "camera": config["camera"], "expert": config["expert"],
             "camera_videos": str(camera_videos), "buffer_states": int(n), "recent_states": RECENT,
             "distance": name, "d_gradient_steps": steps, "expert_new_camera_frames": len(new_camera),
-            "expert_held_out_frames": len(held_out), "rows": rows}
+            "expert_held_out_frames": len(held_out), "camera_expert_episodes": len(camera_expert), "rows": rows}
 
 
 if __name__ == "__main__":
