@@ -19,7 +19,7 @@ reads the camera calls them policy. Within the run's camera, the ``AUC`` columns
 orders the expert's frames above the policy's, and the Spearman column whether it orders the policy's own last
 states by closeness to the handle (a constant offset of the term does not change what SAC learns; its order does).
 
-    python studies/metaworld_disc_camera/metaworld_disc_camera.py RUN --camera-videos DIR [--seed 0]
+    python studies/metaworld_disc_camera/metaworld_disc_camera.py RUN [RUN ...] --camera-videos DIR [--seed 0]
         # writes studies/metaworld_disc_camera/result.json
 """
 
@@ -120,16 +120,17 @@ def probe(run: Path, camera_videos: Path, seed: int) -> dict:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument("run", type=Path, help="run folder of a finished `sb3-r2r train` run with D on the trunk")
+    parser.add_argument("runs", nargs="+", type=Path,
+                        help="run folders of finished `sb3-r2r train` runs with D on the trunk, one camera")
     parser.add_argument("--camera-videos", type=Path, required=True,
-                        help="record-demos folder (train/, test/) of the same expert filmed from the run's camera")
+                        help="record-demos folder (train/, test/) of the same expert filmed from the runs' camera")
     parser.add_argument("--seed", type=int, default=0, help="seeds the fresh discriminators")
     parser.add_argument("--out", type=Path, default=Path("studies/metaworld_disc_camera/result.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    result = probe(args.run, args.camera_videos, args.seed)
-    result["command"] = " ".join(["python studies/metaworld_disc_camera/metaworld_disc_camera.py", str(args.run),
-                                  "--camera-videos", str(args.camera_videos), "--seed", str(args.seed)])
+    results = [probe(run, args.camera_videos, args.seed) for run in args.runs]
+    command = " ".join(["python studies/metaworld_disc_camera/metaworld_disc_camera.py", *map(str, args.runs),
+                        "--camera-videos", str(args.camera_videos), "--seed", str(args.seed)])
     tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
+    tmp.write_text(json.dumps({"command": command, "results": results}, indent=1))
     tmp.replace(args.out)
