@@ -148,24 +148,13 @@ class TrainingRun:
             self.ranker = split_ranker(self.ranker)
         self.recording = _recording(config)
         self.reward = self._reward()
-        saved = Recording.load(config.ranker) if config.ranker and self.reward.reads_camera else None
-        unseen = saved.unseen_camera(self.recording.camera) if saved else None
-        if unseen:
-            warnings.warn(unseen, UserWarning, stacklevel=2)
         # which ranker the rewards come from: kept with each checkpoint and in result.json
         self.ranker_sha256 = model_dir_sha256(config.ranker) if config.ranker and self.reward.is_learned else None
         render = self.reward.reads_camera
         steps = self.episode_steps = _max_episode_steps(config)
         # D's expert trajectories, read before anything is made: a bad path fails here
         self.disc_expert_trajectories, self.disc_expert = self._read_disc_expert()
-        disc_recording = Recording.find(self.disc_expert) if self.disc_expert and self.reward.reads_camera else None
-        unseen = disc_recording.unseen_camera(
-            self.recording.camera, videos="D's expert videos",
-            consequence=f"D learns to tell the cameras apart, not the behaviour; give D videos filmed from "
-                        f"{self.recording.camera} (--expert), or train with --method ranking_only") \
-            if disc_recording else None
-        if unseen:
-            warnings.warn(unseen, UserWarning, stacklevel=2)
+        self._warn_of_unseen_camera()
         # goal-conditioned rewards: each episode's goal image, like the last frames of D's expert videos
         horizon = goal_horizon(self.disc_expert_trajectories, steps)
         eval_goals = expert_goal_images(config.env, self.reward, self.recording, horizon)  # refuses other tasks
@@ -326,6 +315,22 @@ class TrainingRun:
         if self.reward.disc is not None and saved_disc is not None:
             self.reward.disc.load_state_dict(saved_disc.state_dict())
         return model
+
+    def _warn_of_unseen_camera(self) -> None:
+        """One warning each where the ranker's videos, or D's, were not filmed from the reward's camera."""
+        if not self.reward.reads_camera:
+            return
+        camera, config = self.recording.camera, self.config
+        ranker_videos = Recording.load(config.ranker) if config.ranker else None
+        disc_videos = Recording.find(self.disc_expert) if self.disc_expert else None
+        unseen = [ranker_videos.unseen_camera(camera) if ranker_videos else None,
+                  disc_videos.unseen_camera(
+                      camera, videos="D's expert videos",
+                      consequence=f"D learns to tell the cameras apart, not the behaviour; give D videos filmed "
+                                  f"from {camera} (--expert), or train with --method ranking_only")
+                  if disc_videos else None]
+        for message in filter(None, unseen):
+            warnings.warn(message, UserWarning, stacklevel=3)
 
     def _read_disc_expert(self) -> tuple[list[np.ndarray] | None, Path | None]:
         """D's expert trajectories and where they were read from (``None, None`` for a reward without D)."""
