@@ -89,11 +89,11 @@ case "${1:-}" in
     for csv in "$ROOT"/metaworld/steps*/*/*/seed*/eval.csv; do
       [ -f "$csv" ] && [ ! -f "$(dirname "$csv")/result.json" ] && echo "$csv: $(tail -n 1 "$csv" | cut -d, -f1-4)"
     done
-    pgrep -af "sb3_rank2reward.cli" | cut -c1-200 || echo "no cell running"
+    pgrep -af "sb3_rank2reward.cli .*$ROOT/" | cut -c1-200 || echo "no cell running"
     ;;
   stop)
     pkill -f "metaworld_grid.py --root $ROOT" || true
-    pkill -f "sb3_rank2reward.cli" || true
+    pkill -f "sb3_rank2reward.cli .*$ROOT/" || true  # the lanes' commands only: each names a path under ROOT
     echo "lanes stopped; \`$0 start\` resumes their cells from the last checkpoints"
     ;;
   pending) grid_here --queue "$QUEUE" --pending ;;
