@@ -320,16 +320,17 @@ class TrainingRun:
         """One warning each where the ranker's videos, or D's, were not filmed from the reward's camera."""
         if not self.reward.reads_camera:
             return
-        camera, config = self.recording.camera, self.config
-        ranker_videos = Recording.load(config.ranker) if config.ranker else None
+        camera, messages = self.recording.camera, []
+        ranker_videos = Recording.load(self.config.ranker) if self.config.ranker else None
+        if ranker_videos:
+            messages.append(ranker_videos.unseen_camera(camera))
         disc_videos = Recording.find(self.disc_expert) if self.disc_expert else None
-        unseen = [ranker_videos.unseen_camera(camera) if ranker_videos else None,
-                  disc_videos.unseen_camera(
-                      camera, videos="D's expert videos",
-                      consequence=f"D learns to tell the cameras apart, not the behaviour; give D videos filmed "
-                                  f"from {camera} (--expert), or train with --method ranking_only")
-                  if disc_videos else None]
-        for message in filter(None, unseen):
+        if disc_videos:
+            messages.append(disc_videos.unseen_camera(
+                camera, videos="D's expert videos",
+                consequence=f"D learns to tell the cameras apart, not the behaviour; give D videos filmed from "
+                            f"{camera} (--expert), or train with --method ranking_only"))
+        for message in filter(None, messages):
             warnings.warn(message, UserWarning, stacklevel=3)
 
     def _read_disc_expert(self) -> tuple[list[np.ndarray] | None, Path | None]:
