@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The grid's queue in the background, while the repository is worked on: lanes of one cell each (one core each,
-# at the lowest priority; a `+overlap` cell holds both cores, and the other lane waits for it), every finished cell
-# committed as it lands.
+# at the lowest priority; an SB3 `+overlap` cell holds both cores, and the other lane waits for it), every
+# finished cell committed as it lands.
 #
 #   benchmarks/grid_in_background.sh start [LANES]   # default 2 lanes; 1 while you build and test
 #

@@ -89,7 +89,8 @@ VARIANTS = {  # method+variant -> extra train options
     "sbx": ["--algo", "sbx-sac"],
     "crossq": ["--algo", "sbx-crossq"],
     # the learner's gradient steps beside the sub-environment's render and reward, in two processes: a camera
-    # reward's step at 1.45x the steps/s of one process (step_cost.json, SBX), on both cores (it holds both locks)
+    # reward's step at 1.45x the steps/s of one process (step_cost.json, SBX), on both cores (SB3's holds both
+    # locks; SBX's one, two such cells at once making 1.29x the steps of one alone: studies/grid_throughput)
     "overlap": ["--vec-env", "subproc", "--overlap"],
     # the paper's authors' recipe: each reward computed once, at collection, never refreshed; D trained with mixup
     "authors": ["--disc-freshness", "collection", "--disc-mixup"],
@@ -179,8 +180,13 @@ def preparing(root: Path, name: str) -> Iterator[None]:
 
 
 def cores_needed(method: str) -> int:
-    """The cores a cell keeps busy: two for ``+overlap`` (learner and sub-environment in two processes), else one."""
-    return 2 if "overlap" in method.split("+")[1:] else 1
+    """
+    The core locks a cell holds: two for SB3's ``+overlap`` (learner and sub-environment in two processes), else
+    one. Two overlapped SBX cells at once make 1.29x the steps of one alone (studies/grid_throughput), so an
+    overlapped SBX cell takes one lane's core and shares both with the other lane's cell.
+    """
+    variants = method.split("+")[1:]
+    return 2 if "overlap" in variants and not {"sbx", "crossq"} & set(variants) else 1
 
 
 @contextmanager

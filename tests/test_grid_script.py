@@ -467,7 +467,8 @@ def test_a_queue_line_with_a_budget_it_cannot_have_is_refused(grid, tmp_path, li
 
 def test_a_two_core_cell_waits_for_both_cores_and_one_core_cells_for_either(grid, tmp_path, monkeypatch):
     monkeypatch.setattr(grid.os, "cpu_count", lambda: 2)
-    assert grid.cores_needed("rank2reward+horizon+sbx+overlap") == 2 and grid.cores_needed("gail+sbx") == 1
+    assert grid.cores_needed("rank2reward+horizon+overlap") == 2 and grid.cores_needed("gail+sbx") == 1
+    assert grid.cores_needed("rank2reward+horizon+sbx+overlap") == 1, "two overlapped SBX cells share the cores"
     assert grid.split_method("rank2reward+sbx+overlap")[1] == ["--algo", "sbx-sac", "--vec-env", "subproc",
                                                                "--overlap"]
     events = []
