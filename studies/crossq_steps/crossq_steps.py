@@ -13,6 +13,7 @@ import argparse
 import csv
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +33,22 @@ def first_success(rows: list[tuple[int, float, float]]) -> int | None:
     return next((steps for steps, success, _ in rows if success >= SUCCESS), None)
 
 
+def crossq_entry(sac_rows: list[tuple[int, float, float]], crossq_rows: list[tuple[int, float, float]],
+                 cost: float) -> dict[str, Any]:
+    """One CrossQ run against SAC's: when each reaches success, both true returns at CrossQ's last evaluation."""
+    sac_at, crossq_at, crossq_last = first_success(sac_rows), first_success(crossq_rows), crossq_rows[-1][0]
+    entry: dict[str, Any] = {"crossq_first_success": crossq_at, "crossq_last_evaluation": crossq_last,
+                             "crossq_true_return_last": crossq_rows[-1][2],
+                             "sac_true_return_there": next(r for steps, _, r in sac_rows if steps == crossq_last)}
+    if crossq_at is None or sac_at is None:
+        entry["verdict"] = f"does not pay: no success >= {SUCCESS} by SAC's budget ({crossq_last:,} steps)"
+    else:
+        entry["steps_ratio_sac_over_crossq"] = sac_at / crossq_at
+        entry["verdict"] = (f"{'pays' if sac_at / crossq_at > cost else 'does not pay'}: {sac_at / crossq_at:.2f}x "
+                            f"fewer steps, against a step {cost:.2f}x as costly")
+    return entry
+
+
 def learning_steps_per_second(learners: dict, algo: str) -> float:
     return float(np.mean([run["learning_steps_per_second"] for run in learners["runs"][algo]]))
 
@@ -44,28 +61,20 @@ if __name__ == "__main__":
     args = parser.parse_args()
     learners = json.loads(args.learners.read_text())
     cost = learning_steps_per_second(learners, "sbx-sac") / learning_steps_per_second(learners, "sbx-crossq")
-    out: dict = {"crossq_step_cost_over_sac": cost, "success": SUCCESS, "tasks": {}}
+    out: dict[str, Any] = {"crossq_step_cost_over_sac": cost, "success": SUCCESS, "tasks": {}}
     for task, cap in TASKS.items():
         sac = args.results / "steps300000" / task / "env+sbx+stop0.8" / "seed0" / "eval.csv"
-        crossq = args.results / f"steps{cap}" / task / "env+crossq+stop0.8" / "seed0" / "eval.csv"
-        if not (sac.is_file() and crossq.is_file()):
+        seeds = sorted((args.results / f"steps{cap}" / task / "env+crossq+stop0.8").glob("seed*/result.json"))
+        if not (sac.is_file() and seeds):
             out["tasks"][task] = "not run"
             continue
-        sac_rows, crossq_rows = evaluations(sac), evaluations(crossq)
-        sac_at, crossq_at, crossq_last = first_success(sac_rows), first_success(crossq_rows), crossq_rows[-1][0]
-        entry = {"sac_first_success": sac_at, "crossq_first_success": crossq_at, "crossq_last_evaluation": crossq_last,
-                 # true return at CrossQ's last evaluation, both learners
-                 "crossq_true_return_last": crossq_rows[-1][2],
-                 "sac_true_return_there": next(r for steps, _, r in sac_rows if steps == crossq_last)}
-        if crossq_at is None:
-            entry["verdict"] = f"does not pay: no success >= {SUCCESS} by SAC's budget ({crossq_last:,} steps)"
-        else:
-            fewer = sac_at / crossq_at
-            entry["steps_ratio_sac_over_crossq"] = fewer
-            entry["verdict"] = (f"{'pays' if fewer > cost else 'does not pay'}: {fewer:.2f}x fewer steps, "
-                                f"against a step {cost:.2f}x as costly")
-        out["tasks"][task] = entry
-        print(task, entry, flush=True)
+        sac_rows = evaluations(sac)
+        out["tasks"][task] = {"sac_first_success": first_success(sac_rows), "crossq": {}}
+        for seed in seeds:  # each finished CrossQ seed against SAC's seed 0 (its budget)
+            crossq_rows = evaluations(seed.parent / "eval.csv")
+            entry = crossq_entry(sac_rows, crossq_rows, cost)
+            out["tasks"][task]["crossq"][seed.parent.name] = entry
+            print(task, seed.parent.name, entry, flush=True)
     tmp = args.out.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(args.out)
