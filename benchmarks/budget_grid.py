@@ -81,7 +81,10 @@ def summary(curves: dict[int, list[dict]]) -> dict[str, Any]:
     return {"seeds": list(curves), "true_return": [r["true_return"] for r in last],
             "success_any": [r["success_any"] for r in last], "success_final": [r["success_final"] for r in last],
             "best_success_any": best,
-            "best_step": [int(max(c, key=lambda r: r["success_any"])["timesteps"]) for c in curves.values()]}
+            "best_step": [int(max(c, key=lambda r: r["success_any"])["timesteps"]) for c in curves.values()],
+            # D's accuracy on held-out expert frames and on the policy's (NaN for the env oracle, which has no D)
+            "disc_acc_expert": [r.get("disc_acc_expert", float("nan")) for r in last],
+            "disc_acc_policy": [r.get("disc_acc_policy", float("nan")) for r in last]}
 
 
 def keeps_goal(s: dict[str, Any]) -> bool | None:
@@ -147,17 +150,20 @@ def tables(entries: list[dict[str, Any]], budgets: dict[str, dict]) -> tuple[str
         return text, text
     lines = ["Each task at its budget, SBX's SAC from state, `train`'s defaults otherwise; 10 evaluation episodes "
              "every 5000 steps. Mean ± std over seeds at the last evaluation; best: each run's best evaluation "
-             "(success at any step), whose share the last keeps is *keeping the goal*.", "",
+             "(success at any step), whose share the last keeps is *keeping the goal*; D's accuracy at the last "
+             "evaluation, mean over seeds.", "",
              "| task | budget | method | seeds | true return | success at any step | at the final step | best "
-             "evaluation | kept |", "|---|---|---|---|---|---|---|---|---|"]
+             "evaluation | kept | D's accuracy, expert / policy |", "|---|---|---|---|---|---|---|---|---|---|"]
     for e in entries:
         for method, s in e["methods"].items():
             best = float(np.mean(s["best_success_any"]))
             kept = "—" if best == 0 else f"{np.mean(s['success_any']) / best:.2f}"
+            accuracy = np.array([s["disc_acc_expert"], s["disc_acc_policy"]], float)
+            disc = "—" if np.isnan(accuracy).all() else " / ".join(f"{np.nanmean(a):.2f}" for a in accuracy)
             lines.append(f"| {e['task']} | {e['budget']:,} | {method} | {len(s['seeds'])} | "
                          f"{mean_std(np.array(s['true_return']), 0)} | {mean_std(np.array(s['success_any']))} | "
                          f"{mean_std(np.array(s['success_final']))} | {mean_std(np.array(s['best_success_any']))} | "
-                         f"{kept} |")
+                         f"{kept} | {disc} |")
     if waiting:
         lines += ["", f"Budget not set yet (calibration running or not started): {', '.join(waiting)}."]
     verdicts = ["| task | budget | the paper | ours: Rank2Reward against GAIL, true return | Rank2Reward / GAIL / "

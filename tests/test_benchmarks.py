@@ -217,12 +217,17 @@ def test_grid_budgets_and_a_report_from_the_committed_cells(docs_copy):
     assert "<!-- metaworld-budgets:start -->" in (docs_copy / "docs" / "benchmarks.md").read_text()
 
 
-def _cell(folder: Path, returns: list[float], success: list[float], stopped: bool = False) -> None:
-    """A finished cell's eval.csv and result.json: one evaluation every 5000 steps."""
+def _cell(folder: Path, returns: list[float], success: list[float], stopped: bool = False,
+          disc_acc: tuple[float, float] | None = None) -> None:
+    """A finished cell's eval.csv and result.json: one evaluation every 5000 steps (``disc_acc``: D's accuracy on
+    expert and policy frames at each, as a learned reward's cell has)."""
     folder.mkdir(parents=True)
     steps = 5000 * len(returns)
-    rows = [f"{5000 * (i + 1)},0.0,{s},{r}" for i, (r, s) in enumerate(zip(returns, success, strict=True))]
-    (folder / "eval.csv").write_text("timesteps,success_final,success_any,true_return\n" + "\n".join(rows) + "\n")
+    header = "timesteps,success_final,success_any,true_return"
+    header += ",disc_acc_expert,disc_acc_policy" if disc_acc else ""
+    extra = f",{disc_acc[0]},{disc_acc[1]}" if disc_acc else ""
+    rows = [f"{5000 * (i + 1)},0.0,{s},{r}{extra}" for i, (r, s) in enumerate(zip(returns, success, strict=True))]
+    (folder / "eval.csv").write_text(header + "\n" + "\n".join(rows) + "\n")
     (folder / "result.json").write_text(json.dumps({"final": {"timesteps": steps},
                                                     **({"stopped_at_success": steps} if stopped else {})}))
 
@@ -236,7 +241,7 @@ def test_the_budget_grid_judges_each_task_at_its_budget_against_gail_the_oracle_
         _cell(results / f"steps15000/hammer-v3/env+sbx/seed{seed}", [100, 300, 800 + seed], [0.0, 0.5, 0.8])
     for seed in range(3):
         _cell(results / f"steps15000/hammer-v3/rank2reward+horizon+sbx+overlap/seed{seed}", [200, 600, 1000 + seed],
-              [0.2, 1.0, 0.9])
+              [0.2, 1.0, 0.9], disc_acc=(0.9, 0.7 + 0.1 * seed))
         _cell(results / f"steps15000/hammer-v3/gail+horizon+sbx+overlap/seed{seed}", [100, 100, 200 + 10 * seed],
               [0.0, 0.6, 0.1])
     run("budget_grid.py", "--results", str(results), cwd=docs_copy)
@@ -250,6 +255,10 @@ def test_the_budget_grid_judges_each_task_at_its_budget_against_gail_the_oracle_
     claims = readme[readme.index("<!-- budget-claims:start -->"):readme.index("<!-- budget-claims:end -->")]
     assert "| hammer-v3 | 15,000 | ahead | ahead |" in claims and "drawer-open-v3" in claims  # listed as not run
     assert (docs_copy / "docs" / "images" / "metaworld_budget_hammer-v3.png").stat().st_size > 1000
+    rows = {line.split(" | ")[2]: line for line in (docs_copy / "docs" / "benchmarks.md").read_text().splitlines()
+            if line.startswith("| hammer-v3 | 15,000 |") and line.count("|") == 11}
+    assert rows["rank2reward+horizon+sbx+overlap"].endswith("| 0.90 / 0.80 |"), "D's accuracy, mean over seeds"
+    assert rows["env+sbx"].endswith("| — |"), "the oracle has no D"
     # gail loses its goal: 0.1 at the last evaluation of a best 0.6; the keeping target counts rank2reward's only
     (results / "steps15000/hammer-v3/rank2reward+horizon+sbx+overlap/seed0/eval.csv").write_text(
         "timesteps,success_final,success_any,true_return\n5000,0,0.2,200\n10000,0,1.0,600\n15000,0,0.1,1000\n")
