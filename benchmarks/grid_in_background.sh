@@ -19,9 +19,8 @@
 # The lanes run a clone of the repository's last commit taken at `start` (ROOT/src): uncommitted edits never
 # reach them, and committed ones do not reach a running cell (a queued cell of a variant added since is passed
 # over: `start` again to run it); they read the queue file and write finished cells in this repository, where a
-# loop commits each one (only its own files:
-# whatever else is staged stays staged). Run folders and checkpoints stay in ROOT,
-# outside the repository. A stopped lane loses at most the steps since its cell's last checkpoint (5000 steps).
+# loop commits each one (only its own files: whatever else is staged stays staged). Run folders and checkpoints
+# stay in ROOT, outside the repository. A stopped lane loses at most the steps since its cell's last checkpoint (5000 steps).
 set -euo pipefail
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 ROOT=${GRID_ROOT:-$HOME/sb3-r2r-runs}

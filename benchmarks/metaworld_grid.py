@@ -185,8 +185,9 @@ def cores_needed(method: str) -> int:
     one. Two overlapped SBX cells at once make 1.29x the steps of one alone (studies/grid_throughput), so an
     overlapped SBX cell takes one lane's core and shares both with the other lane's cell.
     """
-    variants = method.split("+")[1:]
-    return 2 if "overlap" in variants and not {"sbx", "crossq"} & set(variants) else 1
+    options = split_method(method)[1]
+    algo = options[options.index("--algo") + 1] if "--algo" in options else "sac"
+    return 2 if "--overlap" in options and not algo.startswith("sbx-") else 1
 
 
 @contextmanager
