@@ -22,22 +22,9 @@ from typing import Any
 
 import numpy as np
 from docs_block import write_docs_block
-from metaworld_grid import (
-    BUDGET_END,
-    BUDGET_MAX,
-    BUDGET_METHOD,
-    BUDGET_START,
-    CALIBRATION_TARGET,
-    README,
-    at_budget,
-    cell_name,
-    finished,
-    mean_std,
-    plot_seed_band,
-    save_figure,
-    task_budgets,
-    verdict,
-)
+from grid.budgets import BUDGET_END, BUDGET_MAX, BUDGET_METHOD, BUDGET_START, task_budgets
+from grid.cells import CALIBRATION_TARGET, cell_name, finished
+from grid.report import README, at_budget, mean_std, plot_seed_band, save_figure, verdict
 
 R2R, GAIL, ENV = "rank2reward+horizon+sbx+overlap", "gail+horizon+sbx+overlap", "env+sbx"
 AUTHORS = "rank2reward+horizon+sbx+authors+overlap"

@@ -132,7 +132,7 @@ def test_neither_the_package_nor_the_maintained_benchmarks_import_a_study():
     studies = {"studies"} | {p.stem for p in STUDIES.glob("*/*.py")}
     assert len(studies) > 10, "the studies' scripts were not found"
     importers = []
-    for path in [*sorted(PACKAGE.rglob("*.py")), *sorted((REPO / "benchmarks").glob("*.py"))]:
+    for path in [*sorted(PACKAGE.rglob("*.py")), *sorted((REPO / "benchmarks").rglob("*.py"))]:
         text = path.read_text()
         importers += [f"{path.relative_to(REPO)}:{line} imports {name}" for name, line in _top_level_imports(path)
                       if name in studies]

@@ -10,6 +10,7 @@ import threading
 import time
 from functools import partial
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,11 +18,21 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+GRID_MODULES = ("variants", "cells", "plan", "budgets", "report", "calibration")
+
+
 @pytest.fixture(scope="module")
 def grid():
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # the script imports its sibling docs_block
+    """
+    The grid script's names (benchmarks/grid/'s modules and metaworld_grid.py's) in one namespace, and each module
+    by its name (``grid.plan``): a test patches a name in the module that looks it up.
+    """
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # the script imports its siblings docs_block and grid/
     try:
-        yield importlib.import_module("metaworld_grid")
+        modules = {name: importlib.import_module(f"grid.{name}") for name in GRID_MODULES}
+        script = importlib.import_module("metaworld_grid")
+        names = {k: v for m in [*modules.values(), script] for k, v in vars(m).items() if not k.startswith("__")}
+        yield SimpleNamespace(**{**names, **modules})
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
 
@@ -218,7 +229,7 @@ def test_a_queue_is_read_again_before_each_cell(grid, tmp_path, monkeypatch):
         if len(ran) == 1:  # the plan edited while the first cell runs: a new cell first, seed 1 dropped
             queue.write_text("reach-v3 env 0\npush-v3 env 0\n")
 
-    monkeypatch.setattr(grid, "run_cell", run_cell)
+    monkeypatch.setattr(grid.plan, "run_cell", run_cell)
     args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1), root=tmp_path)
     grid.run_queue(queue, set(), args)
     assert ran == [("reach-v3", "env", 0), ("push-v3", "env", 0)]
@@ -233,7 +244,7 @@ def test_a_stop_file_lets_the_running_cell_finish_and_takes_no_new_one(grid, tmp
         ran.append((task, method, seed))
         (tmp_path / grid.STOP_FILE).touch()  # asked to stop while the first cell runs
 
-    monkeypatch.setattr(grid, "run_cell", run_cell)
+    monkeypatch.setattr(grid.plan, "run_cell", run_cell)
     args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1), root=tmp_path)
     grid.run_queue(queue, set(), args)
     assert ran == [("reach-v3", "env", 0)]
@@ -244,7 +255,7 @@ def test_a_queue_passes_over_finished_cells(grid, tmp_path, monkeypatch):
     queue = tmp_path / "queue.txt"
     queue.write_text("reach-v3 env 0\nreach-v3 env 1\n")
     args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1))
-    monkeypatch.setattr(grid, "finished", lambda run, steps: run.name == "seed0")
+    monkeypatch.setattr(grid.plan, "finished", lambda run, steps: run.name == "seed0")
     assert grid.next_queued(queue, set(), args) == ("reach-v3", "env", 1)
     assert grid.next_queued(queue, {("reach-v3", "env", 1)}, args) is None
 
@@ -279,7 +290,7 @@ def test_d_s_own_camera_records_its_videos_from_that_camera_alone(grid, tmp_path
         calls.append(args)
         (Path(args[args.index("--out") + 1]) / "train").mkdir(parents=True)
 
-    monkeypatch.setattr(grid, "sb3_r2r", record)
+    monkeypatch.setattr(grid.cells, "sb3_r2r", record)
     args = grid.argparse.Namespace(root=tmp_path)
     _, _, recording, expert, _ = grid.split_method("rank2reward+horizon+jitter+nowd+long+corner4+d10corner4")
     videos = grid.ensure_expert_videos("drawer-open-v3", args, recording, expert)
