@@ -53,7 +53,8 @@ def test_the_committed_budget_queue_parses_and_lists_each_cell_once(grid):
     cells = grid.read_queue(ROOT / "benchmarks" / "metaworld_budget_queue.txt")
     assert len(cells) == len(set(cells)) > 0 and all(len(cell) == 4 for cell in cells), "each cell names its budget"
     # the grid at each task's budget learns with SBX; a 65k cell is compared with the 65k grid's, of SB3's SAC
-    assert all("+sbx" in method or "+crossq" in method for _, method, _, steps in cells if steps != 65000)
+    assert all(any(f"+{learner}" in method for learner in ("sbx", "crossq", "tqc"))
+               for _, method, _, steps in cells if steps != 65000)
     assert all("+sbx" not in method for _, method, _, steps in cells if steps == 65000)
 
 

@@ -25,6 +25,7 @@ VARIANTS = {  # method+variant -> extra train options
     # SBX's SAC (JAX), the fastest learner on this CPU: the budget grid's learner
     "sbx": ["--algo", "sbx-sac"],
     "crossq": ["--algo", "sbx-crossq"],
+    "tqc": ["--algo", "sbx-tqc"],
     # the learner's gradient steps beside the sub-environment's render and reward, in two processes: a camera
     # reward's step at 1.45x the steps/s of one process (step_cost.json, SBX), on both cores (SB3's holds both
     # locks; SBX's one, two such cells at once making 1.29x the steps of one alone: studies/grid_throughput)
