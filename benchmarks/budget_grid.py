@@ -168,19 +168,31 @@ def tables(entries: list[dict[str, Any]], budgets: dict[str, dict]) -> tuple[str
 
 
 def plot(entry: dict[str, Any], results: Path) -> str:
-    """True return over training, mean and min-max over seeds, each method with the env oracle beside it."""
+    """
+    Over training, mean and min-max over seeds, each method with the env oracle beside it: true return (the
+    paper's figure), success at any step (finding the goal and keeping it) and D's accuracy on the policy's states
+    (a D near 1 there has saturated: its term no longer tells the policy's states apart).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    for method in entry["methods"]:
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 3.2))
+    for index, method in enumerate(entry["methods"]):
         curves = list(runs(results, entry["task"], method, entry["budget"]).values())
-        plot_seed_band(ax, curves, "true_return", label=f"{method} ({len(curves)} seeds)",
-                       linestyle="--" if method == ENV else "-")
-    ax.set(title=f"{entry['task']}, budget {entry['budget']:,}", xlabel="environment steps", ylabel="true return")
-    ax.legend(fontsize=7)
+        style = {"label": f"{method} ({len(curves)} seeds)", "linestyle": "--" if method == ENV else "-",
+                 "color": f"C{index}"}
+        plot_seed_band(axes[0], curves, "true_return", **style)
+        plot_seed_band(axes[1], curves, "success_any", **style)
+        if method != ENV and all("disc_acc_policy" in r for c in curves for r in c):  # the oracle has no D
+            plot_seed_band(axes[2], curves, "disc_acc_policy", **style)
+    title = f"{entry['task']}, budget {entry['budget']:,}"
+    axes[0].set(title=title, xlabel="environment steps", ylabel="true return")
+    axes[1].set(title=title, xlabel="environment steps", ylabel="success at any step", ylim=(-0.05, 1.05))
+    axes[2].set(title=title, xlabel="environment steps", ylabel="D's accuracy on the policy's states",
+                ylim=(0.45, 1.02))
+    axes[0].legend(fontsize=7)
     return save_figure(fig, f"metaworld_budget_{entry['task']}.png")
 
 
