@@ -15,6 +15,8 @@
 #   benchmarks/grid_in_background.sh commit          # commit the finished cells now (the lanes do every 2 min,
 #                                                    # and the running cells' evaluations every 20 min)
 #   benchmarks/grid_in_background.sh report          # the 65k table, figures and docs block from committed cells
+#   benchmarks/grid_in_background.sh prune           # free the disk: finished cells' checkpoints (about 2 GB
+#                                                    # at 300k steps), kept cells only; their final/ stays
 #
 # The lanes run a clone of the repository's last commit taken at `start` (ROOT/src): uncommitted edits never
 # reach them, and committed ones do not reach a running cell (a queued cell of a variant added since is passed
@@ -99,6 +101,7 @@ case "${1:-}" in
   pending) grid_here --queue "$QUEUE" --pending ;;
   snapshot) grid_here --queue "$QUEUE" --snapshot ;;  # bookkeeping: the code being worked on
   commit) commit_finished ;;
+  prune) grid_here --prune; df -h "$ROOT" | tail -n 1 ;;
   report)  # the 65k table, figures and docs block from the committed cells: the grid's methods and variants
     cd "$REPO"
     # seeds 3-4 where a comparison was given more seeds (door-close); a missing seed is simply not counted
@@ -120,5 +123,5 @@ case "${1:-}" in
       ranking_only env env+fixed airl+horizon vice+horizon ;;
   _lane) grid --queue "$QUEUE" --workers 1 ;;
   _commit) commit_loop ;;
-  *) echo "usage: $0 start [LANES] | status | pending | stop | snapshot | commit | report" >&2; exit 2 ;;
+  *) echo "usage: $0 start [LANES] | status | pending | stop | snapshot | commit | report | prune" >&2; exit 2 ;;
 esac

@@ -53,7 +53,7 @@ from functools import partial
 from pathlib import Path
 
 from grid.calibration import calibration
-from grid.cells import ensure_expert_videos, ensure_ranker, pending, run_cell, snapshot
+from grid.cells import ensure_expert_videos, ensure_ranker, pending, prune_finished, run_cell, snapshot
 from grid.plan import Cell, QueuedCell, cell_args, read_queue, resolve_budget, run_queue
 from grid.report import report
 from grid.variants import split_method
@@ -97,11 +97,17 @@ if __name__ == "__main__":
                         help="only list the cells not finished, in order: running, stopped (steps done) or not started")
     parser.add_argument("--snapshot", action="store_true",
                         help="only copy the evaluations so far of the cells not finished into RESULTS/in_progress/")
+    parser.add_argument("--prune", action="store_true",
+                        help="only remove the checkpoints of finished runs in --root whose files --results keeps")
     parser.add_argument("--root", type=Path, default=HOME, help="run folders, videos, rankers (outside the repo)")
     parser.add_argument("--results", type=Path, default=Path("benchmarks/results/metaworld"),
                         help="where finished cells' small files are kept (committed)")
     args = parser.parse_args()
     args.root, args.results = args.root.resolve(), args.results.resolve()  # the subprocesses run elsewhere
+    if args.prune:
+        freed = prune_finished(args.root, args.results)
+        print(f"{freed / 1e9:.2f} GB freed")
+        raise SystemExit(0)
     own_budgets = False
     cells: list[Cell]
     waiting: list[QueuedCell] = []  # cells at a task's budget that is not known yet

@@ -510,3 +510,31 @@ def test_a_two_core_cell_waits_for_both_cores_and_one_core_cells_for_either(grid
     late.join(timeout=5)
     two.join(timeout=5)
     assert events[4:] == ["two starts", "two ends", "late starts", "late ends"], "no core free until two ends"
+
+
+def test_prune_removes_only_the_checkpoints_of_finished_runs_the_repository_keeps(grid, tmp_path):
+    root, results = tmp_path / "root", tmp_path / "results"
+
+    def run(cell: str, result: str | None, kept: str | None) -> Path:
+        folder = root / "metaworld" / cell
+        (folder / "checkpoint" / "callback").mkdir(parents=True)
+        (folder / "checkpoint" / "callback" / "callback_arrays.npz").write_bytes(b"x" * 1000)
+        (folder / "final").mkdir()
+        if result is not None:
+            (folder / "result.json").write_text(result)
+        if kept is not None:
+            (results / cell).mkdir(parents=True)
+            (results / cell / "result.json").write_text(kept)
+        return folder
+
+    done = run("steps1000/reach-v3/env/seed0", '{"a": 1}', '{"a": 1}')
+    not_kept = run("steps1000/reach-v3/env/seed1", '{"a": 1}', None)
+    other_record = run("steps1000/reach-v3/env/seed2", '{"a": 2}', '{"a": 1}')
+    running = run("steps1000/reach-v3/gail/seed0", None, None)
+    locked = run("steps1000/reach-v3/gail/seed1", '{"a": 1}', '{"a": 1}')
+    (locked / ".lock").write_text(str(grid.os.getpid()))
+    assert grid.prune_finished(root, results, dry_run=True) == 1000 and (done / "checkpoint").is_dir()
+    assert grid.prune_finished(root, results) == 1000
+    assert not (done / "checkpoint").exists() and (done / "final").is_dir() and (done / "result.json").is_file()
+    assert all((r / "checkpoint").is_dir() for r in (not_kept, other_record, running, locked))
+    assert grid.prune_finished(root, results) == 0, "nothing left to remove"

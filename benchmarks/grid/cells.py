@@ -167,6 +167,35 @@ def keep_result(run: Path, kept: Path) -> None:
             folder.rmdir()
 
 
+def prune_finished(root: Path, results: Path, dry_run: bool = False) -> int:
+    """
+    Remove the ``checkpoint/`` of every run in ``root/metaworld`` that has finished and whose files the repository
+    keeps (its ``result.json`` the same in both): a checkpoint holds the replay buffer and D's cached inputs, about
+    2 GB at 300k steps, and a finished cell needs it only to be extended to a larger budget (``--extend-from``).
+    The run's ``final/`` model, logs and evaluations stay.
+
+    :param root: the grid's run folders' root (``--root``)
+    :param results: the repository's kept cells (``--results``)
+    :param dry_run: only count what would be removed
+    :return: the bytes removed (or that would be)
+    """
+    freed = 0
+    for result in sorted((root / "metaworld").glob("steps*/*/*/seed*/result.json")):
+        run = result.parent
+        kept = results / run.relative_to(root / "metaworld") / "result.json"
+        checkpoint = run / "checkpoint"
+        if not checkpoint.is_dir() or lock_is_live(run) or not kept.is_file():
+            continue
+        if kept.read_bytes() != result.read_bytes():  # kept from another run of the cell: not this one's record
+            continue
+        size = sum(f.stat().st_size for f in checkpoint.rglob("*") if f.is_file())
+        freed += size
+        print(f"{'would remove' if dry_run else 'removed'} {checkpoint} ({size / 1e9:.2f} GB)", flush=True)
+        if not dry_run:
+            shutil.rmtree(checkpoint)
+    return freed
+
+
 def in_progress_dir(kept: Path) -> Path:
     """``RESULTS/stepsN/task/method/seedS`` -> ``RESULTS/in_progress/stepsN/task/method/seedS``."""
     cell = kept.parts[-4:]
