@@ -464,6 +464,7 @@ def test_resume_refuses_fewer_steps_than_done_and_follows_a_moved_folder(state_r
     ("--net-arch", "0", "--net-arch's layer widths must be positive"),
     ("--frame-size", "0", "--frame-size must be positive"),
     ("--threads", "0", "--threads must be at least 1"),
+    ("--eval-reward-episodes", "-1", "--eval-reward-episodes must be at least 0"),
 ])
 def test_train_refuses_values_no_run_can_have(state_ranker, tmp_path, capsys, option, value, message):
     out = tmp_path / "run"
@@ -540,3 +541,49 @@ def test_disc_hidden_sizes_shape_the_discriminator_trained_and_saved(state_ranke
     assert main(["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(tmp_path / "bad"),
                  "--disc-hidden-sizes", "0"]) == 2
     assert "--disc-hidden-sizes must list positive layer widths" in capsys.readouterr().err
+
+
+def test_an_evaluation_computes_the_learned_reward_in_its_first_episodes_only(state_ranker):
+    from sb3_rank2reward.training.policy_eval import evaluate_policy_success
+
+    calls = []
+
+    def reward_input(env, obs):  # stands for a camera's render: counted
+        calls.append(obs)
+        return obs
+
+    ranker = Ranker.load(state_ranker)
+    env = Rank2RewardWrapper(gym.wrappers.TimeLimit(gym.make("Pendulum-v1").unwrapped, 25), ranker,
+                             Discriminator.like(ranker), reward_input_fn=reward_input,
+                             reward_input_space=gym.make("Pendulum-v1").observation_space)
+    rng = np.random.default_rng(0)
+    weights = rng.normal(size=(3, 1)).astype(np.float32)
+
+    def act(obs, deterministic):  # a fixed, state-dependent policy: the episodes differ
+        return np.tanh(obs @ weights), None
+
+    every = evaluate_policy_success(act, env, n_episodes=4)
+    assert len(calls) == 4 * 25
+    calls.clear()
+    first_two = evaluate_policy_success(act, env, n_episodes=4, reward_episodes=2)
+    assert len(calls) == 2 * 25, "the reward is computed in the first two episodes only"
+    assert first_two["true_return"] == every["true_return"] and first_two["true_return_std"] == every["true_return_std"]
+    two = evaluate_policy_success(act, env, n_episodes=2)
+    assert first_two["learned_return"] == two["learned_return"] != every["learned_return"]
+    assert first_two["ranking_return"] == two["ranking_return"]
+    calls.clear()
+    none = evaluate_policy_success(act, env, n_episodes=4, reward_episodes=0)
+    assert not calls and np.isnan(none["learned_return"]) and none["true_return"] == every["true_return"]
+
+
+def test_eval_reward_episodes_may_change_when_a_run_resumes(state_ranker, tmp_path):
+    out = tmp_path / "run"
+    base = ["train", "--env", "Pendulum-v1", "--ranker", str(state_ranker), "--out", str(out), *TINY,
+            "--eval-episodes", "2"]
+    assert main([*base, "--eval-reward-episodes", "0"]) == 0
+    assert main([*base, "--steps", "360", "--eval-reward-episodes", "1", "--resume"]) == 0
+    rows = read_rows(out)
+    learned = [float(r["learned_return"]) for r in rows]
+    assert [int(float(r["timesteps"])) for r in rows] == [120, 240, 360]
+    assert np.isnan(learned[:2]).all() and np.isfinite(learned[2]), "no learned reward, then one episode's"
+    assert all(np.isfinite(float(r["true_return"])) for r in rows)

@@ -317,9 +317,12 @@ def _run_locked_cell(task: str, method: str, seed: int, args: argparse.Namespace
             expert = ensure_expert_videos(task, args, recording, expert_variants)
         reward = ["--ranker", str(ranker), "--expert", str(expert)]
     start = time.perf_counter()
+    # the learned return of the first evaluation episode only: 87% of an evaluation's renders and rewards, some
+    # 12% of a camera cell's wall clock, saved; success and true return stay every episode's (studies/eval_cost)
     sb3_r2r(["train", "--env", task, *reward, "--method", base, *extra, "--seed", str(seed),
              "--steps", str(args.steps), "--eval-freq", str(args.eval_freq), "--eval-episodes", "10",
-             "--checkpoint-freq", str(args.eval_freq), "--threads", "1", "--out", str(run), "--resume"],
+             "--eval-reward-episodes", "1", "--checkpoint-freq", str(args.eval_freq), "--threads", "1",
+             "--out", str(run), "--resume"],
             log=run / "train.log")
     keep_result(run, kept)
     final = json.loads((run / "result.json").read_text())["final"]

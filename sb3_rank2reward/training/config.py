@@ -10,7 +10,12 @@ from sb3_rank2reward.checks import check_learning_rate
 from sb3_rank2reward.discriminator import check_grad_penalty, check_pu_prior
 from sb3_rank2reward.reward import METHODS, check_alpha, check_disc_logit_floor
 from sb3_rank2reward.training.learners import ALGOS, ON_POLICY_ALGOS
-from sb3_rank2reward.training.policy_eval import DEFAULT_VIDEO_EVERY, check_stop_success, check_video_every
+from sb3_rank2reward.training.policy_eval import (
+    DEFAULT_VIDEO_EVERY,
+    check_reward_episodes,
+    check_stop_success,
+    check_video_every,
+)
 from sb3_rank2reward.trunk import DISC_INPUTS
 from sb3_rank2reward.video.lerobot import DatasetSelection
 
@@ -41,6 +46,9 @@ class TrainConfig:
     :param max_episode_steps: episode length (default: 150 for Meta-World, the env's own otherwise)
     :param eval_freq: environment steps between evaluations
     :param eval_episodes: episodes per evaluation
+    :param eval_reward_episodes: compute the learned reward in the first this many episodes of each evaluation
+        only (its learned and ranking returns are theirs); the others run without it, which with a camera reward
+        saves a render and a reward a step. Success and true return are every episode's. Default: every episode
     :param checkpoint_freq: environment steps between checkpoints
     :param disc_train_freq: environment steps between discriminator updates
     :param disc_gradient_steps: gradient steps per discriminator update
@@ -113,6 +121,7 @@ class TrainConfig:
     max_episode_steps: int | None = None
     eval_freq: int = 5000
     eval_episodes: int = 10
+    eval_reward_episodes: int | None = None
     checkpoint_freq: int = 10_000
     disc_train_freq: int = field(default=2000, metadata={"group": "discriminator"})
     disc_gradient_steps: int = field(default=20, metadata={"group": "discriminator"})
@@ -167,6 +176,7 @@ class TrainConfig:
         check_learning_rate(self.learning_rate)
         check_stop_success(self.stop_success)
         check_video_every(self.video_every)
+        check_reward_episodes(self.eval_reward_episodes, self.video_rate, name="eval_reward_episodes")
         check_alpha(self.alpha)
         if any(width <= 0 for width in self.net_arch):
             raise ValueError(f"net_arch's layer widths must be positive, not {self.net_arch}")

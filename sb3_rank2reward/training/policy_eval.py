@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
@@ -160,7 +161,7 @@ def can_log_video() -> bool:
 
 def evaluate_policy_success(
     predict: Callable[..., Any], env: Rank2RewardWrapper, n_episodes: int = 10, seed: int = 10_000,
-    deterministic: bool = True, recording: EpisodeRecording | None = None,
+    deterministic: bool = True, recording: EpisodeRecording | None = None, reward_episodes: int | None = None,
 ) -> dict[str, float]:
     """
     Run ``n_episodes`` episodes and measure them.
@@ -168,7 +169,21 @@ def evaluate_policy_success(
     ``success_final`` is the share of episodes whose last step has ``info["success"]``,
     ``success_any`` the share with a success at any step (both NaN if the env reports none); ``true_return`` is
     the return of the environment's own reward, ``learned_return`` that of the learned one and ``ranking_return``
-    that of its ranking term ``log p_RF`` alone (0 for methods without one).
+    that of its ranking term ``log p_RF`` alone (0 for methods without one), both over the episodes whose learned
+    reward is computed (NaN where none is).
+
+    Example (the learned reward of the first episode only, the others run on the env beneath the wrapper):
+        >>> import gymnasium as gym
+        >>> from sb3_rank2reward import Ranker
+        >>> from sb3_rank2reward.networks import NetworkConfig
+        >>> from sb3_rank2reward.spaces import InputSpec
+        >>> ranker = Ranker(NetworkConfig(InputSpec((3,), "vector"), hidden_sizes=(8,)))
+        >>> env = Rank2RewardWrapper(gym.make("Pendulum-v1"), ranker, method="ranking_only")
+        >>> act = lambda obs, deterministic: (np.zeros(1, np.float32), None)
+        >>> every = evaluate_policy_success(act, env, n_episodes=3)
+        >>> first = evaluate_policy_success(act, env, n_episodes=3, reward_episodes=1)
+        >>> first["true_return"] == every["true_return"], first["learned_return"] == every["learned_return"]
+        (True, False)
 
     :param predict: ``f(obs, deterministic) -> action``, e.g. ``model.predict`` (its first output is used)
     :param env: the task env, wrapped so that it computes the learned reward
@@ -176,22 +191,30 @@ def evaluate_policy_success(
     :param seed: episode ``i`` starts from ``reset(seed=seed + i)``
     :param deterministic: act deterministically
     :param recording: where the first episode's frames and rewards are recorded, for a reward video (``None``:
-        none)
+        none); it needs the first episode's learned reward
+    :param reward_episodes: compute the learned reward (and render its camera frames) in the first this many
+        episodes only, and run the others on the env the wrapper wraps, which gives the same observations,
+        environment rewards and ``info``: success and true return are those of every episode either way, at a
+        fraction of a camera reward's cost (``None``: every episode)
     """
+    check_reward_episodes(reward_episodes, video_every=None if recording is None else 1)
+    with_reward = n_episodes if reward_episodes is None else min(reward_episodes, n_episodes)
     finals, anys, true_returns, learned_returns, ranking_returns = [], [], [], [], []
     discrete = isinstance(env.action_space, spaces.Discrete)
     for i in range(n_episodes):
-        obs, _ = env.reset(seed=seed + i)
+        # the wrapper returns the env's observations unchanged: beneath it, an episode is the same but unscored
+        stepped: gym.Env = env if i < with_reward else env.env
+        obs, _ = stepped.reset(seed=seed + i)
         info: dict[str, Any] = {}
         done, true_return, learned_return, ranking_return, success_any = False, 0.0, 0.0, 0.0, False
         while not done:
             action = predict(obs, deterministic=deterministic)[0]
             if discrete:  # predict gives a 0-d array, which a Discrete env may not take as its action
                 action = int(action)
-            obs, reward, terminated, truncated, info = env.step(action)
+            obs, reward, terminated, truncated, info = stepped.step(action)
             if recording is not None and i == 0:
                 recording.add(float(reward), info)
-            true_return += info[ENV_REWARD_KEY]
+            true_return += info[ENV_REWARD_KEY] if i < with_reward else float(reward)
             learned_return += float(reward)
             ranking_return += info.get(RANKING_KEY, 0.0)
             success_any = success_any or bool(info.get("success", False))
@@ -199,15 +222,16 @@ def evaluate_policy_success(
         finals.append(float(info["success"]) if "success" in info else math.nan)
         anys.append(float(success_any) if "success" in info else math.nan)
         true_returns.append(true_return)
-        learned_returns.append(learned_return)
-        ranking_returns.append(ranking_return)
+        if i < with_reward:
+            learned_returns.append(learned_return)
+            ranking_returns.append(ranking_return)
     return {
         "success_final": float(np.mean(finals)),
         "success_any": float(np.mean(anys)),
         "true_return": float(np.mean(true_returns)),
         "true_return_std": float(np.std(true_returns)),
-        "learned_return": float(np.mean(learned_returns)),
-        "ranking_return": float(np.mean(ranking_returns)),
+        "learned_return": float(np.mean(learned_returns)) if learned_returns else math.nan,
+        "ranking_return": float(np.mean(ranking_returns)) if ranking_returns else math.nan,
         "episodes": n_episodes,
     }
 
@@ -305,6 +329,8 @@ class SuccessEvalCallback(BaseCallback):
         installed, TensorBoard (``eval/video``); ``None``: no videos
     :param video_dir: where the videos go (needed with ``video_every``; videos already there are kept, those of
         dropped rows removed)
+    :param reward_episodes: the learned and ranking returns are those of the first this many episodes, the only
+        ones whose reward is computed (:func:`evaluate_policy_success`; ``None``: every episode)
     """
 
     def __init__(
@@ -320,8 +346,11 @@ class SuccessEvalCallback(BaseCallback):
         stop_success: float | None = None,
         video_every: int | None = None,
         video_dir: str | Path | None = None,
+        reward_episodes: int | None = None,
     ) -> None:
         super().__init__(verbose)
+        check_reward_episodes(reward_episodes, video_every)
+        self.reward_episodes = reward_episodes
         if eval_freq <= 0 or n_episodes <= 0:
             raise ValueError(f"eval_freq and n_episodes must be positive, not {eval_freq} and {n_episodes}")
         check_stop_success(stop_success)
@@ -377,7 +406,7 @@ class SuccessEvalCallback(BaseCallback):
         """Evaluate now and record the row (and the reward video, when :meth:`records_video`)."""
         recording = EpisodeRecording(self.eval_env) if self.records_video() else None
         result = evaluate_policy_success(self.model.predict, self.eval_env, self.n_episodes, seed=self.seed,
-                                         recording=recording)
+                                         recording=recording, reward_episodes=self.reward_episodes)
         if recording is not None:
             self._write_video(recording)
         previous = self.rows[-1]["wall_seconds"] if self.rows else 0.0
@@ -422,6 +451,16 @@ class SuccessEvalCallback(BaseCallback):
             self.logger.record("eval/video", Video(video, VIDEO_FPS), exclude=("stdout", "log", "json", "csv"))
         if self.verbose:
             print(f"[eval] reward video of the first episode: {path}", flush=True)
+
+
+def check_reward_episodes(value: int | None, video_every: int | None = None, name: str = "reward_episodes") -> None:
+    """Refuse a negative number of evaluation episodes to compute the reward in, or 0 with reward videos."""
+    if value is None:
+        return
+    if not (isinstance(value, int) and value >= 0):
+        raise ValueError(f"{name} must be at least 0 (episodes whose learned reward is computed), not {value!r}")
+    if value == 0 and video_every is not None:
+        raise ValueError(f"{name} 0 computes no learned reward, which a reward video shows: give it 1 or more")
 
 
 def check_video_every(value: int | None, name: str = "video_every") -> None:

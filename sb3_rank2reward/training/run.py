@@ -68,9 +68,9 @@ EVAL_SEED = 10_000  # evaluation episodes (and Meta-World task variations) never
 # settings that may change between an interrupted run and its resumption
 # out: the folder may move; disc_input: a checkpoint's D of other inputs is refused on loading (_load_model)
 # disc_freshness: the same rewards either way; stop_success: when to stop, not what is learned; video,
-# video_every: what is shown of the evaluations, not what is learned
+# video_every, eval_reward_episodes: what is shown or measured of the evaluations, not what is learned
 RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "disc_input", "disc_freshness",
-                     "stop_success", "video", "video_every"}
+                     "stop_success", "video", "video_every", "eval_reward_episodes"}
 
 
 SHORT_EXPERT = 0.8  # warn when D's expert trajectories are shorter than this share of an episode
@@ -466,7 +466,8 @@ class TrainingRun:
                                          csv_path=self.out / EVAL_FILE, disc_stats=stats,
                                          seed=EVAL_SEED, expert_ranking_return=self._expert_ranking_mean(),
                                          stop_success=config.stop_success, verbose=config.verbose,
-                                         video_every=config.video_rate, video_dir=self.out / VIDEO_DIR)
+                                         video_every=config.video_rate, video_dir=self.out / VIDEO_DIR,
+                                         reward_episodes=config.eval_reward_episodes)
         evaluation.keep_rows_until(self.model.num_timesteps)
         checkpoint = CheckpointEvery(self.checkpoint, config.checkpoint_freq, disc_callback,
                                      after_save=lambda _: self._write_progress(evaluation.rows),
