@@ -25,14 +25,14 @@ GRID_MODULES = ("variants", "cells", "plan", "budgets", "report", "calibration")
 def grid():
     """
     The grid script's names (benchmarks/grid/'s modules and metaworld_grid.py's) in one namespace, and each module
-    by its name (``grid.plan``): a test patches a name in the module that looks it up.
+    under ``grid.mod`` (``grid.mod.plan``): a test patches a name in the module that looks it up.
     """
     sys.path.insert(0, str(ROOT / "benchmarks"))  # the script imports its siblings docs_block and grid/
     try:
         modules = {name: importlib.import_module(f"grid.{name}") for name in GRID_MODULES}
         script = importlib.import_module("metaworld_grid")
         names = {k: v for m in [*modules.values(), script] for k, v in vars(m).items() if not k.startswith("__")}
-        yield SimpleNamespace(**{**names, **modules})
+        yield SimpleNamespace(**names, mod=SimpleNamespace(**modules))
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
 
@@ -230,7 +230,7 @@ def test_a_queue_is_read_again_before_each_cell(grid, tmp_path, monkeypatch):
         if len(ran) == 1:  # the plan edited while the first cell runs: a new cell first, seed 1 dropped
             queue.write_text("reach-v3 env 0\npush-v3 env 0\n")
 
-    monkeypatch.setattr(grid.plan, "run_cell", run_cell)
+    monkeypatch.setattr(grid.mod.plan, "run_cell", run_cell)
     args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1), root=tmp_path)
     grid.run_queue(queue, set(), args)
     assert ran == [("reach-v3", "env", 0), ("push-v3", "env", 0)]
@@ -245,7 +245,7 @@ def test_a_stop_file_lets_the_running_cell_finish_and_takes_no_new_one(grid, tmp
         ran.append((task, method, seed))
         (tmp_path / grid.STOP_FILE).touch()  # asked to stop while the first cell runs
 
-    monkeypatch.setattr(grid.plan, "run_cell", run_cell)
+    monkeypatch.setattr(grid.mod.plan, "run_cell", run_cell)
     args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1), root=tmp_path)
     grid.run_queue(queue, set(), args)
     assert ran == [("reach-v3", "env", 0)]
@@ -256,7 +256,7 @@ def test_a_queue_passes_over_finished_cells(grid, tmp_path, monkeypatch):
     queue = tmp_path / "queue.txt"
     queue.write_text("reach-v3 env 0\nreach-v3 env 1\n")
     args = grid.argparse.Namespace(results=tmp_path / "results", steps=1000, shard=(0, 1))
-    monkeypatch.setattr(grid.plan, "finished", lambda run, steps: run.name == "seed0")
+    monkeypatch.setattr(grid.mod.plan, "finished", lambda run, steps: run.name == "seed0")
     assert grid.next_queued(queue, set(), args) == ("reach-v3", "env", 1)
     assert grid.next_queued(queue, {("reach-v3", "env", 1)}, args) is None
 
@@ -291,7 +291,7 @@ def test_d_s_own_camera_records_its_videos_from_that_camera_alone(grid, tmp_path
         calls.append(args)
         (Path(args[args.index("--out") + 1]) / "train").mkdir(parents=True)
 
-    monkeypatch.setattr(grid.cells, "sb3_r2r", record)
+    monkeypatch.setattr(grid.mod.cells, "sb3_r2r", record)
     args = grid.argparse.Namespace(root=tmp_path)
     _, _, recording, expert, _ = grid.split_method("rank2reward+horizon+jitter+nowd+long+corner4+d10corner4")
     videos = grid.ensure_expert_videos("drawer-open-v3", args, recording, expert)
@@ -538,3 +538,26 @@ def test_prune_removes_only_the_checkpoints_of_finished_runs_the_repository_keep
     assert not (done / "checkpoint").exists() and (done / "final").is_dir() and (done / "result.json").is_file()
     assert all((r / "checkpoint").is_dir() for r in (not_kept, other_record, running, locked))
     assert grid.prune_finished(root, results) == 0, "nothing left to remove"
+
+
+@pytest.mark.parametrize("steps, scored_first_only", [(140000, True), (65000, False)])
+def test_a_cell_scores_its_evaluations_first_episode_only_but_at_the_65k_grid_s_budget(
+        grid, tmp_path, monkeypatch, steps, scored_first_only):
+    """The 65k grid's report reads each evaluation's learned return over every episode (its D term, its corr)."""
+    commands = []
+
+    def train(args, log=None):
+        commands.append(args)
+        out = Path(args[args.index("--out") + 1])
+        result = {"final": {"timesteps": steps, "success_any": 0.0, "success_final": 0.0, "true_return": 1.0}}
+        for name in grid.KEPT_FILES:
+            (out / name).write_text(json.dumps(result))
+
+    monkeypatch.setattr(grid.mod.cells, "sb3_r2r", train)
+    args = argparse.Namespace(root=tmp_path / "root", results=tmp_path / "results", steps=steps, eval_freq=5000,
+                              extend_from=None)
+    grid.run_cell("hammer-v3", "env+sbx", 0, args)
+    (command,) = commands
+    assert ("--eval-reward-episodes" in command) is scored_first_only
+    if scored_first_only:
+        assert command[command.index("--eval-reward-episodes") + 1] == "1"

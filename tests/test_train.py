@@ -574,6 +574,11 @@ def test_an_evaluation_computes_the_learned_reward_in_its_first_episodes_only(st
     calls.clear()
     none = evaluate_policy_success(act, env, n_episodes=4, reward_episodes=0)
     assert not calls and np.isnan(none["learned_return"]) and none["true_return"] == every["true_return"]
+    assert (every["reward_episodes"], first_two["reward_episodes"], none["reward_episodes"]) == (4, 2, 0)
+    from stable_baselines3.common.monitor import Monitor
+
+    with pytest.raises(TypeError, match="needs the Rank2RewardWrapper itself"):  # beneath it, Monitor's steps
+        evaluate_policy_success(act, Monitor(env), n_episodes=2, reward_episodes=1)  # type: ignore[arg-type]
 
 
 def test_eval_reward_episodes_may_change_when_a_run_resumes(state_ranker, tmp_path):
@@ -586,4 +591,5 @@ def test_eval_reward_episodes_may_change_when_a_run_resumes(state_ranker, tmp_pa
     learned = [float(r["learned_return"]) for r in rows]
     assert [int(float(r["timesteps"])) for r in rows] == [120, 240, 360]
     assert np.isnan(learned[:2]).all() and np.isfinite(learned[2]), "no learned reward, then one episode's"
+    assert [float(r["reward_episodes"]) for r in rows] == [0, 0, 1]
     assert all(np.isfinite(float(r["true_return"])) for r in rows)

@@ -21,6 +21,7 @@ import sb3_rank2reward
 from grid.variants import EXPERT_VARIANTS, RANKER_VARIANTS, RECORD_DEMOS_OPTIONS, cores_needed, split_method
 
 KEPT_FILES = ("config.json", "eval.csv", "result.json")  # what a finished cell leaves in the repository
+EVERY_EPISODE_SCORED_STEPS = 65000  # the 65k grid's cells compute the learned reward in every evaluation episode
 # the 65k grid's calibration task (its env cells are the calibration's runs) and the success a budget needs
 CALIBRATION_TASK, CALIBRATION_TARGET = "reach-v3", 0.8
 # one thread each for torch, BLAS and Mesa's llvmpipe: two cells on two cores must not oversubscribe them
@@ -318,11 +319,12 @@ def _run_locked_cell(task: str, method: str, seed: int, args: argparse.Namespace
         reward = ["--ranker", str(ranker), "--expert", str(expert)]
     start = time.perf_counter()
     # the learned return of the first evaluation episode only: 87% of an evaluation's renders and rewards, some
-    # 12% of a camera cell's wall clock, saved; success and true return stay every episode's (studies/eval_cost)
+    # 12% of a camera cell's wall clock, saved; success and true return stay every episode's (studies/eval_cost).
+    # Not at the 65k grid's budget, whose report reads each evaluation's learned return (its D term, its corr)
+    scored = [] if args.steps == EVERY_EPISODE_SCORED_STEPS else ["--eval-reward-episodes", "1"]
     sb3_r2r(["train", "--env", task, *reward, "--method", base, *extra, "--seed", str(seed),
-             "--steps", str(args.steps), "--eval-freq", str(args.eval_freq), "--eval-episodes", "10",
-             "--eval-reward-episodes", "1", "--checkpoint-freq", str(args.eval_freq), "--threads", "1",
-             "--out", str(run), "--resume"],
+             "--steps", str(args.steps), "--eval-freq", str(args.eval_freq), "--eval-episodes", "10", *scored,
+             "--checkpoint-freq", str(args.eval_freq), "--threads", "1", "--out", str(run), "--resume"],
             log=run / "train.log")
     keep_result(run, kept)
     final = json.loads((run / "result.json").read_text())["final"]

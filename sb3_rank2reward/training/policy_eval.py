@@ -35,7 +35,7 @@ from sb3_rank2reward.video.writer import write_video_stream
 from sb3_rank2reward.wrappers import DISC_KEY, ENV_REWARD_KEY, RANKING_KEY, Rank2RewardWrapper
 
 EVAL_COLUMNS = ("timesteps", "success_final", "success_any", "true_return", "true_return_std", "learned_return",
-                "ranking_return", "disc_acc_expert", "disc_acc_policy", "episodes", "wall_seconds")
+                "ranking_return", "disc_acc_expert", "disc_acc_policy", "episodes", "reward_episodes", "wall_seconds")
 VIDEO_DIR = "videos"
 """The folder of a run's reward videos: ``step_<timesteps>.mp4``, with the curves' values in ``.json`` beside it."""
 DEFAULT_VIDEO_EVERY = 5
@@ -169,8 +169,8 @@ def evaluate_policy_success(
     ``success_final`` is the share of episodes whose last step has ``info["success"]``,
     ``success_any`` the share with a success at any step (both NaN if the env reports none); ``true_return`` is
     the return of the environment's own reward, ``learned_return`` that of the learned one and ``ranking_return``
-    that of its ranking term ``log p_RF`` alone (0 for methods without one), both over the episodes whose learned
-    reward is computed (NaN where none is).
+    that of its ranking term ``log p_RF`` alone (0 for methods without one), both over the ``reward_episodes``
+    episodes whose learned reward is computed (NaN where none is).
 
     Example (the learned reward of the first episode only, the others run on the env beneath the wrapper):
         >>> import gymnasium as gym
@@ -199,6 +199,10 @@ def evaluate_policy_success(
     """
     check_reward_episodes(reward_episodes, video_every=None if recording is None else 1)
     with_reward = n_episodes if reward_episodes is None else min(reward_episodes, n_episodes)
+    if with_reward < n_episodes and not isinstance(env, Rank2RewardWrapper):
+        # beneath a wrapper around the reward's, the episodes would lose that wrapper (a time limit, a monitor)
+        raise TypeError(f"reward_episodes needs the Rank2RewardWrapper itself as the env, not {type(env).__name__}: "
+                        "its episodes without the learned reward run on the env it wraps")
     finals, anys, true_returns, learned_returns, ranking_returns = [], [], [], [], []
     discrete = isinstance(env.action_space, spaces.Discrete)
     for i in range(n_episodes):
@@ -233,6 +237,7 @@ def evaluate_policy_success(
         "learned_return": float(np.mean(learned_returns)) if learned_returns else math.nan,
         "ranking_return": float(np.mean(ranking_returns)) if ranking_returns else math.nan,
         "episodes": n_episodes,
+        "reward_episodes": with_reward,
     }
 
 
@@ -454,10 +459,16 @@ class SuccessEvalCallback(BaseCallback):
 
 
 def check_reward_episodes(value: int | None, video_every: int | None = None, name: str = "reward_episodes") -> None:
-    """Refuse a negative number of evaluation episodes to compute the reward in, or 0 with reward videos."""
+    """
+    Refuse a number of evaluation episodes to compute the learned reward in below 0, or 0 with reward videos.
+
+    :param value: the episodes (``None``: every one)
+    :param video_every: the evaluations between reward videos (``None``: no videos)
+    :param name: the setting's name, for the message
+    """
     if value is None:
         return
-    if not (isinstance(value, int) and value >= 0):
+    if isinstance(value, bool) or not (isinstance(value, int) and value >= 0):
         raise ValueError(f"{name} must be at least 0 (episodes whose learned reward is computed), not {value!r}")
     if value == 0 and video_every is not None:
         raise ValueError(f"{name} 0 computes no learned reward, which a reward video shows: give it 1 or more")

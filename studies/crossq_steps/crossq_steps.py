@@ -37,7 +37,13 @@ def first_success(rows: list[tuple[int, float, float]]) -> int | None:
 
 def learner_entry(sac_rows: list[tuple[int, float, float]], rows: list[tuple[int, float, float]],
                   cost: float) -> dict[str, Any]:
-    """One run of a learner against SAC's: when each reaches success, both true returns at its last evaluation."""
+    """
+    One run of a learner against SAC's: when each reaches success, both true returns at its last evaluation.
+
+    :param sac_rows: SAC's evaluations (:func:`evaluations`) on the task
+    :param rows: the learner's
+    :param cost: the learner's step cost over SAC's (seconds a step, on this CPU)
+    """
     sac_at, its_at, its_last = first_success(sac_rows), first_success(rows), rows[-1][0]
     entry: dict[str, Any] = {"first_success": its_at, "last_evaluation": its_last,
                              "true_return_last": rows[-1][2],
