@@ -389,6 +389,10 @@ def test_pending_lists_each_unfinished_cell_with_the_steps_its_checkpoint_holds(
         ("push-v3 gail 3: not started", 0),
         ("push-v3 gail 4: not started (in_progress/ holds 15000 steps of a run elsewhere)", 0),
     ]
+    # with the wall clock its evaluations record: its rate so far, and the time its steps left take at it
+    (cell[1] / "eval.csv").write_text("timesteps,success_any,wall_seconds\n5000,0.0,200\n10000,0.0,400\n")
+    assert grid.pending("push-v3", "gail", 1, args)[0] == (
+        "push-v3 gail 1: stopped, checkpoint at 10000 of 20000 steps (25.0 steps/s so far: about 0.1 h to go)")
 
 
 def test_a_cell_runs_the_package_the_grid_imported_not_the_working_directory_s(grid, tmp_path, monkeypatch):

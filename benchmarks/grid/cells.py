@@ -231,6 +231,15 @@ def last_evaluation(csv: Path) -> int:
     return int(rows[-1]["timesteps"]) if rows else 0
 
 
+def steps_per_second(csv: Path) -> float | None:
+    """A run's environment steps per second of wall clock, evaluations included, to its last evaluation."""
+    from sb3_rank2reward.training.policy_eval import read_eval_csv
+
+    rows = read_eval_csv(csv)
+    seconds = rows[-1].get("wall_seconds", 0.0) if rows else 0.0
+    return rows[-1]["timesteps"] / seconds if seconds > 0 else None
+
+
 def pending(task: str, method: str, seed: int, args: argparse.Namespace) -> tuple[str, int] | None:
     """
     A cell not yet kept, as one line (running, stopped with a checkpoint to resume from, or not started) and the
@@ -244,6 +253,9 @@ def pending(task: str, method: str, seed: int, args: argparse.Namespace) -> tupl
     line = f"{task} {method} {seed}: " + ("running" if lock_is_live(run) else "stopped" if done else "not started")
     if done:
         line += f", checkpoint at {done} of {args.steps} steps"
+        rate = steps_per_second(run / "eval.csv")
+        if rate:
+            line += f" ({rate:.1f} steps/s so far: about {(args.steps - done) / rate / 3600:.1f} h to go)"
     earlier = last_evaluation(in_progress_dir(args.results / name) / "eval.csv")
     if earlier > done:  # a record of another machine, whose checkpoint is not here
         line += f" (in_progress/ holds {earlier} steps of a run elsewhere)"
