@@ -258,3 +258,18 @@ def test_scoring_leaves_a_model_in_its_mode(training):
         disc.net.head.eval()
         disc.score(np.zeros((3, 5), np.float32))
         assert disc.training and disc.net.training and not disc.net.head.training
+
+
+def test_a_large_buffer_with_a_wide_head_on_the_trunk_s_features_gets_the_narrow_head_note(pendulum_ranker):
+    from sb3_rank2reward.training.run import LARGE_BUFFER, fresh_reward_note
+
+    frames = ramp_images(n=2, length=6, size=20)
+    ranker, _ = fit_ranker(frames, n_steps=2, hidden_sizes=(16, 16), progress_bar=False)
+    split = split_ranker(ranker)
+    wide, narrow = Discriminator.like(split, hidden_sizes=(256, 256)), Discriminator.like(split, hidden_sizes=(16, 256))
+    note = fresh_reward_note(wide, LARGE_BUFFER)
+    assert note is not None and "--disc-hidden-sizes 16 256" in note and "256 wide" in note
+    assert fresh_reward_note(wide, LARGE_BUFFER - 1) is None, "a small buffer relabels cheaply"
+    assert fresh_reward_note(narrow, 1_000_000) is None
+    assert fresh_reward_note(Discriminator.like(pendulum_ranker), 1_000_000) is None, "D on states: no trunk"
+    assert fresh_reward_note(None, 1_000_000) is None

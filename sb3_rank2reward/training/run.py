@@ -74,6 +74,29 @@ RESUMABLE_CHANGES = {"steps", "verbose", "checkpoint_freq", "vec_env", "out", "d
 
 
 SHORT_EXPERT = 0.8  # warn when D's expert trajectories are shorter than this share of an episode
+LARGE_BUFFER = 300_000  # from here on, D's first layer on the trunk's features is most of keeping rewards fresh
+NARROW_HEAD = 32  # D's first layers this wide or narrower cost about 1 ms a step at 1M (docs/benchmarks.md)
+
+
+def fresh_reward_note(disc: Discriminator | None, buffer_transitions: int) -> str | None:
+    """
+    A note for a run whose replay buffer is large and whose D reads the ranker's trunk features through a wide
+    first layer: keeping every reward fresh then costs several ms a step (6.3 at 1M with 256; 0.95 with 16), and a
+    narrower head keeps the cost near 1 ms. ``None`` where the note does not apply.
+
+    :param disc: the run's discriminator (``None``: a reward without one)
+    :param buffer_transitions: the replay buffer's capacity (0: an on-policy learner)
+    """
+    if disc is None or buffer_transitions < LARGE_BUFFER:
+        return None
+    encoder = disc.input_encoder
+    width = disc.config.hidden_sizes[0] if disc.config.hidden_sizes else 0
+    if encoder is None or encoder.config.kind != "conv_trunk" or width <= NARROW_HEAD:
+        return None
+    return (f"note: a replay buffer of {buffer_transitions:,} transitions, and D's first layer is {width} wide on the "
+            f"trunk's {int(np.prod(disc.spec.shape))} features: keeping every reward fresh costs several ms a step "
+            "as the buffer fills (6.3 ms at 1M with 256); --disc-hidden-sizes 16 256 costs about 1 ms there and kept "
+            "D's accuracy in RL (docs/benchmarks.md, cost of a camera-reward step)")
 
 
 def warn_if_expert_ends_early(expert: list[np.ndarray], episode_steps: int | None) -> None:
@@ -275,10 +298,8 @@ class TrainingRun:
             # SB3's 2048 steps per rollout, unless the whole run is shorter
             n_steps = max(16, min(2048, config.steps // config.n_envs))
             return {**kwargs, "n_steps": n_steps, "batch_size": min(config.batch_size, n_steps * config.n_envs)}
-        # the replay buffer (and the camera frames kept beside it) never needs more room than the run's steps
-        buffer_size = config.buffer_size or min(config.steps, 1_000_000)
         kwargs.update(batch_size=config.batch_size, learning_starts=config.learning_starts,
-                      buffer_size=max(1, buffer_size // config.n_envs) * config.n_envs)
+                      buffer_size=self._buffer_transitions())
         if self.reward.uses_disc and not isinstance(self.env.observation_space, gym.spaces.Dict):
             kwargs["replay_buffer_class"] = ScoredReplayBuffer  # batches scored as drawn, once that is cheaper
         if config.algo == "td3":
@@ -382,6 +403,15 @@ class TrainingRun:
                   f"{len(returns)} expert trajectories of {steps:.0f} steps (median){over}", flush=True)
         return reference
 
+    def _buffer_transitions(self) -> int:
+        """The replay buffer's capacity (0 for on-policy learners): never more than the run's steps need."""
+        config = self.config
+        if config.algo in ON_POLICY_ALGOS:
+            return 0
+        # the replay buffer (and the camera frames kept beside it) never needs more room than the run's steps
+        buffer_size = config.buffer_size or min(config.steps, 1_000_000)
+        return max(1, buffer_size // config.n_envs) * config.n_envs
+
     def _disc_callback(self) -> DiscriminatorCallback | None:
         expert, path = self.disc_expert_trajectories, self.disc_expert
         if expert is None or path is None:
@@ -390,6 +420,8 @@ class TrainingRun:
         if config.verbose:
             print(f"discriminator: {len(expert)} expert trajectories from {self.disc_expert} "
                   f"(median {np.median([len(e) for e in expert]):.0f} frames); {self._disc_input_line()}", flush=True)
+            if (note := fresh_reward_note(self.reward.disc, self._buffer_transitions())) is not None:
+                print(note, flush=True)
         if config.method != "vice":  # vice's positives are the final frames alone
             warn_if_expert_ends_early(expert, self._episode_steps())
         try:  # checks the expert states against D's input, before the run writes anything
