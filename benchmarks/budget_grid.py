@@ -32,6 +32,7 @@ AUTHORS = "rank2reward+horizon+sbx+authors+overlap"
 NARROW_D = ("rank2reward+horizon+sbx+overlap+dhead32x256", "rank2reward+horizon+sbx+overlap+dhead16x256")
 METHODS = (R2R, GAIL, AUTHORS, *NARROW_D, ENV)
 SEEDS = (0, 1, 2)
+JUDGED_SEEDS = 2  # a comparison of two methods (ahead, level, behind; the oracle's share) needs this many of each
 PAPER_VERDICT = {  # Rank2Reward against GAIL in the paper's figure of the eight tasks
     "hammer-v3": "ahead", "drawer-open-v3": "ahead", "button-press-v3": "ahead", "assembly-v3": "ahead",
     "reach-v3": "level", "door-close-v3": "level", "push-v3": "behind", "door-open-v3": "behind"}
@@ -84,10 +85,13 @@ def task_report(results: Path, task: str, budget: int) -> dict[str, Any]:
     """Every method's summary on ``task`` at ``budget``, and the verdicts where both sides have 2 seeds or more."""
     methods = {m: summary(c) for m in METHODS if (c := runs(results, task, m, budget))}
     entry: dict[str, Any] = {"task": task, "budget": budget, "paper": PAPER_VERDICT[task], "methods": methods}
+    def judged(other: str) -> bool:
+        return all(m in methods and len(methods[m]["seeds"]) >= JUDGED_SEEDS for m in (R2R, other))
+
     for other, key in ((GAIL, "against_gail"), (AUTHORS, "against_authors")):
-        if R2R in methods and other in methods and min(len(methods[R2R]["seeds"]), len(methods[other]["seeds"])) >= 2:
+        if judged(other):
             entry[key] = WORDS[verdict(np.array(methods[R2R]["true_return"]), np.array(methods[other]["true_return"]))]
-    if R2R in methods and ENV in methods:
+    if judged(ENV):
         ours, oracle = (float(np.mean(methods[m]["success_any"])) for m in (R2R, ENV))
         entry["oracle_share_met"] = ours >= ORACLE_SHARE * oracle
     if R2R in methods:
@@ -163,8 +167,9 @@ def tables(entries: list[dict[str, Any]], budgets: dict[str, dict]) -> tuple[str
     judged = "\n".join([*verdicts, "", "Targets, fixed before the cells ran:", *targets(entries)])
     not_run = [t for t in PAPER_VERDICT if t not in {e["task"] for e in entries}]
     readme = judged + ("" if not not_run else f"\n\nNot run yet: {', '.join(not_run)}.")
-    return "\n".join([*lines, "", "Against GAIL and the authors' recipe (judged with 2 seeds or more of each; "
-                      "ahead / behind: the means differ by more than the two stds together):", "", judged]), readme
+    heading = (f"Against GAIL and the authors' recipe (judged with {JUDGED_SEEDS} seeds or more of each, as the "
+               "oracle's share is; ahead / behind: the means differ by more than the two stds together):")
+    return "\n".join([*lines, "", heading, "", judged]), readme
 
 
 def plot(entry: dict[str, Any], results: Path) -> str:

@@ -272,3 +272,9 @@ def test_the_budget_grid_judges_each_task_at_its_budget_against_gail_the_oracle_
     run("budget_grid.py", "--results", str(results), cwd=docs_copy)
     page = (docs_copy / "docs" / "benchmarks.md").read_text()
     assert "(lost on hammer-v3 (2 of 3 seeds)): missed so far." in page
+    # one seed of rank2reward: compared with nothing, the oracle's share included
+    (results / "steps15000/hammer-v3/rank2reward+horizon+sbx+overlap/seed1/result.json").unlink()
+    run("budget_grid.py", "--results", str(results), cwd=docs_copy)
+    (hammer,) = json.loads((results.parent / "metaworld_budget_grid.json").read_text())["tasks"]
+    assert "oracle_share_met" not in hammer and "against_gail" not in hammer
+    assert "on >= 3 of the four: 0 of 0 judged (none): open." in (docs_copy / "docs" / "benchmarks.md").read_text()
