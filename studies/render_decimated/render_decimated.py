@@ -145,7 +145,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=4)
     parser.add_argument("--keep", type=float, nargs="+", default=[1.0, 0.5, 0.25, 0.1])
     parser.add_argument("--whole", nargs="*", default=[],
-                        help="meshes left whole (eGripperBase: the one robot mesh that collides, contype 1)")
+                        help="meshes left whole (eGripperBase and l6: the robot's two colliding meshes)")
     parser.add_argument("--out", type=Path, default=Path("studies/render_decimated/result.json"))
     args = parser.parse_args()
     import metaworld
