@@ -82,9 +82,11 @@ def keeps_goal(s: dict[str, Any]) -> bool | None:
 
 
 def task_report(results: Path, task: str, budget: int) -> dict[str, Any]:
-    """Every method's summary on ``task`` at ``budget``, and the verdicts where both sides have 2 seeds or more."""
+    """Every method's summary on ``task`` at ``budget``, and the verdicts where both sides have JUDGED_SEEDS seeds
+    or more."""
     methods = {m: summary(c) for m in METHODS if (c := runs(results, task, m, budget))}
     entry: dict[str, Any] = {"task": task, "budget": budget, "paper": PAPER_VERDICT[task], "methods": methods}
+
     def judged(other: str) -> bool:
         return all(m in methods and len(methods[m]["seeds"]) >= JUDGED_SEEDS for m in (R2R, other))
 
